@@ -1,0 +1,113 @@
+"""SPH kernels (Mueller, Charypar & Gross 2003) and the Tait equation of state.
+
+One source of truth: :func:`shader_defines` injects these constants into GLSL as ``#define``s and
+the float64 NumPy reference below uses the very same expressions, so the two cannot drift apart.
+
+The kernels are written in q = r / h, which keeps float32 away from h^9 (about 1e-13 for
+h = 0.04) and its underflow at small h.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from fluidbench.scene import Scene
+
+GAMMA = 7.0  # Tait exponent for water (Becker & Teschner 2007)
+QUERIES = ("corner8", "cell27")
+
+
+def poly6_coef(h: float) -> float:
+    """W_poly6(r) = 315 / (64 pi h^3) (1 - q^2)^3."""
+    return 315.0 / (64.0 * math.pi * h**3)
+
+
+def spiky_grad_coef(h: float) -> float:
+    """grad W_spiky(r) = -45 / (pi h^4) (1 - q)^2 r_hat."""
+    return 45.0 / (math.pi * h**4)
+
+
+def viscosity_laplacian_coef(h: float) -> float:
+    """lap W_viscosity(r) = 45 / (pi h^5) (1 - q)."""
+    return 45.0 / (math.pi * h**5)
+
+
+def tait_b(rest_density: float, speed_of_sound: float) -> float:
+    return rest_density * speed_of_sound**2 / GAMMA
+
+
+# --------------------------------------------------------------------------- float64 reference
+
+
+def poly6(r: np.ndarray, h: float) -> np.ndarray:
+    q2 = np.clip(1.0 - (r / h) ** 2, 0.0, None)
+    return poly6_coef(h) * q2**3
+
+
+def poly6_gradient(d: np.ndarray, h: float) -> np.ndarray:
+    """grad W_poly6 at offsets d (..., 3): -6 c / h^2 (1 - q^2)^2 d, c = poly6_coef(h)."""
+    r2 = np.sum(d * d, axis=-1, keepdims=True)
+    q2 = np.clip(1.0 - r2 / h**2, 0.0, None)
+    return -6.0 * poly6_coef(h) / h**2 * q2**2 * d
+
+
+def spiky_gradient(d: np.ndarray, h: float) -> np.ndarray:
+    """grad W_spiky at offsets d = x_i - x_j (..., 3); zero at r = 0, where r_hat is undefined."""
+    r = np.linalg.norm(d, axis=-1, keepdims=True)
+    q = np.clip(1.0 - r / h, 0.0, None)
+    safe = np.where(r > 0.0, r, 1.0)
+    return np.where(r > 0.0, -spiky_grad_coef(h) * q**2 * d / safe, 0.0)
+
+
+def viscosity_laplacian(r: np.ndarray, h: float) -> np.ndarray:
+    return viscosity_laplacian_coef(h) * np.clip(1.0 - r / h, 0.0, None)
+
+
+def tait_pressure(density: np.ndarray, rest_density: float, speed_of_sound: float) -> np.ndarray:
+    """p = B ((rho / rho0)^gamma - 1), clamped at zero.
+
+    The clamp drops the tension a weakly compressible free surface would otherwise feel from
+    its missing neighbours (the particle deficiency there), which clumps particles.
+    """
+    ratio = density / rest_density
+    return np.maximum(tait_b(rest_density, speed_of_sound) * (ratio**GAMMA - 1.0), 0.0)
+
+
+# --------------------------------------------------------------------------- GLSL
+
+
+def shader_defines(scene: Scene) -> dict[str, object]:
+    """The scene's physics as GLSL ``#define``s.
+
+    Terms the scene does not use are compiled out (``USE_VISCOSITY``, ``USE_GRAVITY``), not
+    multiplied by zero.
+    """
+    sph, grid, domain = scene.sph, scene.grid, scene.domain
+    h = sph.smoothing_length
+    extent = domain.extent
+    cell = extent / np.asarray(grid.cells, dtype=np.float64)
+    defines: dict[str, object] = {
+        "H": h,
+        "POLY6_COEF": poly6_coef(h),
+        "SPIKY_COEF": spiky_grad_coef(h),
+        "VISC_COEF": viscosity_laplacian_coef(h),
+        "MASS": scene.particle_mass,
+        "RHO0": sph.rest_density,
+        "EOS_B": tait_b(sph.rest_density, sph.speed_of_sound),
+        "GAMMA": GAMMA,
+        "VISCOSITY": sph.viscosity,
+        "GRAVITY": "vec3({:.9e}, {:.9e}, {:.9e})".format(*sph.gravity),
+        "EXTENT": "vec3({:.9e}, {:.9e}, {:.9e})".format(*extent),
+        "CELL_SIZE": "vec3({:.9e}, {:.9e}, {:.9e})".format(*cell),
+        "CELLS": "ivec3({}, {}, {})".format(*grid.cells),
+        "QUERY_CELL27": int(grid.query == "cell27"),
+        "KEY_MORTON": int(grid.keys == "morton"),
+        "USE_VISCOSITY": int(sph.viscosity != 0.0),
+        "USE_GRAVITY": int(any(g != 0.0 for g in sph.gravity)),
+        "RESTITUTION": sph.wall_restitution,
+    }
+    return defines

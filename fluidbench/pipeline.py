@@ -1,0 +1,168 @@
+"""Simulation: builds the stages a scene needs and runs them on GPU buffers.
+
+One step, in the report's order (chapter 2):
+
+    sort     cell keys -> sort of (key, slot) -> reorder particles into sorted order
+    index    cell_start by binary search
+    density  rho and Tait pressure
+    force    pressure + viscosity + gravity, semi-implicit Euler, walls
+
+State stays on the GPU between passes and steps; nothing is read back inside a step.  Particles
+live in the order of the last sort (which is what lets an incremental sort exploit temporal
+coherence); ``ids`` maps slots back to particle ids for :meth:`Simulation.state`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fluidbench import kernels
+from fluidbench.errors import DeviceError
+from fluidbench.gl import GpuArray, PingPong, StageTimer, max_elements
+from fluidbench.grid import GridSpec
+from fluidbench.scene import Scene
+from fluidbench.stages.density import Density
+from fluidbench.stages.force import ForceIntegrate
+from fluidbench.stages.index import CellStart
+from fluidbench.stages.sort import CellKeys, Reorder, make_sort, next_pow2
+
+STAGES = ("sort", "index", "density", "force", "field", "mesh", "render")
+
+
+@dataclass
+class ParticleBuffers:
+    """The GPU state of the particles and their grid."""
+
+    position: PingPong  # (N, 4) xyz relative to domain.min
+    velocity: PingPong  # (N, 4)
+    ids: PingPong  # (N,) particle id of each slot
+    pairs: PingPong  # (P, 2) (cell key, slot), P = next power of two >= N
+    cell_start: GpuArray  # (keys + 1,)
+    density: GpuArray  # (N, 2) rho, pressure
+
+    @classmethod
+    def allocate(cls, n: int, n_keys: int) -> ParticleBuffers:
+        return cls(PingPong.like(n, 4), PingPong.like(n, 4), PingPong.like(n, 1, "i4"),
+                   PingPong.like(next_pow2(n), 2, "u4"), GpuArray(n_keys + 1, 1, "i4"),
+                   GpuArray(n, 2))
+
+    def arrays(self) -> list[GpuArray | PingPong]:
+        return [self.position, self.velocity, self.ids, self.pairs, self.cell_start, self.density]
+
+    @property
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in self.arrays())
+
+    def release(self) -> None:
+        for array in self.arrays():
+            array.release()
+
+
+def check_capacity(n: int) -> None:
+    limit = max_elements()
+    if next_pow2(n) > limit:
+        raise DeviceError(f"N = {n} particles (padded to {next_pow2(n)} for the sort) exceed this "
+                          f"device's limit of {limit} elements per array")
+
+
+class Simulation:
+    """Runs a scene on the GPU.  ``step(k)`` advances k steps; ``state()`` reads back."""
+
+    def __init__(self, scene: Scene) -> None:
+        self.scene = scene
+        self.n = scene.n
+        check_capacity(self.n)
+        self.spec = GridSpec.of(scene)
+        defines = kernels.shader_defines(scene)
+        self.buffers = ParticleBuffers.allocate(self.n, self.spec.n_keys)
+        self.cell_keys = CellKeys(defines)
+        self.sorter = make_sort(scene.grid.sort)
+        self.reorder = Reorder()
+        self.index = CellStart()
+        self.density = Density(defines)
+        self.force = ForceIntegrate(defines)
+        self.timer = StageTimer()
+        self.steps = 0
+        self.time = 0.0
+        self._upload(scene.positions, scene.velocities)
+
+    def _upload(self, positions: np.ndarray, velocities: np.ndarray) -> None:
+        local = np.zeros((self.n, 4), dtype=np.float64)
+        local[:, :3] = positions - self.scene.domain.lo
+        vel = np.zeros((self.n, 4), dtype=np.float64)
+        vel[:, :3] = velocities
+        b = self.buffers
+        b.position.front.upload(local)
+        b.velocity.front.upload(vel)
+        b.ids.front.upload(np.arange(self.n, dtype=np.int32))
+
+    # ------------------------------------------------------------------ stages
+
+    def bin(self) -> None:
+        """Sort and index: the spatial data structure (report section 2.1)."""
+        b, n = self.buffers, self.n
+        with self.timer.stage("sort"):
+            self.cell_keys.run(b.position.front, b.pairs.front, n)
+            self.sorter.sort(b.pairs, n)
+            self.reorder.run(b.pairs.front, b.position, b.velocity, b.ids, n)
+        with self.timer.stage("index"):
+            self.index.run(b.pairs.front, b.cell_start, n)
+
+    def update_density(self) -> None:
+        b = self.buffers
+        with self.timer.stage("density"):
+            self.density.run(b.position.front, b.cell_start, b.density, self.n)
+
+    def integrate(self, dt: float) -> None:
+        b = self.buffers
+        with self.timer.stage("force"):
+            self.force.run(b.position, b.velocity, b.density, b.cell_start, self.n, dt)
+
+    def step(self, k: int = 1) -> None:
+        """Advance k steps; the per-stage timings (``timings``) are those of the last one."""
+        for s in range(k):
+            self.timer.enabled = s == k - 1
+            if self.timer.enabled:
+                self.timer.ms = {}
+            self.bin()
+            self.update_density()
+            self.integrate(self.scene.sph.dt)
+            self.steps += 1
+            self.time += self.scene.sph.dt
+        self.timer.enabled = False
+
+    def prepare(self) -> None:
+        """Sort, index and density without moving anything (``--steps 0``)."""
+        self.timer.enabled, self.timer.ms = True, {}
+        self.bin()
+        self.update_density()
+        self.timer.enabled = False
+
+    @property
+    def timings(self) -> dict[str, float]:
+        return dict(self.timer.ms)
+
+    # ------------------------------------------------------------------ read-back
+
+    def state(self) -> dict[str, np.ndarray]:
+        """Arrays in particle-id order, positions in domain coordinates (float32)."""
+        b = self.buffers
+        ids = b.ids.front.read()
+        order = np.empty(self.n, dtype=np.int64)
+        order[ids] = np.arange(self.n)
+        pos = b.position.front.read()[order, :3].astype(np.float64) + self.scene.domain.lo
+        vel = b.velocity.front.read()[order, :3]
+        dens = b.density.read()[order]
+        return {"position": pos.astype(np.float32), "velocity": vel.astype(np.float32),
+                "density": dens[:, 0].astype(np.float32), "pressure": dens[:, 1].astype(np.float32)}
+
+    def local_state(self) -> dict[str, np.ndarray]:
+        """Slot-order arrays as the GPU holds them (positions relative to domain.min)."""
+        b = self.buffers
+        return {"position": b.position.front.read()[:, :3], "velocity": b.velocity.front.read()[:, :3],
+                "ids": b.ids.front.read(), "density": b.density.read()}
+
+    def release(self) -> None:
+        self.buffers.release()

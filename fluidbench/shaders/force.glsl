@@ -1,0 +1,76 @@
+#version 310 es
+// Stage 6 (report section 2.2, second pass): pressure (spiky gradient), viscosity (viscosity
+// Laplacian) and gravity, then semi-implicit Euler and the solid walls.
+//
+// Walls: a particle that would cross a wall is put back on it and loses its outward normal
+// velocity (times RESTITUTION), so no particle ever leaves the domain and a resting column
+// settles onto the floor instead of bouncing.
+#if defined VERTEX_SHADER
+precision highp float;
+precision highp int;
+#include "common_inc.glsl"
+#include "grid_inc.glsl"
+uniform highp sampler2D u_position;
+uniform highp sampler2D u_velocity;
+uniform highp sampler2D u_density;
+uniform highp isampler2D u_cell_start;
+uniform float u_dt;
+#include "query_inc.glsl"
+out vec4 v_position;
+out vec4 v_velocity;
+void main() {
+    int i = gl_VertexID;
+    vec3 p = texelFetch(u_position, texel(i), 0).xyz;
+    vec3 v = texelFetch(u_velocity, texel(i), 0).xyz;
+    vec2 rp = texelFetch(u_density, texel(i), 0).xy;
+    ivec3 lo;
+    ivec3 hi;
+    query_range(p, lo, hi);
+    vec3 f_pressure = vec3(0.0);
+    vec3 f_viscosity = vec3(0.0);
+    for (int z = lo.z; z <= hi.z; ++z) {
+        for (int y = lo.y; y <= hi.y; ++y) {
+            int next_x;
+            for (int x = lo.x; x <= hi.x; x = next_x) {
+                int begin;
+                int end;
+                row_span(x, hi.x, y, z, begin, end, next_x);
+                for (int j = begin; j < end; ++j) {
+                    vec3 d = p - texelFetch(u_position, texel(j), 0).xyz;
+                    float r2 = dot(d, d);
+                    // r = 0 (i itself, or a coincident particle): the spiky gradient's
+                    // direction is undefined and the viscosity term is zero for i itself.
+                    if (r2 < H * H && r2 > 0.0) {
+                        float r = sqrt(r2);
+                        float q = 1.0 - r / H;
+                        vec2 rpj = texelFetch(u_density, texel(j), 0).xy;
+                        // Mueller 2003: f = -sum m (p_i + p_j) / (2 rho_j) grad W_spiky
+                        f_pressure += (MASS * (rp.y + rpj.y) / (2.0 * rpj.x)) * SPIKY_COEF
+                                      * q * q * (d / r);
+#if USE_VISCOSITY
+                        vec3 vj = texelFetch(u_velocity, texel(j), 0).xyz;
+                        f_viscosity += (MASS / rpj.x) * VISC_COEF * q * (vj - v);
+#endif
+                    }
+                }
+            }
+        }
+    }
+    vec3 a = (f_pressure + VISCOSITY * f_viscosity) / rp.x;
+#if USE_GRAVITY
+    a += GRAVITY;
+#endif
+    v += u_dt * a;
+    p += u_dt * v;
+    vec3 clamped = clamp(p, vec3(0.0), EXTENT);
+    bvec3 low = lessThan(p, vec3(0.0));
+    bvec3 high = greaterThan(p, EXTENT);
+    for (int axis = 0; axis < 3; ++axis) {
+        if ((low[axis] && v[axis] < 0.0) || (high[axis] && v[axis] > 0.0)) {
+            v[axis] *= -RESTITUTION;
+        }
+    }
+    v_position = vec4(clamped, 0.0);
+    v_velocity = vec4(v, 0.0);
+}
+#endif

@@ -1,0 +1,35 @@
+// The neighbourhood query (report section 2.1.1) over the sorted particles.
+// Needs: uniform highp isampler2D u_cell_start (cell_start[key], one entry per key plus one).
+//
+// corner8: the 2x2x2 cells around the cell corner nearest to p; sees all of h only when
+//          h <= cell / 2.  cell27: the 3x3x3 cells around p's own cell; h <= cell.
+void query_range(vec3 p, out ivec3 lo, out ivec3 hi) {
+#if QUERY_CELL27
+    ivec3 c = cell_of(p);
+    lo = max(c - 1, ivec3(0));
+    hi = min(c + 1, CELLS - 1);
+#else
+    ivec3 corner = ivec3(floor(p / CELL_SIZE + 0.5));
+    lo = max(corner - 1, ivec3(0));
+    hi = min(corner, CELLS - 1);
+#endif
+}
+
+int cell_start_of(int key) {
+    return texelFetch(u_cell_start, texel(key), 0).r;
+}
+
+// The sorted-particle span of the cells (x .. x_end, y, z).  With linear keys the cells of a
+// row are contiguous, so one span covers the whole row; Z-order keys give one cell a span.
+void row_span(int x, int x_end, int y, int z, out int begin, out int end, out int next_x) {
+#if KEY_MORTON
+    int key = cell_key(ivec3(x, y, z));
+    begin = cell_start_of(key);
+    end = cell_start_of(key + 1);
+    next_x = x + 1;
+#else
+    begin = cell_start_of(cell_key(ivec3(x, y, z)));
+    end = cell_start_of(cell_key(ivec3(x_end, y, z)) + 1);
+    next_x = x_end + 1;
+#endif
+}

@@ -1,0 +1,39 @@
+"""Stage 5: SPH density and Tait pressure (report section 2.2, first pass)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fluidbench import kernels
+from fluidbench.gl import GpuArray, Pass
+from fluidbench.grid import GridSpec, query_pairs
+from fluidbench.scene import Scene
+
+
+class Density:
+    """N invocations over the sorted particles; writes (rho, p) per sorted slot."""
+
+    def __init__(self, defines: dict[str, object]) -> None:
+        self.pass_ = Pass("density", defines, ["v_density_pressure"])
+
+    def run(self, position: GpuArray, cell_start: GpuArray, density: GpuArray, n: int) -> None:
+        self.pass_.run(n, density, {"u_position": position, "u_cell_start": cell_start})
+
+
+def neighbour_pairs(scene: Scene, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(i, j) pairs the scene's query returns with |x_i - x_j| < h (i = j included)."""
+    i, j = query_pairs(GridSpec.of(scene), positions, positions)
+    d = positions[i] - positions[j]
+    keep = np.einsum("ij,ij->i", d, d) < scene.sph.smoothing_length**2
+    return i[keep], j[keep]
+
+
+def density_reference(scene: Scene, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Float64 density and pressure at domain-local positions, over the scene's query."""
+    positions = np.asarray(positions, dtype=np.float64)
+    i, j = neighbour_pairs(scene, positions)
+    r = np.linalg.norm(positions[i] - positions[j], axis=1)
+    rho = np.bincount(i, weights=scene.particle_mass * kernels.poly6(r, scene.sph.smoothing_length),
+                      minlength=len(positions))
+    sph = scene.sph
+    return rho, kernels.tait_pressure(rho, sph.rest_density, sph.speed_of_sound)

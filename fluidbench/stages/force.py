@@ -1,0 +1,57 @@
+"""Stage 6: pressure, viscosity and gravity forces, semi-implicit Euler and the solid walls
+(report section 2.2, second pass)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fluidbench import kernels
+from fluidbench.gl import GpuArray, Pass, PingPong
+from fluidbench.scene import Scene
+from fluidbench.stages.density import density_reference, neighbour_pairs
+
+
+class ForceIntegrate:
+    def __init__(self, defines: dict[str, object]) -> None:
+        self.pass_ = Pass("force", defines, ["v_position", "v_velocity"], "separate")
+
+    def run(self, position: PingPong, velocity: PingPong, density: GpuArray,
+            cell_start: GpuArray, n: int, dt: float) -> None:
+        self.pass_.run(n, [position.back, velocity.back],
+                       {"u_position": position.front, "u_velocity": velocity.front,
+                        "u_density": density, "u_cell_start": cell_start}, u_dt=dt)
+        position.swap()
+        velocity.swap()
+
+
+def acceleration_reference(scene: Scene, positions: np.ndarray, velocities: np.ndarray,
+                           rho: np.ndarray, pressure: np.ndarray) -> np.ndarray:
+    """Mueller 2003 pressure and viscosity accelerations plus gravity, in float64."""
+    h, sph = scene.sph.smoothing_length, scene.sph
+    i, j = neighbour_pairs(scene, positions)
+    d = positions[i] - positions[j]
+    m = scene.particle_mass
+    # f_p = -sum m (p_i + p_j) / (2 rho_j) grad W_spiky ; zero at r = 0
+    fp = -(m * (pressure[i] + pressure[j]) / (2.0 * rho[j]))[:, None] * kernels.spiky_gradient(d, h)
+    r = np.linalg.norm(d, axis=1)
+    lap = np.where(r > 0, kernels.viscosity_laplacian(r, h), 0.0)
+    fv = sph.viscosity * (m / rho[j] * lap)[:, None] * (velocities[j] - velocities[i])
+    force = np.zeros_like(positions)
+    np.add.at(force, i, fp + fv)
+    return force / rho[:, None] + np.asarray(sph.gravity)
+
+
+def step_reference(scene: Scene, positions: np.ndarray, velocities: np.ndarray,
+                   dt: float | None = None) -> dict[str, np.ndarray]:
+    """One full step in float64 at domain-local positions: density, forces, integrate, walls."""
+    dt = scene.sph.dt if dt is None else dt
+    positions = np.asarray(positions, dtype=np.float64)
+    velocities = np.asarray(velocities, dtype=np.float64)
+    rho, pressure = density_reference(scene, positions)
+    v = velocities + dt * acceleration_reference(scene, positions, velocities, rho, pressure)
+    x = positions + dt * v
+    extent = scene.domain.extent
+    outward = ((x < 0) & (v < 0)) | ((x > extent) & (v > 0))
+    v = np.where(outward, -scene.sph.wall_restitution * v, v)
+    x = np.clip(x, 0.0, extent)
+    return {"position": x, "velocity": v, "density": rho, "pressure": pressure}

@@ -247,6 +247,23 @@ class Scene:
             node[key] = value
         return _parse(raw, self.source)
 
+    def scaled(self, n: int) -> Scene:
+        """The same scene with about ``n`` particles: the spacing shrinks by s = (N/n)^(1/3),
+        and h, the cell size and dt shrink with it (so h/spacing, h/cell and the CFL number
+        are kept).  Only scenes made of ``[[fluid]]`` boxes can be scaled."""
+        if self.raw.get("particles"):
+            raise SceneError(f"{self.source}: a scene with [[particles]] tables cannot be scaled")
+        s = (self.n / n) ** (1.0 / 3.0)
+        raw = copy.deepcopy(dict(self.raw))
+        for box in raw["fluid"]:
+            box["spacing"] = box["spacing"] * s
+        raw["sph"]["smoothing_length"] = self.sph.smoothing_length * s
+        raw["sph"]["dt"] = self.sph.dt * s
+        raw.setdefault("grid", {})["cells"] = [max(1, round(c / s)) for c in self.grid.cells]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", QueryCoverageWarning)
+            return _parse(raw, self.source)
+
 
 def resolve(path: str | Path) -> Path:
     candidate = Path(path)

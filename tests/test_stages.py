@@ -13,8 +13,8 @@ from fluidbench.stages.index import cell_start_reference, gpu_cell_start
 from fluidbench.stages.sort import bitonic_passes, gpu_sort, sort_reference
 
 
-def check_sort(keys):
-    got_keys, perm = gpu_sort(keys)
+def check_sort(keys, fuse=2):
+    got_keys, perm = gpu_sort(keys, fuse=fuse)
     want_keys, want_perm = sort_reference(keys)
     np.testing.assert_array_equal(got_keys, want_keys)
     assert np.array_equal(np.sort(perm), np.arange(len(keys))), "not a permutation"
@@ -35,11 +35,32 @@ def test_bitonic_sort_edge_cases(ctx, rng, kind):
     check_sort(keys)
 
 
+@pytest.mark.parametrize("fuse", [1])
+@pytest.mark.parametrize("n", [2, 5, 64, 1000, 3001])
+def test_bitonic_sort_with_fewer_fused_steps(ctx, rng, n, fuse):
+    check_sort(rng.integers(0, n, size=n), fuse=fuse)
+
+
 def test_bitonic_pass_count():
     assert bitonic_passes(1) == 0
     assert bitonic_passes(2) == 1
     assert bitonic_passes(1024) == 55
     assert bitonic_passes(1025) == 66
+    assert bitonic_passes(1 << 16, fuse=2) == 72
+
+
+def test_bitonic_sort_runs_the_counted_passes(ctx, rng):
+    from fluidbench.gl import PingPong
+    from fluidbench.stages.sort import BitonicSort, pairs_for
+
+    keys = rng.integers(0, 100, size=3000)
+    buffers = PingPong.like(4096, 2, "u4")
+    buffers.front.upload(pairs_for(keys))
+    sorter = BitonicSort(fuse=2)
+    sorter.sort(buffers, len(keys))
+    assert sorter.passes == bitonic_passes(len(keys), fuse=2)
+    np.testing.assert_array_equal(buffers.front.read()[:3000, 0], np.sort(keys))
+    buffers.release()
 
 
 @pytest.mark.parametrize("n, n_keys", [(1, 1), (1, 8), (1000, 64), (5000, 27), (3000, 4096)])

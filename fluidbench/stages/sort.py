@@ -18,9 +18,10 @@ def next_pow2(n: int) -> int:
     return 1 << max(0, int(n - 1).bit_length())
 
 
-def bitonic_passes(n: int) -> int:
+def bitonic_passes(n: int, fuse: int = 1) -> int:
+    """Passes of the network for n keys with ``fuse`` steps per pass (1: L(L+1)/2)."""
     levels = next_pow2(n).bit_length() - 1
-    return levels * (levels + 1) // 2
+    return sum(-(-stage // fuse) for stage in range(1, levels + 1))
 
 
 def sort_reference(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -42,34 +43,45 @@ def pairs_for(keys: np.ndarray) -> np.ndarray:
 
 
 class BitonicSort:
-    """The report's sort: the full bitonic network every step, whatever the input order."""
+    """The report's sort: the full bitonic network every step, whatever the input order.
+
+    ``fuse`` consecutive steps of a merge stage run in one pass (see bitonic_step.glsl); the
+    network is unchanged, there are just fewer transform-feedback round trips.
+    """
 
     name = "bitonic"
 
-    def __init__(self) -> None:
-        self.step = Pass("bitonic_step", None, ["v_pair"])
+    def __init__(self, fuse: int = 2) -> None:
+        if fuse not in (1, 2):
+            raise ValueError("fuse must be 1 or 2 steps per pass")
+        self.steps = {levels: Pass("bitonic_step", {"LEVELS": levels}, ["v_pair"])
+                      for levels in range(1, fuse + 1)}
+        self.fuse = fuse
         self.passes = 0
 
     def sort(self, pairs: PingPong, n: int) -> None:
         """Sort ``pairs.front`` (padded to a power of two) in place; result in ``pairs.front``."""
         size = next_pow2(n)
         self.passes = 0
-        k = 2
-        while k <= size:
-            j = k >> 1
-            while j > 0:
-                self.step.run(size, pairs.back, {"u_pairs": pairs.front}, u_k=k, u_j=j)
+        stage = 1
+        while (1 << stage) <= size:
+            step = stage - 1  # log2 of the compare distance, from k/2 down to 1
+            while step >= 0:
+                levels = min(self.fuse, step + 1)
+                shift = step - levels + 1
+                self.steps[levels].run(size, pairs.back, {"u_pairs": pairs.front},
+                                       u_k=1 << stage, u_shift=shift)
                 pairs.swap()
                 self.passes += 1
-                j >>= 1
-            k <<= 1
+                step -= levels
+            stage += 1
 
 
 SORTS = {"bitonic": BitonicSort}
 
 
-def make_sort(name: str) -> BitonicSort:
-    return SORTS[name]()
+def make_sort(name: str, **options: int) -> BitonicSort:
+    return SORTS[name](**options)
 
 
 class CellKeys:
@@ -98,7 +110,8 @@ class Reorder:
         ids.swap()
 
 
-def gpu_sort(keys: np.ndarray, method: str = "bitonic") -> tuple[np.ndarray, np.ndarray]:
+def gpu_sort(keys: np.ndarray, method: str = "bitonic",
+             **options: int) -> tuple[np.ndarray, np.ndarray]:
     """Sort keys on the GPU alone (for tests and benchmarks): sorted keys and permutation."""
     keys = np.asarray(keys)
     if keys.ndim != 1 or keys.size == 0:
@@ -109,7 +122,7 @@ def gpu_sort(keys: np.ndarray, method: str = "bitonic") -> tuple[np.ndarray, np.
     buffers = PingPong.like(len(pairs), 2, "u4")
     try:
         buffers.front.upload(pairs)
-        make_sort(method).sort(buffers, len(keys))
+        make_sort(method, **options).sort(buffers, len(keys))
         out = buffers.front.read()[: len(keys)]
     finally:
         buffers.release()

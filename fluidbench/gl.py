@@ -337,3 +337,60 @@ class StageTimer:
         # a stage that read less than the clock resolves is recorded at that resolution:
         # the harness never writes a zero
         self.ms[name] = self.ms.get(name, 0.0) + max(ms, 1e-6)
+
+
+# --------------------------------------------------------------------------- compute
+
+
+#: Invocations per work group of every compute kernel (shaders see it as LOCAL_SIZE).  GLES 3.1
+#: guarantees only 128 (MAX_COMPUTE_WORK_GROUP_INVOCATIONS); current mobile GPUs and llvmpipe
+#: take 256 or more, and the bitonic kernels' shared-memory blocks need 2 * 256 elements.
+LOCAL_SIZE = 256
+_MAX_GROUPS_X = 65535  # the GLES 3.1 minimum of MAX_COMPUTE_WORK_GROUP_COUNT[0]
+
+Storage = GpuArray | moderngl.Buffer
+
+
+class Kernel:
+    """One compute-shader pass over ``count`` invocations (the beyond-the-report variants only).
+
+    Arrays are bound as shader storage blocks at the given bindings; a :class:`GpuArray`'s
+    buffer is bound directly (its texture is not updated: call ``sync`` where a vertex pass
+    reads it next).  Every dispatch ends with a memory barrier, so the next pass, compute or
+    transform feedback, sees what this one wrote.  Invocations beyond ``count`` run when it is
+    not a multiple of LOCAL_SIZE: shaders compare ``invocation()`` with ``u_count``.
+    """
+
+    def __init__(self, name: str, defines: Mapping[str, object] | None = None) -> None:
+        self.name = name
+        self.program = program(name, {"LOCAL_SIZE": LOCAL_SIZE, **(defines or {})})
+
+    def set(self, **uniforms: object) -> None:
+        for key, value in uniforms.items():
+            if key in self.program:
+                self.program[key].value = value
+
+    def _bind(self, buffers: Mapping[int, Storage]) -> None:
+        for binding, array in buffers.items():
+            buf = array.buffer if isinstance(array, GpuArray) else array
+            buf.bind_to_storage_buffer(binding)
+
+    def run(self, count: int, buffers: Mapping[int, Storage], groups: int | None = None,
+            **uniforms: object) -> None:
+        """``count`` invocations (``u_count`` is set to it), or exactly ``groups`` work groups."""
+        self._bind(buffers)
+        self.set(u_count=count, **uniforms)
+        total = -(-count // LOCAL_SIZE) if groups is None else groups
+        if total > 0:
+            x = min(total, _MAX_GROUPS_X)
+            self.program.run(x, -(-total // x))
+        context().memory_barrier()
+
+    def run_indirect(self, args: moderngl.Buffer, offset: int, buffers: Mapping[int, Storage],
+                     **uniforms: object) -> None:
+        """Work-group counts read on the GPU from ``args`` at ``offset`` (three uints): the
+        size of the work follows a count the GPU computed, with no read-back."""
+        self._bind(buffers)
+        self.set(**uniforms)
+        self.program.run_indirect(args, offset)
+        context().memory_barrier()

@@ -7,9 +7,13 @@ particles into sorted order so that each cell's particles are contiguous.
 
 from __future__ import annotations
 
+from typing import Protocol
+
+import moderngl
 import numpy as np
 
-from fluidbench.gl import GpuArray, Pass, PingPong
+from fluidbench.gl import LOCAL_SIZE, GpuArray, Kernel, Pass, PingPong, Storage, context
+from fluidbench.scan import ExclusiveScan
 
 PAD_KEY = np.uint32(0xFFFFFFFF)
 
@@ -50,6 +54,7 @@ class BitonicSort:
     """
 
     name = "bitonic"
+    writes_cell_start = False
 
     def __init__(self, fuse: int = 2) -> None:
         if fuse not in (1, 2):
@@ -59,8 +64,11 @@ class BitonicSort:
         self.fuse = fuse
         self.passes = 0
 
-    def sort(self, pairs: PingPong, n: int) -> None:
-        """Sort ``pairs.front`` (padded to a power of two) in place; result in ``pairs.front``."""
+    def sort(self, pairs: PingPong, n: int, cell_start: GpuArray | None = None) -> None:
+        """Sort ``pairs.front`` (padded to a power of two) in place; result in ``pairs.front``.
+
+        Every sort has this interface; one with ``writes_cell_start`` also fills ``cell_start``.
+        """
         size = next_pow2(n)
         self.passes = 0
         stage = 1
@@ -77,11 +85,210 @@ class BitonicSort:
             stage += 1
 
 
-SORTS = {"bitonic": BitonicSort}
+class BitonicNetwork:
+    """The bitonic network as compute kernels, in place on a storage buffer of ``capacity``
+    pairs (a power of two); see bitonic_compute.glsl for the shared-memory blocks."""
+
+    def __init__(self, capacity: int) -> None:
+        self.capacity = capacity
+        self.block = min(2 * LOCAL_SIZE, capacity)
+        local = {"LOCAL_SIZE": max(1, self.block // 2)}
+        self.kernels = {"sort": Kernel("bitonic_compute", {"LOCAL_SORT": 1, **local}),
+                        "merge": Kernel("bitonic_compute", {"LOCAL_MERGE": 1, **local}),
+                        "step": Kernel("bitonic_compute")}
+
+    def schedule(self, size: int) -> list[tuple[str, int, int]]:
+        """(kernel, k, j) of every dispatch that sorts ``size`` (a power of two) pairs."""
+        if size < 2:
+            return []
+        passes = [("sort", self.block, 0)]
+        k = 2 * self.block
+        while k <= size:
+            j = k >> 1
+            while j >= self.block:
+                passes.append(("step", k, j))
+                j >>= 1
+            passes.append(("merge", k, 0))
+            k <<= 1
+        return passes
+
+    def pairs_per_group(self, kernel: str) -> int:
+        return 2 * LOCAL_SIZE if kernel == "step" else self.block
+
+    def run(self, pairs: Storage, size: int) -> int:
+        """Sort the first ``size`` pairs; returns the number of dispatches."""
+        passes = self.schedule(size)
+        for kernel, k, j in passes:
+            if kernel == "step":
+                self.kernels[kernel].run(size // 2, {0: pairs}, u_k=k, u_j=j)
+            else:
+                self.kernels[kernel].run(size, {0: pairs}, groups=size // self.block, u_k=k)
+        return len(passes)
+
+    def run_indirect(self, pairs: Storage, plan: moderngl.Buffer, offset: int) -> None:
+        """The passes of a sort of ``capacity`` pairs, each dispatch's work-group count read
+        from ``plan`` (three uints a pass from ``offset``): a count of zero skips a pass."""
+        for p, (kernel, k, j) in enumerate(self.schedule(self.capacity)):
+            self.kernels[kernel].run_indirect(plan, offset + 12 * p, {0: pairs},
+                                              u_k=k, u_j=j, u_count=self.capacity // 2)
 
 
-def make_sort(name: str, **options: int) -> BitonicSort:
-    return SORTS[name](**options)
+class BitonicSortCompute:
+    """The report's network (``bitonic``) as compute kernels: the compute backend's sort."""
+
+    name = "bitonic"
+    writes_cell_start = False
+
+    def __init__(self, n_keys: int = 0) -> None:
+        self.network: BitonicNetwork | None = None
+        self.passes = 0
+
+    def sort(self, pairs: PingPong, n: int, cell_start: GpuArray | None = None) -> None:
+        size = next_pow2(n)
+        if self.network is None or self.network.capacity != size:
+            self.network = BitonicNetwork(size)
+        self.passes = self.network.run(pairs.front, size)
+        pairs.front.sync()
+
+
+class CountingSort:
+    """Counting sort (atomic count per cell, exclusive scan, scatter, stable re-rank): the
+    binning of current GPU fluid codes.  Its scan is the cell-start index, so it writes
+    ``cell_start`` when handed one (``writes_cell_start``) and the index pass is not needed."""
+
+    name = "counting"
+    writes_cell_start = True
+
+    def __init__(self, n_keys: int) -> None:
+        if n_keys < 1:
+            raise ValueError("the counting sort needs the number of keys (n_keys >= 1)")
+        self.n_keys = n_keys
+        self.fill = Kernel("fill")
+        self.count = Kernel("counting_sort", {"COUNT": 1})
+        self.scatter = Kernel("counting_sort", {"SCATTER": 1})
+        self.stabilise = Kernel("counting_sort", {"STABILISE": 1})
+        self.scan = ExclusiveScan(n_keys + 1)
+        self.own_start = GpuArray(n_keys + 1, 1, "i4")
+        self.rank: moderngl.Buffer | None = None
+        self.passes = 0
+
+    def sort(self, pairs: PingPong, n: int, cell_start: GpuArray | None = None) -> None:
+        start = cell_start or self.own_start
+        if start.n != self.n_keys + 1:
+            raise ValueError(f"cell_start has {start.n} entries, the sort {self.n_keys + 1}")
+        if self.rank is None or self.rank.size < n * 4:
+            self.rank = context().buffer(reserve=n * 4)
+        self.fill.run(self.n_keys + 1, {0: start}, u_value=0)
+        self.count.run(n, {0: pairs.front, 1: start, 2: self.rank})
+        self.scan.run(start.buffer, self.n_keys + 1)
+        self.scatter.run(n, {0: pairs.front, 1: start, 2: self.rank, 3: pairs.back})
+        # the padding above n is already in place in front, which receives the final order
+        self.stabilise.run(n, {0: pairs.back, 1: start, 3: pairs.front})
+        self.passes = 5 + self.scan.dispatches(self.n_keys + 1)
+        pairs.front.sync()
+
+
+class IncrementalSort:
+    """The report's proposed incremental sort, exact (see incremental_sort.glsl): only the
+    pairs whose key changed since the last sort are sorted, then merged with the rest; when
+    more than ``limit`` (a fraction of N) moved, it sorts all pairs with the same network.
+
+    The repair is sized on the GPU (indirect dispatch), so nothing is read back in a step;
+    ``moved``, ``fell_back`` and ``passes`` read the plan back and are for after the step.
+    """
+
+    name = "incremental"
+    writes_cell_start = False
+
+    def __init__(self, n_keys: int = 0, limit: float = 0.25) -> None:
+        if not 0.0 <= limit <= 1.0:
+            raise ValueError(f"limit must lie in [0, 1], got {limit}")
+        self.limit = limit
+        self.kernels = {stage: Kernel("incremental_sort", {stage: 1})
+                        for stage in ("MARK", "PLAN", "SPLIT", "MERGE")}
+        self.size = 0
+
+    def _allocate(self, n: int) -> None:
+        ctx = context()
+        size = next_pow2(n)
+        self.n, self.size = n, size
+        self.network = BitonicNetwork(size)
+        schedule = self.network.schedule(size)
+        self.schedule = ctx.buffer(np.array(
+            [(k, self.network.pairs_per_group(kernel)) for kernel, k, _ in schedule] or [(0, 1)],
+            dtype=np.uint32).tobytes())
+        self.n_passes = len(schedule)
+        # no previous order yet: every key counts as moved, so the first sort is the full one
+        self.previous_key = ctx.buffer(np.full(n, PAD_KEY, dtype=np.uint32).tobytes())
+        self.flags = ctx.buffer(reserve=(n + 1) * 4)
+        self.moved_pairs = ctx.buffer(reserve=size * 8)
+        self.kept_pairs = ctx.buffer(reserve=n * 8)
+        self.plan = ctx.buffer(reserve=(4 + 3 * max(1, self.n_passes)) * 4)
+        self.scan = ExclusiveScan(n + 1)
+
+    def sort(self, pairs: PingPong, n: int, cell_start: GpuArray | None = None) -> None:
+        if n != getattr(self, "n", None):
+            self._allocate(n)
+        buffers = {0: pairs.front, 1: self.previous_key, 2: self.flags, 3: self.moved_pairs,
+                   4: self.kept_pairs, 5: pairs.back, 6: self.plan, 7: self.schedule}
+        uniforms = {"u_n": n, "u_limit": int(self.limit * n), "u_block": self.network.block,
+                    "u_passes": self.n_passes}
+        k = self.kernels
+        k["MARK"].run(n, buffers, **uniforms)
+        self.scan.run(self.flags, n + 1)
+        k["PLAN"].run(1, buffers, **uniforms)
+        k["SPLIT"].run(self.size, buffers, **uniforms)
+        self.network.run_indirect(self.moved_pairs, self.plan, 16)
+        k["MERGE"].run(self.size, buffers, **uniforms)
+        pairs.swap()
+        pairs.front.sync()
+
+    def _plan(self) -> np.ndarray:
+        return np.frombuffer(self.plan.read(), dtype=np.uint32)
+
+    @property
+    def moved(self) -> int:
+        """Pairs whose key changed in the last sort (a read-back: call after the step)."""
+        return int(self._plan()[0])
+
+    @property
+    def fell_back(self) -> bool:
+        return bool(self._plan()[1])
+
+    @property
+    def passes(self) -> int:
+        """Dispatches that did work in the last sort (a read-back: call after the step)."""
+        if not self.size:
+            return 0
+        groups = self._plan()[4:4 + 3 * self.n_passes:3]
+        return 4 + self.scan.dispatches(self.n + 1) + int(np.count_nonzero(groups))
+
+
+SORTS = {"bitonic": BitonicSort, "counting": CountingSort, "incremental": IncrementalSort}
+#: the compute backend's sorts; the counting and incremental sorts are compute kernels anyway
+COMPUTE_SORTS = {**SORTS, "bitonic": BitonicSortCompute}
+
+
+class Sort(Protocol):
+    """The interface every sort implements (a variant is chosen by name, ``[grid] sort``)."""
+
+    name: str
+    writes_cell_start: bool
+
+    @property
+    def passes(self) -> int: ...
+
+    def sort(self, pairs: PingPong, n: int, cell_start: GpuArray | None = None) -> None: ...
+
+
+def make_sort(name: str, n_keys: int = 0, backend: str = "vertex", **options: float) -> Sort:
+    """The sort called ``name`` (``[grid] sort``) for the backend (``vertex`` or ``compute``)."""
+    registry = COMPUTE_SORTS if backend == "compute" else SORTS
+    if name not in registry:
+        raise ValueError(f"unknown sort {name!r}; expected one of {', '.join(registry)}")
+    if name == "bitonic" and backend == "vertex":
+        return BitonicSort(**options)  # type: ignore[arg-type]
+    return registry[name](n_keys, **options)
 
 
 class CellKeys:
@@ -110,9 +317,11 @@ class Reorder:
         ids.swap()
 
 
-def gpu_sort(keys: np.ndarray, method: str = "bitonic",
-             **options: int) -> tuple[np.ndarray, np.ndarray]:
-    """Sort keys on the GPU alone (for tests and benchmarks): sorted keys and permutation."""
+def gpu_sort(keys: np.ndarray, method: str = "bitonic", backend: str = "vertex",
+             **options: float) -> tuple[np.ndarray, np.ndarray]:
+    """Sort keys on the GPU alone (for tests and benchmarks): sorted keys and permutation.
+
+    The counting sort's key range is taken as 0 .. max(keys)."""
     keys = np.asarray(keys)
     if keys.ndim != 1 or keys.size == 0:
         raise ValueError("keys must be a non-empty 1-D array")
@@ -122,7 +331,7 @@ def gpu_sort(keys: np.ndarray, method: str = "bitonic",
     buffers = PingPong.like(len(pairs), 2, "u4")
     try:
         buffers.front.upload(pairs)
-        make_sort(method, **options).sort(buffers, len(keys))
+        make_sort(method, int(keys.max()) + 1, backend, **options).sort(buffers, len(keys))
         out = buffers.front.read()[: len(keys)]
     finally:
         buffers.release()

@@ -1,0 +1,15 @@
+#version 310 es
+// data[i] = u_value for i < u_count: clears counters on the GPU (no host upload per step).
+#if defined COMPUTE_SHADER
+precision highp int;
+#include "compute_inc.glsl"
+layout(std430, binding = 0) buffer Data { uint data[]; };
+uniform int u_count;
+uniform uint u_value;
+void main() {
+    int i = invocation();
+    if (i < u_count) {
+        data[i] = u_value;
+    }
+}
+#endif

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from fluidbench.scene import Scene
+    from fluidbench.scene import SPH, Scene
 
 GAMMA = 7.0  # Tait exponent for water (Becker & Teschner 2007)
 QUERIES = ("corner8", "cell27")
@@ -77,6 +77,38 @@ def tait_pressure(density: np.ndarray, rest_density: float, speed_of_sound: floa
     return np.maximum(tait_b(rest_density, speed_of_sound) * (ratio**GAMMA - 1.0), 0.0)
 
 
+# --------------------------------------------------------------------------- time step
+#
+# Explicit weakly compressible SPH is stable while sound crosses less than a fraction lambda of
+# h per step (CFL; Monaghan 1992) and, with viscosity, while momentum diffuses less than about
+# h^2 / 8 per step (kinematic viscosity mu / rho0).
+
+CFL_NUMBER = 0.4  # lambda, the default Courant number
+VISCOUS_NUMBER = 0.125
+
+
+def cfl_dt(h: float, speed_of_sound: float, max_speed: float, cfl: float = CFL_NUMBER) -> float:
+    """The CFL bound dt <= lambda h / (c + max |v|)."""
+    return cfl * h / (speed_of_sound + max_speed)
+
+
+def cfl_speed_limit(h: float, speed_of_sound: float, dt: float, cfl: float = CFL_NUMBER) -> float:
+    """The largest max |v| the step dt resolves: lambda h / dt - c (negative: dt is too large
+    even at rest)."""
+    return cfl * h / dt - speed_of_sound
+
+
+def viscous_dt(h: float, rest_density: float, viscosity: float) -> float:
+    """The diffusion bound dt <= h^2 / 8 rho0 / mu (infinite without viscosity)."""
+    return VISCOUS_NUMBER * h * h * rest_density / viscosity if viscosity > 0 else math.inf
+
+
+def stable_dt(sph: SPH, max_speed: float) -> float:
+    """The adaptive step (``dt = "cfl"``): the smaller of the CFL and the viscous bound."""
+    return min(cfl_dt(sph.smoothing_length, sph.speed_of_sound, max_speed, sph.cfl),
+               viscous_dt(sph.smoothing_length, sph.rest_density, sph.viscosity))
+
+
 # --------------------------------------------------------------------------- GLSL
 
 
@@ -109,5 +141,9 @@ def shader_defines(scene: Scene) -> dict[str, object]:
         "USE_VISCOSITY": int(sph.viscosity != 0.0),
         "USE_GRAVITY": int(any(g != 0.0 for g in sph.gravity)),
         "RESTITUTION": sph.wall_restitution,
+        "ADAPTIVE_DT": int(sph.adaptive_dt),
+        "CFL": sph.cfl,
+        "SOUND_SPEED": sph.speed_of_sound,
+        "DT_VISCOUS": min(viscous_dt(h, sph.rest_density, sph.viscosity), 1e30),
     }
     return defines

@@ -27,6 +27,7 @@ from fluidbench.stages.density import Density
 from fluidbench.stages.force import ForceIntegrate
 from fluidbench.stages.index import CellStart
 from fluidbench.stages.sort import CellKeys, Reorder, make_sort, next_pow2
+from fluidbench.stages.step_control import CHECK_EVERY, StepControl
 
 STAGES = ("sort", "index", "density", "force", "field", "mesh", "render")
 
@@ -60,11 +61,15 @@ class ParticleBuffers:
             array.release()
 
 
-def check_capacity(n: int) -> None:
+def check_capacity(n: int, n_keys: int = 1) -> None:
+    """Refuse, before allocating anything, a scene whose arrays the device cannot hold."""
     limit = max_elements()
     if next_pow2(n) > limit:
         raise DeviceError(f"N = {n} particles (padded to {next_pow2(n)} for the sort) exceed this "
                           f"device's limit of {limit} elements per array")
+    if n_keys + 1 > limit:
+        raise DeviceError(f"grid.cells gives {n_keys} cell keys, more than this device's limit "
+                          f"of {limit - 1} (cell_start holds one entry per key plus one)")
 
 
 class Simulation:
@@ -73,8 +78,8 @@ class Simulation:
     def __init__(self, scene: Scene) -> None:
         self.scene = scene
         self.n = scene.n
-        check_capacity(self.n)
         self.spec = GridSpec.of(scene)
+        check_capacity(self.n, self.spec.n_keys)
         defines = kernels.shader_defines(scene)
         self.buffers = ParticleBuffers.allocate(self.n, self.spec.n_keys)
         self.cell_keys = CellKeys(defines)
@@ -83,9 +88,9 @@ class Simulation:
         self.index = CellStart()
         self.density = Density(defines)
         self.force = ForceIntegrate(defines)
+        self.control = StepControl(scene, defines, self.n)
         self.timer = StageTimer()
         self.steps = 0
-        self.time = 0.0
         self._upload(scene.positions, scene.velocities)
 
     def _upload(self, positions: np.ndarray, velocities: np.ndarray) -> None:
@@ -116,9 +121,12 @@ class Simulation:
             self.density.run(b.position.front, b.cell_start, b.density, self.n)
 
     def integrate(self, dt: float) -> None:
+        """Forces and integration, then the step control's speed reduction (timed with it)."""
         b = self.buffers
         with self.timer.stage("force"):
-            self.force.run(b.position, b.velocity, b.density, b.cell_start, self.n, dt)
+            clock = self.control.clock.front if self.scene.sph.adaptive_dt else None
+            self.force.run(b.position, b.velocity, b.density, b.cell_start, self.n, dt, clock)
+            self.control.after_step(b.velocity.front, self.steps + 1)
 
     def step(self, k: int = 1) -> None:
         """Advance k steps; the per-stage timings (``timings``) are those of the last one."""
@@ -130,8 +138,20 @@ class Simulation:
             self.update_density()
             self.integrate(self.scene.sph.dt)
             self.steps += 1
-            self.time += self.scene.sph.dt
+            if self.steps % CHECK_EVERY == 0:
+                self.control.check()
         self.timer.enabled = False
+
+    @property
+    def time(self) -> float:
+        """Simulated time: steps x dt, or the GPU clock's sum of the adaptive steps."""
+        if self.scene.sph.adaptive_dt:
+            return float(self.control.read()[1])
+        return self.steps * self.scene.sph.dt
+
+    def memory(self) -> dict[str, int]:
+        """Bytes of GPU memory allocated, by owner (buffer plus texture of every array)."""
+        return {"particles": self.buffers.nbytes, "step_control": self.control.nbytes}
 
     def prepare(self) -> None:
         """Sort, index and density without moving anything (``--steps 0``)."""
@@ -147,7 +167,13 @@ class Simulation:
     # ------------------------------------------------------------------ read-back
 
     def state(self) -> dict[str, np.ndarray]:
-        """Arrays in particle-id order, positions in domain coordinates (float32)."""
+        """Arrays in particle-id order, positions in domain coordinates.
+
+        Positions are float64: float32 domain-local positions plus domain.min in float64, so
+        a domain far from the origin keeps float32's resolution of its extent.  Raises
+        :class:`DivergedError` rather than return a state the CFL bound no longer holds for.
+        """
+        self.control.check()
         b = self.buffers
         ids = b.ids.front.read()
         order = np.empty(self.n, dtype=np.int64)
@@ -155,14 +181,16 @@ class Simulation:
         pos = b.position.front.read()[order, :3].astype(np.float64) + self.scene.domain.lo
         vel = b.velocity.front.read()[order, :3]
         dens = b.density.read()[order]
-        return {"position": pos.astype(np.float32), "velocity": vel.astype(np.float32),
+        return {"position": pos, "velocity": vel.astype(np.float32),
                 "density": dens[:, 0].astype(np.float32), "pressure": dens[:, 1].astype(np.float32)}
 
     def local_state(self) -> dict[str, np.ndarray]:
         """Slot-order arrays as the GPU holds them (positions relative to domain.min)."""
         b = self.buffers
-        return {"position": b.position.front.read()[:, :3], "velocity": b.velocity.front.read()[:, :3],
-                "ids": b.ids.front.read(), "density": b.density.read()}
+        return {"position": b.position.front.read()[:, :3],
+                "velocity": b.velocity.front.read()[:, :3], "ids": b.ids.front.read(),
+                "density": b.density.read()}
 
     def release(self) -> None:
         self.buffers.release()
+        self.control.release()

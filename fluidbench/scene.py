@@ -8,6 +8,7 @@ change one key and validate the whole scene again (:meth:`Scene.with_values`).
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import tomllib
 import warnings
@@ -18,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from fluidbench import kernels
 from fluidbench.errors import SceneError
 
 SCENE_DIR = Path(__file__).resolve().parent.parent / "experiments" / "scenes"
@@ -143,8 +145,10 @@ class SPH:
     speed_of_sound: float
     viscosity: float
     gravity: tuple[float, float, float]
-    dt: float
+    dt: float  # the fixed step, or with adaptive_dt the CFL step of the initial state
     wall_restitution: float
+    cfl: float = kernels.CFL_NUMBER  # lambda in dt <= lambda h / (c + max |v|)
+    adaptive_dt: bool = False  # dt = "cfl": the GPU picks each step's dt from the CFL bound
 
 
 @dataclass(frozen=True)
@@ -258,7 +262,8 @@ class Scene:
         for box in raw["fluid"]:
             box["spacing"] = box["spacing"] * s
         raw["sph"]["smoothing_length"] = self.sph.smoothing_length * s
-        raw["sph"]["dt"] = self.sph.dt * s
+        if not self.sph.adaptive_dt:
+            raw["sph"]["dt"] = self.sph.dt * s
         raw.setdefault("grid", {})["cells"] = [max(1, round(c / s)) for c in self.grid.cells]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", QueryCoverageWarning)
@@ -291,14 +296,20 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
     d.finish()
 
     s = top.table("sph")
+    dt_raw = s.get("dt")
+    if isinstance(dt_raw, str) and dt_raw != "cfl":
+        raise s.fail("dt", f'= {dt_raw!r} must be a number > 0 or "cfl" (the adaptive step '
+                     "dt = lambda h / (c + max |v|))")
     sph = SPH(
         smoothing_length=s.number("smoothing_length", gt=0.0),
         rest_density=s.number("rest_density", 1000.0, gt=0.0),
         speed_of_sound=s.number("speed_of_sound", 20.0, gt=0.0),
         viscosity=s.number("viscosity", 0.0, ge=0.0),
         gravity=s.vec3("gravity", [0.0, -9.81, 0.0]),
-        dt=s.number("dt", gt=0.0),
+        dt=1.0 if dt_raw == "cfl" else s.number("dt", gt=0.0),
         wall_restitution=s.number("wall_restitution", 0.0, ge=0.0, le=1.0),
+        cfl=s.number("cfl", kernels.CFL_NUMBER, gt=0.0, le=1.0),
+        adaptive_dt=dt_raw == "cfl",
     )
     if sph.smoothing_length > float(np.min(domain.extent)):
         raise s.fail("smoothing_length", f"= {sph.smoothing_length:g} is out of range: must be "
@@ -401,6 +412,9 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
 
     pos_all = np.concatenate(positions).astype(np.float64)
     vel_all = np.concatenate(velocities).astype(np.float64)
+    if sph.adaptive_dt:
+        max_speed = float(np.max(np.linalg.norm(vel_all, axis=1)))
+        sph = dataclasses.replace(sph, dt=kernels.stable_dt(sph, max_speed))
     scene = Scene(name=name, domain=domain, sph=sph, grid=grid, fluid=tuple(boxes),
                   positions=pos_all, velocities=vel_all,
                   particle_mass=sph.rest_density * spacing**3, spacing=spacing,

@@ -14,7 +14,11 @@ uniform highp sampler2D u_position;
 uniform highp sampler2D u_velocity;
 uniform highp sampler2D u_density;
 uniform highp isampler2D u_cell_start;
+#if ADAPTIVE_DT
+uniform highp sampler2D u_clock;  // (dt, ...): dt = "cfl", chosen on the GPU (step_clock.glsl)
+#else
 uniform float u_dt;
+#endif
 #include "query_inc.glsl"
 out vec4 v_position;
 out vec4 v_velocity;
@@ -60,8 +64,13 @@ void main() {
 #if USE_GRAVITY
     a += GRAVITY;
 #endif
-    v += u_dt * a;
-    p += u_dt * v;
+#if ADAPTIVE_DT
+    float dt = texelFetch(u_clock, ivec2(0), 0).x;
+#else
+    float dt = u_dt;
+#endif
+    v += dt * a;
+    p += dt * v;
     vec3 clamped = clamp(p, vec3(0.0), EXTENT);
     bvec3 low = lessThan(p, vec3(0.0));
     bvec3 high = greaterThan(p, EXTENT);

@@ -16,10 +16,13 @@ class ForceIntegrate:
         self.pass_ = Pass("force", defines, ["v_position", "v_velocity"], "separate")
 
     def run(self, position: PingPong, velocity: PingPong, density: GpuArray,
-            cell_start: GpuArray, n: int, dt: float) -> None:
-        self.pass_.run(n, [position.back, velocity.back],
-                       {"u_position": position.front, "u_velocity": velocity.front,
-                        "u_density": density, "u_cell_start": cell_start}, u_dt=dt)
+            cell_start: GpuArray, n: int, dt: float, clock: GpuArray | None = None) -> None:
+        """``clock`` holds the GPU-chosen dt of an adaptive (``dt = "cfl"``) scene."""
+        inputs = {"u_position": position.front, "u_velocity": velocity.front,
+                  "u_density": density, "u_cell_start": cell_start}
+        if clock is not None:
+            inputs["u_clock"] = clock
+        self.pass_.run(n, [position.back, velocity.back], inputs, u_dt=dt)
         position.swap()
         velocity.swap()
 

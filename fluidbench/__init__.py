@@ -1,0 +1,1 @@
+"""fluidbench: "Fluid Simulation on Mobile GPU" (Das & Jangley 2016) as a benchmark suite."""

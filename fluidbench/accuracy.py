@@ -1,0 +1,287 @@
+"""Accuracy metrics: what each speed trade (coarser grid, 8-cell query, larger dt, ...) costs.
+
+Every metric compares against a float64 answer: the float64 reference stages with the exact
+neighbourhood, a run at a smaller time step, or a physical known answer (hydrostatic pressure,
+the Martin & Moyce (1952) dam-break surge front, the shallow-water front speed).  The metrics
+are plain functions of scenes and arrays so that experiments and tests share them.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import warnings
+from dataclasses import dataclass
+from importlib import resources
+
+import numpy as np
+
+from fluidbench.scene import QueryCoverageWarning, Scene
+from fluidbench.stages.density import density_reference, neighbour_pairs
+from fluidbench.stages.force import step_reference
+
+# --------------------------------------------------------------------------- neighbourhood
+
+
+def exact_scene(scene: Scene) -> Scene:
+    """The scene with a grid whose 27-cell query sees the whole kernel support (cell >= h),
+    so the float64 reference stages run on it give the exact SPH sums."""
+    h = scene.sph.smoothing_length
+    cells = [max(1, int(math.floor(e / h))) for e in scene.domain.extent]
+    return quiet_with_values(scene, {"grid.cells": cells, "grid.query": "cell27"})
+
+
+def quiet_with_values(scene: Scene, values: dict[str, object]) -> Scene:
+    """``scene.with_values`` without the coverage warning: a sweep asks for the trade."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QueryCoverageWarning)
+        return scene.with_values(values)
+
+
+@dataclass(frozen=True)
+class NeighbourAccuracy:
+    query: str
+    cells: tuple[int, int, int]
+    recall: float  # fraction of true neighbours (j != i within h) the query returns
+    density_error_mean: float  # mean |rho_query - rho_exact| / rho_exact
+    density_error_max: float
+
+
+def neighbour_accuracy(scene: Scene, positions: np.ndarray | None = None) -> NeighbourAccuracy:
+    """Recall of the scene's query and the density error it causes, in float64.
+
+    ``positions`` are domain-local (the scene's initial particles when omitted); a query only
+    ever misses neighbours, never adds one, so recall alone measures the missing pairs.
+    """
+    local = _local(scene, positions)
+    exact = exact_scene(scene)
+    found, true = (_contributing_pairs(s, local) for s in (scene, exact))
+    rho, _ = density_reference(scene, local)
+    rho_exact, _ = density_reference(exact, local)
+    rel = np.abs(rho - rho_exact) / rho_exact
+    return NeighbourAccuracy(scene.grid.query, scene.grid.cells,
+                             recall=found / true if true else 1.0,
+                             density_error_mean=float(rel.mean()),
+                             density_error_max=float(rel.max()))
+
+
+def neighbour_sweep(scene: Scene, cells: list[int],
+                    queries: tuple[str, ...] = ("corner8", "cell27"),
+                    positions: np.ndarray | None = None) -> list[NeighbourAccuracy]:
+    """:func:`neighbour_accuracy` for every query and every C (cells per axis, scaled by the
+    domain's aspect so cells stay as cubic as the scene's)."""
+    local = _local(scene, positions)
+    extent = scene.domain.extent
+    out = []
+    for c in cells:
+        per_axis = [max(1, round(c * e / extent.max())) for e in extent]
+        for query in queries:
+            variant = quiet_with_values(scene, {"grid.cells": per_axis, "grid.query": query})
+            out.append(neighbour_accuracy(variant, local))
+    return out
+
+
+def _contributing_pairs(scene: Scene, local: np.ndarray) -> int:
+    """Pairs j != i the query returns that the kernels weigh: a lattice puts neighbours at
+    exactly r = h, where every kernel is zero and rounding alone decides r < h."""
+    i, j = neighbour_pairs(scene, local)
+    r = np.linalg.norm(local[i] - local[j], axis=1)
+    return int(np.count_nonzero((i != j) & (r < scene.sph.smoothing_length * (1.0 - 1e-9))))
+
+
+# --------------------------------------------------------------------------- GPU vs float64
+
+
+@dataclass(frozen=True)
+class StageError:
+    density: float  # max |rho_gpu - rho_ref| / rho_ref
+    force: float  # || dv_gpu - dv_ref ||_2 / || dv_ref ||_2 over one step
+
+
+def stage_error(scene: Scene, exact: bool = False) -> StageError:
+    """Relative error of the GPU density and force against the float64 reference on the
+    scene's initial particles.
+
+    ``exact=False`` compares against the reference over the same query (float32 error alone);
+    ``exact=True`` against the exact neighbourhood (float32 plus the query's missed pairs).
+    The force error is the error of one step's velocity change, which is dt times the
+    acceleration; the walls act the same way in both.
+    """
+    from fluidbench.pipeline import Simulation
+
+    ref_scene = exact_scene(scene) if exact else scene
+    local = scene.positions - scene.domain.lo
+    rho_ref, _ = density_reference(ref_scene, local)
+    step = step_reference(ref_scene, local, scene.velocities)
+    sim = Simulation(scene)
+    try:
+        sim.prepare()
+        rho = sim.state()["density"].astype(np.float64)
+        sim.step(1)
+        v = sim.state()["velocity"].astype(np.float64)
+    finally:
+        sim.release()
+    dv_ref = step["velocity"] - scene.velocities
+    dv = v - scene.velocities
+    norm = float(np.linalg.norm(dv_ref))
+    return StageError(density=float(np.max(np.abs(rho - rho_ref) / rho_ref)),
+                      force=float(np.linalg.norm(dv - dv_ref) / norm) if norm > 0 else 0.0)
+
+
+# --------------------------------------------------------------------------- time step
+
+
+@dataclass(frozen=True)
+class TimeStepDivergence:
+    dt: float
+    time: float
+    rms: float  # RMS position difference from the run at dt / refine, in units of h
+    max: float
+
+
+def time_step_divergence(scene: Scene, time: float, refine: int = 8) -> TimeStepDivergence:
+    """Run at the scene's dt and at dt / refine to the same simulated time and compare the
+    positions particle by particle (the run at dt / refine stands in for the converged one)."""
+    from fluidbench.pipeline import Simulation
+
+    dt = scene.sph.dt
+    steps = max(1, round(time / dt))
+    fine = scene.with_values({"sph.dt": dt / refine})
+    finals = []
+    for variant, k in ((scene, steps), (fine, steps * refine)):
+        sim = Simulation(variant)
+        try:
+            sim.step(k)
+            finals.append(sim.state()["position"].astype(np.float64))
+        finally:
+            sim.release()
+    dist = np.linalg.norm(finals[0] - finals[1], axis=1) / scene.sph.smoothing_length
+    return TimeStepDivergence(dt=dt, time=steps * dt, rms=float(np.sqrt(np.mean(dist**2))),
+                              max=float(dist.max()))
+
+
+# --------------------------------------------------------------------------- known answers
+
+
+@dataclass(frozen=True)
+class Hydrostatic:
+    slope_ratio: float  # fitted dp/d(depth) over rho0 g: 1 for exact hydrostatics
+    error: float  # mean |p - rho0 g depth| / (rho0 g H) below the surface layer
+
+
+def hydrostatic_error(scene: Scene, position: np.ndarray, pressure: np.ndarray) -> Hydrostatic:
+    """Pressure of a settled column against rho0 g depth.
+
+    The free surface is the top particle layer plus half a spacing; particles within h of it
+    are left out, since their kernel support sticks out of the fluid (particle deficiency) and
+    the clamped Tait pressure reads zero there rather than rho0 g depth.
+    """
+    g = float(np.linalg.norm(scene.sph.gravity))
+    if g == 0.0:
+        raise ValueError("hydrostatic pressure needs gravity")
+    up = -np.asarray(scene.sph.gravity) / g
+    height = np.asarray(position, dtype=np.float64) @ up
+    floor = float(height.min()) - 0.5 * scene.spacing
+    surface = float(height.max()) + 0.5 * scene.spacing
+    depth = surface - height
+    below = depth > scene.sph.smoothing_length
+    if np.count_nonzero(below) < 2:
+        raise ValueError("column too shallow: no particle lies deeper than h below its surface")
+    rho0 = scene.sph.rest_density
+    expected = rho0 * g * depth[below]
+    slope = np.polyfit(depth[below], np.asarray(pressure, dtype=np.float64)[below], 1)[0]
+    column = surface - floor
+    err = np.mean(np.abs(pressure[below] - expected)) / (rho0 * g * column)
+    return Hydrostatic(slope_ratio=float(slope / (rho0 * g)), error=float(err))
+
+
+def martin_moyce() -> dict[str, np.ndarray]:
+    """Martin, J. C. & Moyce, W. J. (1952), "An experimental study of the collapse of liquid
+    columns on a rigid horizontal plane", Phil. Trans. R. Soc. A 244, 312-324,
+    doi:10.1098/rsta.1952.0006, Figure 3 (n^2 = 2: column height 2a over base width a).
+
+    Surge-front position Z = z / a against T = t sqrt(2 g / a) for two column sizes
+    (``a_in``, inches), digitised as published with PySPH's examples (db_exp_data.py).  The
+    file's header carries the citation.
+    """
+    text = resources.files("fluidbench").joinpath("data", "martin_moyce_1952.csv").read_text()
+    rows = [line for line in text.splitlines() if line and not line.startswith("#")]
+    reader = csv.DictReader(rows)
+    data = [(float(r["a_in"]), float(r["T"]), float(r["Z"])) for r in reader]
+    a_in, t, z = (np.asarray(col) for col in zip(*data, strict=True))
+    return {"a_in": a_in, "T": t, "Z": z}
+
+
+@dataclass(frozen=True)
+class SurgeFront:
+    a: float  # initial column width (m)
+    height: float  # initial column height H (m)
+    T: np.ndarray  # non-dimensional times t sqrt(2 g / a) of the simulated samples
+    Z: np.ndarray  # simulated front z / a
+    mm_T: np.ndarray  # Martin & Moyce points within the simulated time (and before the wall)
+    mm_Z: np.ndarray
+    sim_Z_at_mm: np.ndarray  # the simulated front interpolated at mm_T
+    mean_abs_error: float  # mean |Z_sim - Z_mm| at the Martin & Moyce times
+    shallow_water_ratio: float  # max over t of (z - a) / (2 sqrt(g H) t): <= 1 physically
+
+
+def front_position(scene: Scene, position: np.ndarray) -> float:
+    """The surge front: the farthest particle along +x plus half a spacing (its own extent)."""
+    return float(np.max(position[:, 0]) - scene.domain.min[0] + 0.5 * scene.spacing)
+
+
+def surge_front(scene: Scene, times: np.ndarray, fronts: np.ndarray) -> SurgeFront:
+    """Compare a dam-break's front positions ``fronts`` (m from the wall at domain.min x) at
+    simulated ``times`` (s) with Martin & Moyce and with the shallow-water bound 2 sqrt(g H).
+
+    The column is the scene's first fluid box; only data before the front reaches the far
+    wall (z < domain extent minus h) are compared.
+    """
+    box = scene.fluid[0]
+    a = box.max[0] - box.min[0]
+    height = box.max[1] - box.min[1]
+    g = float(np.linalg.norm(scene.sph.gravity))
+    times, fronts = np.asarray(times, dtype=np.float64), np.asarray(fronts, dtype=np.float64)
+    T = times * math.sqrt(2.0 * g / a)
+    Z = fronts / a
+    mm = martin_moyce()
+    wall = (scene.domain.extent[0] - scene.sph.smoothing_length) / a
+    before_wall = Z < wall
+    t_end = T[before_wall].max() if before_wall.any() else 0.0
+    keep = (mm["T"] >= T.min()) & (mm["T"] <= t_end)
+    sim_at = np.interp(mm["T"][keep], T, Z)
+    moving = times > 0
+    ratio = np.max((fronts[moving] - a) / (2.0 * math.sqrt(g * height) * times[moving])) \
+        if moving.any() else 0.0
+    return SurgeFront(a=a, height=height, T=T, Z=Z, mm_T=mm["T"][keep], mm_Z=mm["Z"][keep],
+                      sim_Z_at_mm=sim_at,
+                      mean_abs_error=float(np.mean(np.abs(sim_at - mm["Z"][keep])))
+                      if keep.any() else float("nan"),
+                      shallow_water_ratio=float(ratio))
+
+
+def run_surge_front(scene: Scene, t_end: float, samples: int = 40) -> SurgeFront:
+    """Run a dam-break scene to ``t_end`` seconds, sampling the front ``samples`` times."""
+    from fluidbench.pipeline import Simulation
+
+    steps = max(1, round(t_end / scene.sph.dt))
+    marks = np.unique(np.linspace(0, steps, samples + 1).round().astype(int))
+    sim = Simulation(scene)
+    times, fronts = [], []
+    try:
+        done = 0
+        for mark in marks:
+            if mark > done:
+                sim.step(mark - done)
+                done = mark
+            times.append(sim.time)
+            fronts.append(front_position(scene, sim.state()["position"].astype(np.float64)))
+    finally:
+        sim.release()
+    return surge_front(scene, np.asarray(times), np.asarray(fronts))
+
+
+def _local(scene: Scene, positions: np.ndarray | None) -> np.ndarray:
+    if positions is None:
+        return scene.positions - scene.domain.lo
+    return np.asarray(positions, dtype=np.float64)

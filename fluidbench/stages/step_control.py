@@ -1,0 +1,91 @@
+"""Step control: the CFL bound on the GPU, and a run stopped when it breaks.
+
+After every step a reduction tree (max_speed.glsl, 16 elements per invocation and level) finds
+the largest particle speed and a one-invocation pass (step_clock.glsl) updates the clock:
+the next dt (the scene's, or lambda h / (c + max |v|) with ``dt = "cfl"``), the simulated time,
+and the first step whose speed the step could not resolve.  All of it stays on the GPU; the
+host reads the clock's one texel only every :data:`CHECK_EVERY` steps and before a read-back,
+and then raises :class:`DivergedError` naming the first bad step, before a NaN reaches the
+caller.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from fluidbench import kernels
+from fluidbench.errors import DivergedError
+from fluidbench.gl import GpuArray, Pass, PingPong
+from fluidbench.scene import Scene
+
+FAN_IN = 16  # elements per invocation and level, as in max_speed.glsl
+CHECK_EVERY = 16  # steps between reads of the clock
+
+
+def reduction_sizes(n: int) -> list[int]:
+    """Element counts of the reduction levels, down to one."""
+    sizes = []
+    while True:
+        n = -(-n // FAN_IN)
+        sizes.append(n)
+        if n == 1:
+            return sizes
+
+
+class StepControl:
+    """The GPU clock of a simulation: ``dt`` buffer the force pass reads, and the checks."""
+
+    def __init__(self, scene: Scene, defines: dict[str, object], n: int) -> None:
+        self.scene = scene
+        self.n = n
+        self.reduce = Pass("max_speed", defines, ["v_speed"])
+        self.tick = Pass("step_clock", defines, ["v_clock"])
+        self.levels = [GpuArray(size, 2) for size in reduction_sizes(n)]
+        self.clock = PingPong.like(1, 4)
+        self.clock.front.upload(np.array([scene.sph.dt, 0.0, -1.0, 0.0]))
+
+    def after_step(self, velocity: GpuArray, step: int) -> None:
+        """Reduce the new velocities and advance the clock (no read-back)."""
+        source, count = velocity, self.n
+        for level in self.levels:
+            self.reduce.run(level.n, level, {"u_source": source}, u_count=count,
+                            u_first=int(source is velocity))
+            source, count = level, level.n
+        self.tick.run(1, self.clock.back, {"u_speed": source, "u_clock": self.clock.front},
+                      u_dt=self.scene.sph.dt, u_step=float(step))
+        self.clock.swap()
+
+    def read(self) -> np.ndarray:
+        """The clock: (dt of the next step, simulated time, first bad step or -1, its speed)."""
+        return self.clock.front.read()[0].astype(np.float64)
+
+    def check(self) -> None:
+        """Raise :class:`DivergedError` if any step since the start broke the bound."""
+        _, _, first, speed = self.read()
+        if first >= 0:
+            raise DivergedError(diverged_message(self.scene, int(first), float(speed)))
+
+    @property
+    def nbytes(self) -> int:
+        return sum(level.nbytes for level in self.levels) + self.clock.nbytes
+
+    def release(self) -> None:
+        for level in self.levels:
+            level.release()
+        self.clock.release()
+
+
+def diverged_message(scene: Scene, step: int, speed: float) -> str:
+    """One line naming the step, the speed, the bound and the way out."""
+    sph = scene.sph
+    if speed < 0 or not math.isfinite(speed):
+        return (f"diverged at step {step}: a particle's speed is not finite (NaN or inf); "
+                f"lower sph.dt (now {sph.dt:g} s) or use dt = \"cfl\"")
+    limit = kernels.cfl_speed_limit(sph.smoothing_length, sph.speed_of_sound, sph.dt, sph.cfl)
+    bound = kernels.cfl_dt(sph.smoothing_length, sph.speed_of_sound, speed, sph.cfl)
+    return (f"diverged at step {step}: max speed {speed:.4g} m/s exceeds the CFL limit "
+            f"lambda h / dt - c = {limit:.4g} m/s (lambda = {sph.cfl:g}, h = "
+            f"{sph.smoothing_length:g}, c = {sph.speed_of_sound:g}); sph.dt = {sph.dt:g} s "
+            f"must be <= lambda h / (c + max |v|) = {bound:.3g} s, or use dt = \"cfl\"")

@@ -129,11 +129,146 @@ def _cmd_device(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- experiments
+
+
+def _profile_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--profile", choices=("quick", "default", "full"), default="default",
+                   help="sweep sizes: quick (about 2 min in all), default (20 min on a 2-core "
+                        "CPU with llvmpipe), full (for GPUs)")
+
+
+def _args_list(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--profile", choices=("quick", "default", "full"), default="default",
+                   help="the profile whose sweeps are listed")
+
+
+def _cmd_list(args: argparse.Namespace) -> int:
+    from fluidbench.bench import experiment, workloads
+    from fluidbench.scene import shipped_scenes
+
+    print("experiments (fluidbench run NAME):")
+    for exp in experiment.load_all():
+        family = exp.family
+        settings = exp.profiles.get(args.profile)
+        sweep = settings.sweep if settings else {}
+        print(f"  {exp.name:<20} {exp.title} (report section {exp.section})")
+        print(f"  {'':<20} variants: {', '.join(exp.variants)} "
+              f"(available: {', '.join(family.variants)}); stages: {', '.join(exp.stages)}")
+        fixed = ", ".join(f"{k}={v}" for k, v in exp.parameters.items())
+        swept = ", ".join(f"{k}={','.join(map(str, v))}" for k, v in sweep.items())
+        print(f"  {'':<20} {args.profile} sweep: {swept or '-'}; fixed: {fixed or '-'}; "
+              f"{len(exp.points(args.profile)) if settings else 0} points")
+    print("parameters (--set KEY=VALUE, a comma-separated VALUE replaces a sweep axis):")
+    seen: set[str] = set()
+    for family in workloads.FAMILIES.values():
+        for param in family.params.values():
+            if param.name not in seen:
+                seen.add(param.name)
+                print(f"  {param.name:<8} {param.help}")
+    print(f"scenes: {', '.join(shipped_scenes())}")
+    return 0
+
+
+def _args_run(p: argparse.ArgumentParser) -> None:
+    p.add_argument("experiment", help="an experiment name (fluidbench list) or a .toml file")
+    _profile_arg(p)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="change a parameter or replace a sweep axis (N=1024,4096)")
+    p.add_argument("--variants", help="comma-separated variants to measure (default: the "
+                                      "experiment's)")
+    p.add_argument("--device-label", help="the device column (default: from the renderer)")
+    p.add_argument("--resume", action="store_true",
+                   help="skip points this device already measured in the CSV")
+    p.add_argument("--shard", default="0/1", metavar="K/M",
+                   help="run every M-th sweep point starting at K (0 <= K < M)")
+    p.add_argument("--out", default="reports", help="output folder (default reports/)")
+
+
+def _run_one(name: str, args: argparse.Namespace) -> None:
+    from fluidbench.bench import experiment, harness
+
+    exp = experiment.load(name)
+    overrides = experiment.parse_set(getattr(args, "set", []))
+    variants = args.variants.split(",") if getattr(args, "variants", None) else None
+    shard = harness.parse_shard(getattr(args, "shard", "0/1"))
+    result = harness.run(exp, args.profile, Path(args.out), overrides, variants,
+                         args.device_label, getattr(args, "resume", False), shard)
+    skipped = f", {len(result.skipped)} already there" if result.skipped else ""
+    failed = f", {len(result.failed)} beyond the device's limits" if result.failed else ""
+    print(f"{exp.name}: {len(result.measured)} points in {result.seconds:.1f} s{skipped}"
+          f"{failed} -> {result.path}")
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    _run_one(args.experiment, args)
+    return 0
+
+
+def _args_plot(p: argparse.ArgumentParser) -> None:
+    p.add_argument("csv", nargs="*", help="results CSVs, merged (default: OUT/data/*.csv)")
+    p.add_argument("--out", default="reports", help="output folder (default reports/)")
+
+
+def _csvs(args: argparse.Namespace) -> list[Path]:
+    from fluidbench.bench import report
+
+    paths = [Path(p) for p in args.csv] or report.default_csvs(Path(args.out))
+    if not paths:
+        raise InputError(f"no results CSVs given and none under {Path(args.out) / 'data'}")
+    return paths
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from fluidbench.bench import report
+
+    written = report.plot(_csvs(args), Path(args.out))
+    print(f"wrote {len(written)} figures and tables under {args.out}")
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from fluidbench.bench import report
+
+    print(f"wrote {report.build(_csvs(args), Path(args.out))}")
+    return 0
+
+
+def _args_reproduce(p: argparse.ArgumentParser) -> None:
+    _profile_arg(p)
+    p.add_argument("--device-label", help="the device column (default: from the renderer)")
+    p.add_argument("--resume", action="store_true",
+                   help="skip points this device already measured")
+    p.add_argument("--out", default="reports", help="output folder (default reports/)")
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    import time
+
+    from fluidbench.bench import experiment, report
+
+    start = time.perf_counter()
+    for name in experiment.names():
+        _run_one(name, args)
+    path = report.build(report.default_csvs(Path(args.out)), Path(args.out))
+    print(f"wrote {path} ({time.perf_counter() - start:.0f} s in all)")
+    return 0
+
+
 COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
                           Callable[[argparse.Namespace], int]]] = {
     "simulate": ("run a scene and write its final state", _args_simulate, _cmd_simulate),
     "device": ("the GL device, its limits, and whether it meets the GLES 3.2 minimums",
                _args_device, _cmd_device),
+    "list": ("the experiments, their parameters and sweeps, and the scenes", _args_list,
+             _cmd_list),
+    "run": ("run one experiment's sweep and append its rows to OUT/data/EXPERIMENT.csv",
+            _args_run, _cmd_run),
+    "plot": ("figures and tables from results CSVs (several devices or shards merge)",
+             _args_plot, _cmd_plot),
+    "report": ("figures, tables and REPORT.md from results CSVs", _args_plot, _cmd_report),
+    "reproduce": ("run every experiment, then write the report", _args_reproduce,
+                  _cmd_reproduce),
 }
 
 

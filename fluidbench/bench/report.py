@@ -1,0 +1,299 @@
+"""Tables and ``REPORT.md``, regenerated from the results CSVs (any number of devices).
+
+REPORT.md is a list of sections (:data:`SECTIONS`), each a function of the loaded results that
+returns Markdown, or ``None`` when it has nothing to say.  Later work adds or replaces a section
+with :func:`section`::
+
+    @report.section("speed_accuracy")
+    def speed_accuracy(ctx: report.Context) -> str | None: ...
+
+The slots ``could_have_had`` (variants against the report's methods), ``speed_accuracy`` and
+``against_tools`` are kept in the report's order.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+
+import pandas as pd
+
+from fluidbench.bench import experiment as experiments
+from fluidbench.bench import plots, results, verdicts
+from fluidbench.bench.experiment import Experiment
+from fluidbench.bench.verdicts import Verdict, summary
+
+#: The report's own methods, per workload family; the first is the reference every other
+#: variant is compared with.
+REPORT_VARIANTS = {"sort": ("bitonic",), "index": ("binary-search",), "update": ("vertex",),
+                   "field": ("full",), "mesh": ("classic", "geometry"), "frame": ("report",)}
+
+STATUS_MARK = {verdicts.HOLDS: "holds", verdicts.PARTLY: "partly holds",
+               verdicts.FAILS: "does not hold", verdicts.UNMEASURED: "not measured"}
+
+
+@dataclass
+class Context:
+    """Everything a section may use: all rows, the experiments, their verdicts, where to write."""
+
+    rows: pd.DataFrame
+    experiments: dict[str, Experiment]
+    out: Path
+    sources: list[Path]
+    verdicts: dict[str, list[Verdict]] = field(default_factory=dict)
+
+    def of(self, name: str) -> pd.DataFrame:
+        return self.rows[self.rows["experiment"] == name]
+
+
+Section = Callable[[Context], "str | None"]
+SECTIONS: dict[str, Section] = {}
+
+
+def section(name: str) -> Callable[[Section], Section]:
+    """Register (or replace) the REPORT.md section called ``name``."""
+
+    def decorate(fn: Section) -> Section:
+        SECTIONS[name] = fn
+        return fn
+
+    return decorate
+
+
+def default_csvs(out: Path) -> list[Path]:
+    return sorted((Path(out) / "data").glob("*.csv"))
+
+
+def _num(value: object) -> str:
+    if isinstance(value, float):
+        if pd.isna(value):
+            return ""
+        if value.is_integer():
+            return str(int(value))
+        return f"{value:.4g}"
+    return str(value)
+
+
+def _ms(value: float) -> str:
+    return "" if pd.isna(value) else f"{value:.4g}"
+
+
+def markdown_table(header: Sequence[str], body: Sequence[Sequence[object]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(_num(v) if not isinstance(v, str) else v for v in row) + " |"
+              for row in body]
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- tables
+
+
+def _profile_notes(exp: Experiment, rows: pd.DataFrame) -> str:
+    notes = []
+    for profile in sorted(rows["profile"].dropna().astype(str).unique()):
+        settings = exp.profiles.get(profile)
+        text = f"`{profile}`"
+        if settings is not None:
+            text += f" ({settings.warmup} warm-up, {settings.repeats} repetitions"
+            text += f"; {settings.note})" if settings.note else ")"
+        notes.append(text)
+    return ", ".join(notes)
+
+
+def experiment_table(exp: Experiment, rows: pd.DataFrame) -> pd.DataFrame:
+    """One line per device, variant and sweep point: median of each stage and of the figure's
+    y with its IQR, and what the point measured besides time."""
+    spec = exp.figure
+    keep = list(dict.fromkeys([spec.x, *spec.series, "N", "C", "S"]))
+    table = summary(rows, spec.y, keep)
+    for stage in exp.stages:
+        if stage != spec.y:
+            part = summary(rows, stage, [])[["device", "variant", "point", "median"]]
+            table = table.merge(part.rename(columns={"median": f"{stage} ms"}),
+                                on=["device", "variant", "point"], how="left")
+    extras = rows.groupby(["device", "variant", "point"])[["coverage", "passes", "triangles"]] \
+        .first().dropna(axis=1, how="all").reset_index()
+    table = table.merge(extras, on=["device", "variant", "point"], how="left")
+    return table.sort_values(["device", "variant", *spec.series, spec.x]).reset_index(drop=True)
+
+
+def write_table(exp: Experiment, rows: pd.DataFrame, out: Path) -> Path:
+    table = experiment_table(exp, rows)
+    spec = exp.figure
+    sizes = [c for c in dict.fromkeys([spec.x, *spec.series, "N", "C", "S"])
+             if c in table and table[c].notna().any()]
+    stage_cols = [c for c in table.columns if c.endswith(" ms")]
+    extra = [c for c in ("coverage", "passes", "triangles") if c in table]
+    header = ["device", "variant", *sizes, f"{spec.y} median ms", "IQR ms", "n", *stage_cols,
+              *extra]
+    body = [[r["device"], r["variant"], *(r[c] for c in sizes), _ms(r["median"]),
+             _ms(r["q3"] - r["q1"]), r["n"], *(_ms(r[c]) for c in stage_cols),
+             *(r[c] for c in extra)] for _, r in table.iterrows()]
+    text = [f"# {exp.title} (`{exp.name}`)", "",
+            f"Report section {exp.section}. Claim: {exp.claim}", "",
+            f"Profile: {_profile_notes(exp, rows)}. Sizes are capped by each profile: `default` "
+            "must finish every experiment within 20 minutes on a 2-core CPU with llvmpipe; "
+            "`full` is for GPUs. N is the particle count measured (a scaled scene only "
+            "approximates the target N).", "", markdown_table(header, body), ""]
+    path = Path(out) / "tables" / f"{exp.name}.md"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(text))
+    return path
+
+
+# --------------------------------------------------------------------------- sections
+
+
+@section("devices")
+def devices_section(ctx: Context) -> str:
+    rows = ctx.rows
+    body = []
+    for device, part in rows.groupby(rows["device"].astype(str)):
+        body.append([device, ", ".join(sorted(part["renderer"].astype(str).unique())),
+                     ", ".join(sorted(part["clock"].astype(str).unique())),
+                     ", ".join(sorted(part["commit"].astype(str).unique())),
+                     ", ".join(sorted(part["profile"].dropna().astype(str).unique())),
+                     str(len(part))])
+    return "## Devices\n\n" + markdown_table(
+        ["device", "renderer", "clock", "commit", "profile", "rows"], body)
+
+
+@section("summary")
+def summary_section(ctx: Context) -> str:
+    body = [[f"[{exp.title}](#{exp.name})", exp.section, v.device, f"**{v.verdict}**"]
+            for name, exp in ctx.experiments.items() for v in ctx.verdicts.get(name, [])]
+    return "## Verdicts\n\n" + markdown_table(["figure", "section", "device", "verdict"], body)
+
+
+def figure_section(ctx: Context, exp: Experiment) -> str:
+    rows = ctx.of(exp.name)
+    lines = [f'<a id="{exp.name}"></a>', f"## {exp.section} {exp.title} (`{exp.name}`)", "",
+             f"> {exp.claim}", "",
+             f"![{exp.name}](figures/{exp.name}.png)", "",
+             f"Table: [tables/{exp.name}.md](tables/{exp.name}.md). "
+             f"Profile: {_profile_notes(exp, rows)}.", ""]
+    for verdict in ctx.verdicts.get(exp.name, []):
+        lines.append(f"**{verdict.device}: {verdict.verdict}.**")
+        lines.append("")
+        for check in verdict.checks:
+            lines.append(f"- {check.what}: {STATUS_MARK[check.status]}. {check.detail}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+@section("figures")
+def figures_section(ctx: Context) -> str | None:
+    parts = [figure_section(ctx, exp) for name, exp in ctx.experiments.items()
+             if name != "frame" and not ctx.of(name).empty]
+    return "\n".join(parts) if parts else None
+
+
+@section("frame")
+def frame_section(ctx: Context) -> str | None:
+    rows = ctx.of("frame")
+    if rows.empty:
+        return None
+    table = plots.frame_breakdown(rows)
+    stages = [s for s in plots.PIPELINE if s in table.columns]
+    frame = summary(rows, "frame", [])[["device", "variant", "point", "median"]]
+    table = table.merge(frame.rename(columns={"median": "frame"}),
+                        on=["device", "variant", "point"], how="left")
+    body = [[r["device"], r["variant"], r["N"], r["S"], *(_ms(r[s]) for s in stages),
+             _ms(r[stages].sum()), _ms(r["frame"])] for _, r in table.iterrows()]
+    return "\n".join([
+        "## One whole frame, stage by stage", "",
+        "Median time of each stage of one frame (step, field, mesh, render) of the `frame` "
+        "experiment; `frame` is the wall clock around the whole frame.", "",
+        "![frame](figures/frame.png)", "",
+        markdown_table(["device", "variant", "N", "S", *(f"{s} ms" for s in stages),
+                        "sum ms", "frame ms"], body)])
+
+
+@section("could_have_had")
+def could_have_had(ctx: Context) -> str | None:
+    """Speed-up of every variant over the report's method of the same stage, per device, at
+    each sweep point both measured."""
+    body = []
+    for name, exp in ctx.experiments.items():
+        own = REPORT_VARIANTS.get(exp.workload, ())
+        rows = ctx.of(name)
+        others = sorted(set(rows["variant"].astype(str)) - set(own))
+        if not own or not others:
+            continue
+        table = summary(rows, exp.figure.y, [exp.figure.x, *exp.figure.series])
+        point_params = table["point"].str.replace(r"^variant=\S+ ", "", regex=True)
+        table = table.assign(params=point_params)
+        base = own[0]
+        ref = table[table["variant"] == base].set_index(["device", "params"])["median"]
+        for variant in others:
+            mine = table[table["variant"] == variant].set_index(["device", "params"])["median"]
+            common = mine.index.intersection(ref.index)
+            for device in sorted({d for d, _ in common}):
+                keys = [k for k in common if k[0] == device]
+                speedup = ref.loc[keys] / mine.loc[keys]
+                body.append([name, variant, base, device, len(keys),
+                             f"x{speedup.min():.3g}", f"x{speedup.median():.3g}",
+                             f"x{speedup.max():.3g}"])
+    if not body:
+        return None
+    return "## What the report could have had\n\n" + markdown_table(
+        ["experiment", "variant", "against", "device", "points", "min speed-up",
+         "median speed-up", "max speed-up"], body)
+
+
+@section("speed_accuracy")
+def speed_accuracy(ctx: Context) -> str | None:
+    """Speed against accuracy (issue 6 fills this slot with its measurements)."""
+    return None
+
+
+@section("against_tools")
+def against_tools(ctx: Context) -> str | None:
+    """Against the tools you know (issue 7 fills this slot with its measurements)."""
+    return None
+
+
+# --------------------------------------------------------------------------- build
+
+
+def load(paths: Sequence[Path]) -> tuple[pd.DataFrame, dict[str, Experiment]]:
+    rows = results.read(paths)
+    known = {exp.name: exp for exp in experiments.load_all()}
+    present = [n for n in known if n in set(rows["experiment"].astype(str))]
+    return rows, {n: known[n] for n in present}
+
+
+def plot(paths: Sequence[Path], out: Path) -> list[Path]:
+    """Figures and tables of every experiment found in the CSVs."""
+    rows, exps = load(paths)
+    written = []
+    for name, exp in exps.items():
+        mine = rows[rows["experiment"] == name]
+        if name == "frame":
+            written += plots.plot_frame(mine, Path(out) / "figures")
+        else:
+            written += plots.plot_experiment(exp, mine, Path(out) / "figures")
+        written.append(write_table(exp, mine, out))
+    return written
+
+
+def build(paths: Sequence[Path], out: Path) -> Path:
+    """Figures, tables and ``<out>/REPORT.md`` from the given CSVs."""
+    plot(paths, out)
+    rows, exps = load(paths)
+    ctx = Context(rows, exps, Path(out), list(paths))
+    ctx.verdicts = {name: verdicts.judge(exp, rows) for name, exp in exps.items()
+                    if exp.checks}
+    stamp = datetime.now(UTC).isoformat(timespec="seconds")
+    head = "\n".join([
+        '# Reproducing "Fluid Simulation on Mobile GPU" (Das & Jangley, 2016)', "",
+        f"Generated by `fluidbench report` at {stamp} from {len(paths)} results files "
+        f"({len(rows)} rows). Every number and verdict below is computed from the CSVs under "
+        "`data/` by the rules in `fluidbench/bench/verdicts.py`; regenerate with "
+        "`fluidbench report` or `make reproduce-figures`."])
+    parts = [head] + [text for fn in SECTIONS.values() if (text := fn(ctx))]
+    path = Path(out) / "REPORT.md"
+    path.write_text("\n\n".join(parts) + "\n")
+    return path

@@ -1,0 +1,304 @@
+"""How each stage is timed from the library, and the variants by name.
+
+A workload family (``sort``, ``index``, ``update``, ``field``, ``mesh``, ``frame``) declares its
+parameters and the stages it times; each of its variants is a factory from a sweep point's
+parameters to a :class:`Workload`.  A new implementation of a stage joins an experiment by
+registering a factory under a new variant name::
+
+    @register("sort", "counting")
+    def _counting(params):
+        return SortWorkload(params, make_sort("counting"))
+
+and is then chosen with ``fluidbench run sorting --variants bitonic,counting``.
+
+GPU objects are built once per point; a repetition's :meth:`Workload.setup` makes fresh inputs
+(untimed) where reusing them would flatter a method, and :meth:`Workload.run` times only the
+passes, with :class:`fluidbench.gl.StageTimer`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from fluidbench import gl
+from fluidbench.errors import InputError, SceneError
+from fluidbench.gl import GpuArray, PingPong, StageTimer
+from fluidbench.grid import GridSpec, query_pairs
+from fluidbench.scene import QueryCoverageWarning, Scene, shipped_scenes
+from fluidbench.stages.index import CellStart
+from fluidbench.stages.sort import make_sort, next_pow2, pairs_for
+
+
+class Workload(Protocol):
+    def setup(self) -> None:
+        """Fresh inputs for the next repetition (not timed)."""
+
+    def run(self) -> dict[str, float]:
+        """One repetition: milliseconds per timed stage."""
+
+    def info(self) -> dict[str, Any]:
+        """Columns that describe the point as measured (actual N, triangles, passes, ...)."""
+
+    def close(self) -> None:
+        """Release the GPU objects."""
+
+
+Factory = Callable[[Mapping[str, Any]], Workload]
+
+
+@dataclass(frozen=True)
+class Param:
+    """A sweep parameter: its type, its allowed range and what it means."""
+
+    name: str
+    kind: type
+    help: str
+    minimum: int | None = None
+    maximum: int | None = None
+    choices: Callable[[], list[str]] | None = None
+
+    def parse(self, value: Any, experiment: str) -> Any:
+        where = f"{experiment}: parameter {self.name}"
+        if self.kind is int:
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise InputError(f"{where} must be an integer, got {value!r}")
+            if (self.minimum is not None and value < self.minimum) or (
+                    self.maximum is not None and value > self.maximum):
+                raise InputError(f"{where} = {value} is out of range: must be in "
+                                 f"{self.minimum}..{self.maximum}")
+        elif self.kind is str:
+            value = str(value)
+            if self.choices is not None and value not in self.choices():
+                raise InputError(f"{where} = {value!r} is not one of {', '.join(self.choices())}")
+        return value
+
+
+@dataclass
+class Family:
+    name: str
+    help: str
+    params: dict[str, Param]
+    stages: tuple[str, ...]
+    cost: Callable[[Mapping[str, Any]], float]
+    default_variant: str
+    variants: dict[str, Factory] = field(default_factory=dict)
+
+
+def _sort_cost(n: int) -> float:
+    size = next_pow2(n)
+    return size * math.log2(max(size, 2)) ** 2
+
+
+_N = Param("N", int, "number of particles (a scaled scene gets about N)", 2, 1 << 26)
+_C = Param("C", int, "space cells per axis (C^3 cells)", 1, 1024)
+_S = Param("S", int, "scalar-field samples per axis (S^3 samples)", 2, 1024)
+_SCENE = Param("scene", str, "shipped scene scaled to N (spacing, h and dt shrink together)",
+               choices=shipped_scenes)
+_QUERY = Param("query", str, "neighbourhood query: the report's corner8 or cell27",
+               choices=lambda: ["corner8", "cell27"])
+_SIM = {"scene": _SCENE, "N": _N, "C": _C, "query": _QUERY}
+
+FAMILIES: dict[str, Family] = {
+    "sort": Family("sort", "the sort alone, on random cell keys", {"N": _N, "C": _C},
+                   ("sort",), lambda p: _sort_cost(p["N"]), "bitonic"),
+    "index": Family("index", "sort then cell-start binary search, on random cell keys",
+                    {"N": _N, "C": _C}, ("sort", "index"),
+                    lambda p: _sort_cost(p["N"]) + p["C"] ** 3 * math.log2(p["N"]),
+                    "binary-search"),
+    "update": Family("update", "whole simulation steps of a scaled scene", dict(_SIM),
+                     ("sort", "index", "density", "force"),
+                     lambda p: _sort_cost(p["N"]) + 50 * p["N"], "vertex"),
+    "field": Family("field", "the scalar field over S^3 samples of a stepped scene",
+                    {**_SIM, "S": _S}, ("field",),
+                    lambda p: _sort_cost(p["N"]) + 30 * p["S"] ** 3, "full"),
+    "mesh": Family("mesh", "marching cubes of the field of a stepped scene",
+                   {**_SIM, "S": _S}, ("mesh",),
+                   lambda p: _sort_cost(p["N"]) + 40 * p["S"] ** 3, "classic"),
+    "frame": Family("frame", "one whole frame: step, field, mesh, render",
+                    {**_SIM, "S": _S}, ("sort", "index", "density", "force", "field", "mesh",
+                                        "render", "frame"),
+                    lambda p: 2 * _sort_cost(p["N"]) + 100 * p["S"] ** 3, "report"),
+}
+
+
+def register(family: str, variant: str) -> Callable[[Factory], Factory]:
+    """Make ``variant`` of ``family`` available to experiments (``--variants``)."""
+
+    def decorate(factory: Factory) -> Factory:
+        FAMILIES[family].variants[variant] = factory
+        return factory
+
+    return decorate
+
+
+def make(family: str, variant: str, params: Mapping[str, Any]) -> Workload:
+    factories = FAMILIES[family].variants
+    if variant not in factories:
+        raise InputError(f"variant {variant!r} is not one of {', '.join(factories)} "
+                         f"for workload {family}")
+    return factories[variant](params)
+
+
+def _timer() -> StageTimer:
+    timer = StageTimer()
+    timer.enabled = True
+    return timer
+
+
+# --------------------------------------------------------------------------- sort and index
+
+
+def random_keys(rng: np.random.Generator, n: int, cells: int) -> np.ndarray:
+    """Cell keys of N particles spread uniformly over C^3 cells (no coherence to exploit)."""
+    return rng.integers(0, cells**3, n, dtype=np.int64)
+
+
+class SortWorkload:
+    """A sort of N (cell key, slot) pairs; new random keys every repetition."""
+
+    def __init__(self, params: Mapping[str, Any], sorter: Any) -> None:
+        self.n, self.cells = int(params["N"]), int(params["C"])
+        self.sorter = sorter
+        self.pairs = PingPong.like(next_pow2(self.n), 2, "u4")
+        self.rng = np.random.default_rng()
+
+    def setup(self) -> None:
+        self.pairs.front.upload(pairs_for(random_keys(self.rng, self.n, self.cells)))
+
+    def run(self) -> dict[str, float]:
+        timer = _timer()
+        with timer.stage("sort"):
+            self.sorter.sort(self.pairs, self.n)
+        return timer.ms
+
+    def info(self) -> dict[str, Any]:
+        return {"N": self.n, "C": self.cells, "passes": getattr(self.sorter, "passes", "")}
+
+    def close(self) -> None:
+        self.pairs.release()
+
+
+class IndexWorkload(SortWorkload):
+    """The spatial data structure: sort, then the cell-start index (C^3 binary searches)."""
+
+    def __init__(self, params: Mapping[str, Any], sorter: Any) -> None:
+        super().__init__(params, sorter)
+        self.index = CellStart()
+        self.cell_start = GpuArray(self.cells**3 + 1, 1, "i4")
+
+    def run(self) -> dict[str, float]:
+        timer = _timer()
+        with timer.stage("sort"):
+            self.sorter.sort(self.pairs, self.n)
+        with timer.stage("index"):
+            self.index.run(self.pairs.front, self.cell_start, self.n)
+        return timer.ms
+
+    def close(self) -> None:
+        super().close()
+        self.cell_start.release()
+
+
+@register("sort", "bitonic")
+def _bitonic(params: Mapping[str, Any]) -> Workload:
+    return SortWorkload(params, make_sort("bitonic"))
+
+
+@register("index", "binary-search")
+def _binary_search(params: Mapping[str, Any]) -> Workload:
+    return IndexWorkload(params, make_sort("bitonic"))
+
+
+# --------------------------------------------------------------------------- simulation
+
+
+def scaled_scene(params: Mapping[str, Any], values: Mapping[str, Any] | None = None) -> Scene:
+    """The shipped scene with about N particles and C cells per axis (and S samples).
+
+    The query is chosen per point; its coverage warning is the report's trade, measured
+    here as the ``coverage`` column rather than printed once per point.
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QueryCoverageWarning)
+        scene = Scene.load(params["scene"]).scaled(int(params["N"]))
+        changes: dict[str, Any] = {"grid.cells": int(params["C"]), "grid.query": params["query"]}
+        if "S" in params:
+            changes["surface.samples"] = int(params["S"])
+        changes.update(values or {})
+        try:
+            return scene.with_values(changes)
+        except SceneError as exc:
+            raise InputError(f"parameters {dict(params)}: {exc}") from exc
+
+
+def query_coverage(scene: Scene, sample: int = 4096, seed: int = 0) -> float:
+    """Share of the true neighbour pairs (|x_i - x_j| < h) that the scene's query visits,
+    over a fixed random sample of particles: the accuracy the report trades for speed."""
+    spec = GridSpec.of(scene)
+    h = scene.sph.smoothing_length
+    local = scene.positions - scene.domain.lo
+    rng = np.random.default_rng(seed)
+    points = local[rng.choice(len(local), min(sample, len(local)), replace=False)]
+
+    def within(i: np.ndarray, j: np.ndarray) -> int:
+        d = points[i] - local[j]
+        return int(np.count_nonzero(np.einsum("ij,ij->i", d, d) < h * h))
+
+    seen = within(*query_pairs(spec, points, local))
+    true = within(*query_pairs(spec, points, local, radius=h))
+    return seen / true if true else 1.0
+
+
+class SimulationWorkload:
+    """Whole steps of a scaled scene; each repetition is the next step, so the particles have
+    moved and nothing computed for the previous one can be reused for free."""
+
+    stages_run = ("sort", "index", "density", "force")
+
+    def __init__(self, params: Mapping[str, Any], values: Mapping[str, Any] | None = None) -> None:
+        from fluidbench.pipeline import Simulation
+
+        self.params = dict(params)
+        self.scene = scaled_scene(params, values)
+        self.sim = Simulation(self.scene)
+
+    def setup(self) -> None:
+        """The step itself supplies fresh positions."""
+
+    def run(self) -> dict[str, float]:
+        self.sim.step(1)
+        return self.sim.timings
+
+    def info(self) -> dict[str, Any]:
+        return {"N": self.scene.n, "C": self.params["C"], "scene": self.params["scene"],
+                "query": self.params["query"], "coverage": round(query_coverage(self.scene), 5)}
+
+    def close(self) -> None:
+        self.sim.release()
+
+
+def scene_variant(family: str, variant: str, values: Mapping[str, Any] | None = None) -> None:
+    """Register a variant of a simulation family that is the same scene with some keys changed
+    (``{"backend": "compute"}``, ``{"grid.sort": "counting"}``)."""
+    workload = {"update": SimulationWorkload}[family]
+    register(family, variant)(lambda params: workload(params, values))
+
+
+scene_variant("update", "vertex")
+
+
+def wall_ms(fn: Callable[[], None]) -> float:
+    """Wall clock around ``fn`` bracketed by ``ctx.finish()`` (the whole-frame clock)."""
+    ctx = gl.context()
+    ctx.finish()
+    start = time.perf_counter()
+    fn()
+    ctx.finish()
+    return (time.perf_counter() - start) * 1e3

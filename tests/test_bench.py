@@ -1,0 +1,285 @@
+"""The benchmark harness: statistics, sweeps (resume, shards), CSV schema, figures, verdicts, CLI.
+
+Timing is never asserted; what is checked is that the numbers are bookkept correctly."""
+
+import csv
+import itertools
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from fluidbench.bench import experiment, harness, report, results, verdicts, workloads
+from fluidbench.cli import main
+from fluidbench.errors import InputError
+
+
+class Synthetic:
+    """A workload whose timer reads a given sequence: checks the harness's bookkeeping."""
+
+    calls: list[str] = []
+
+    def __init__(self, params, sequence):
+        self.params, self.sequence = params, iter(sequence)
+
+    def setup(self):
+        Synthetic.calls.append("setup")
+
+    def run(self):
+        Synthetic.calls.append("run")
+        ms = next(self.sequence)
+        return {"sort": ms, "index": ms / 10}
+
+    def info(self):
+        return {"N": self.params["N"], "C": self.params["C"]}
+
+    def close(self):
+        Synthetic.calls.append("close")
+
+
+@pytest.fixture
+def synthetic(monkeypatch, rng):
+    """A registered family 'synthetic' and an experiment over it with 6 points."""
+    family = workloads.Family("synthetic", "test", {"N": workloads._N, "C": workloads._C},
+                              ("sort", "index"), lambda p: p["N"], "fake")
+    values = rng.uniform(1, 100, 10_000)
+    counter = itertools.count()
+    family.variants["fake"] = lambda p: Synthetic(p, (values[next(counter) % len(values)]
+                                                      for _ in itertools.count()))
+    family.variants["other"] = family.variants["fake"]
+    monkeypatch.setitem(workloads.FAMILIES, "synthetic", family)
+    raw = {"name": "synthetic", "title": "t", "claim": "c", "workload": "synthetic",
+           "stages": ["sort", "index"], "parameters": {"C": 8},
+           "profiles": {"quick": {"sweep": {"N": [16, 32, 64, 128, 256, 512]}, "warmup": 1,
+                                  "repeats": 3}},
+           "figure": {"x": "N", "y": "sort"},
+           "checks": [{"rule": "grows", "x": "N", "y": "sort"}]}
+    return experiment.parse(raw, "<test>")
+
+
+def keys_of(path):
+    frame = pd.read_csv(path)
+    return list(zip(frame["device"], frame["point"], frame["repeat"], frame["stage"],
+                    strict=True))
+
+
+# --------------------------------------------------------------------------- statistics
+
+
+def test_summarize_matches_order_statistics(rng):
+    samples = rng.uniform(0.1, 50.0, int(rng.integers(1, 40)))
+    stats = harness.summarize(samples)
+    assert stats.median == pytest.approx(np.median(samples))
+    assert stats.q1 == pytest.approx(np.percentile(samples, 25))
+    assert stats.iqr == pytest.approx(np.percentile(samples, 75) - np.percentile(samples, 25))
+    assert stats.n == len(samples)
+    assert harness.summarize([3.0, 1.0, 2.0, 100.0]).median == 2.5
+    with pytest.raises(ValueError):
+        harness.summarize([])
+
+
+def test_measure_discards_warmups_and_sets_up_every_run(rng):
+    warm = list(rng.uniform(1000, 2000, 2))  # compile-time outliers: must not be kept
+    kept = list(rng.uniform(1, 10, 5))
+    Synthetic.calls = []
+    samples = harness.measure(Synthetic({"N": 1, "C": 1}, warm + kept), warmup=2, repeats=5)
+    assert [s["sort"] for s in samples] == kept
+    assert Synthetic.calls == ["setup", "run"] * 7
+    with pytest.raises(InputError):
+        harness.measure(Synthetic({}, []), warmup=0, repeats=0)
+
+
+def test_summary_sums_stages_per_repetition():
+    rows = pd.DataFrame({"device": "d", "variant": "v", "point": "p", "N": 1,
+                         "repeat": [0, 0, 1, 1, 2, 2],
+                         "stage": ["density", "force"] * 3,
+                         "ms": [1.0, 10.0, 2.0, 20.0, 3.0, 30.0]})
+    table = verdicts.summary(rows, "density+force", ["N"])
+    assert table["median"].item() == 22.0
+    assert table["q1"].item() == pytest.approx(16.5) and table["q3"].item() == pytest.approx(27.5)
+
+
+# --------------------------------------------------------------------------- sweeps
+
+
+def test_sweep_writes_schema_rows(synthetic, tmp_path, ctx):
+    result = harness.run(synthetic, "quick", tmp_path)
+    with result.path.open() as f:
+        reader = csv.reader(f)
+        assert tuple(next(reader)) == results.COLUMNS
+    frame = pd.read_csv(result.path)
+    assert len(frame) == 6 * 3 * 2  # points x repetitions x stages
+    assert set(frame["stage"]) == {"sort", "index"}
+    assert (frame["ms"] > 0).all() and set(frame["repeat"]) == {0, 1, 2}
+    assert set(frame["N"]) == {16, 32, 64, 128, 256, 512} and set(frame["C"]) == {8}
+    assert frame["device"].nunique() == 1 and frame["renderer"].notna().all()
+
+
+def test_interrupted_sweep_resumes_without_repeating_rows(synthetic, tmp_path, monkeypatch,
+                                                          ctx):
+    measure_point = harness.measure_point
+    done = []
+
+    def interrupted(*args, **kwargs):
+        if len(done) == 4:
+            raise KeyboardInterrupt
+        done.append(1)
+        return measure_point(*args, **kwargs)
+
+    monkeypatch.setattr(harness, "measure_point", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        harness.run(synthetic, "quick", tmp_path, device="dev")
+    path = results.csv_path(tmp_path, "synthetic")
+    assert len(set(p for _, p, _, _ in keys_of(path))) == 4  # finished points were kept
+    monkeypatch.setattr(harness, "measure_point", measure_point)
+    result = harness.run(synthetic, "quick", tmp_path, device="dev", resume=True)
+    assert len(result.skipped) == 4 and len(result.measured) == 2
+    keys = keys_of(path)
+    assert len(keys) == len(set(keys)) == 6 * 3 * 2
+
+
+def test_two_shards_equal_the_unsharded_sweep(synthetic, tmp_path, ctx):
+    whole = harness.run(synthetic, "quick", tmp_path / "all", device="dev")
+    parts = [harness.run(synthetic, "quick", tmp_path / f"s{k}", device="dev", shard=(k, 2))
+             for k in range(2)]
+    assert not set(parts[0].measured) & set(parts[1].measured)
+    merged = keys_of(parts[0].path) + keys_of(parts[1].path)
+    assert sorted(merged) == sorted(keys_of(whole.path))
+    assert len(results.read([p.path for p in parts])) == len(merged)
+
+
+def test_rerun_replaces_own_rows_and_keeps_other_devices(synthetic, tmp_path, ctx):
+    harness.run(synthetic, "quick", tmp_path, device="a")
+    harness.run(synthetic, "quick", tmp_path, device="b")
+    path = harness.run(synthetic, "quick", tmp_path, device="a",
+                       overrides={"N": [16, 32]}).path
+    frame = pd.read_csv(path)
+    assert (frame["device"] == "b").sum() == 36 and (frame["device"] == "a").sum() == 12
+
+
+def test_points_sets_and_variants(synthetic):
+    points = synthetic.points("quick", {"N": [2, 3], "C": 4}, ["fake", "other"])
+    assert [(p.variant, p.values["N"]) for p in points] == [
+        ("fake", 2), ("other", 2), ("fake", 3), ("other", 3)]
+    assert all(p.values["C"] == 4 for p in points)
+    assert len({p.key for p in points}) == 4
+    with pytest.raises(InputError, match="not a parameter"):
+        synthetic.points("quick", {"S": 3})
+    with pytest.raises(InputError, match="not a variant"):
+        synthetic.points("quick", None, ["nope"])
+    with pytest.raises(InputError, match="out of range"):
+        synthetic.points("quick", {"N": 0})
+    with pytest.raises(InputError, match="profile"):
+        synthetic.points("full")
+    assert experiment.parse_set(["N=1,2", "scene=drop", "C=3"]) == {
+        "N": [1, 2], "scene": "drop", "C": 3}
+
+
+@pytest.mark.parametrize("text", ["2/2", "a/b", "1", "-1/3", "0/0"])
+def test_bad_shard(text):
+    with pytest.raises(InputError, match="--shard"):
+        harness.parse_shard(text)
+
+
+# --------------------------------------------------------------------------- verdicts
+
+
+def rows_for(exp, medians, variant=None):
+    records = []
+    for (n, ms), r in itertools.product(medians.items(), range(3)):
+        records.append({"experiment": exp.name, "variant": variant or exp.variants[0],
+                        "device": "d", "point": f"variant={variant} N={n}", "N": n, "C": 8,
+                        "S": np.nan, "coverage": np.nan, "repeat": r, "stage": "sort",
+                        "ms": ms * (1 + 0.01 * r)})
+    return pd.DataFrame(records)
+
+
+def test_trend_verdicts_follow_the_data(synthetic):
+    sizes = [16, 32, 64, 128]
+    growing = rows_for(synthetic, dict(zip(sizes, [1, 2, 4, 8], strict=True)))
+    flat = rows_for(synthetic, dict(zip(sizes, [5, 4, 5, 4], strict=True)))
+    falling = rows_for(synthetic, dict(zip(sizes, [8, 4, 2, 1], strict=True)))
+    assert verdicts.judge(synthetic, growing)[0].verdict == "reproduced"
+    assert verdicts.judge(synthetic, flat)[0].verdict == "not reproduced"
+    assert verdicts.judge(synthetic, falling)[0].verdict == "not reproduced"
+    check = verdicts.judge(synthetic, growing)[0].checks[0]
+    assert "N=16" in check.detail and "N=128" in check.detail
+
+
+def test_faster_and_scaling_rules(synthetic):
+    a = rows_for(synthetic, {16: 1.0, 64: 2.0, 256: 4.0}, "fake")
+    b = rows_for(synthetic, {16: 2.0, 64: 8.0, 256: 32.0}, "other")
+    both = pd.concat([a, b])
+    spec = {"variant": "fake", "than": "other", "x": "N", "y": "sort"}
+    assert verdicts.faster(synthetic, both, both, spec).status == verdicts.HOLDS
+    assert verdicts.scales_better(synthetic, both, both, spec).status == verdicts.HOLDS
+    swapped = {**spec, "variant": "other", "than": "fake"}
+    assert verdicts.faster(synthetic, both, both, swapped).status == verdicts.FAILS
+    assert verdicts.scales_better(synthetic, both, both, swapped).status == verdicts.FAILS
+    assert verdicts.faster(synthetic, a, a, spec).status == verdicts.UNMEASURED
+
+
+# --------------------------------------------------------------------------- experiments
+
+
+@pytest.mark.parametrize("name", experiment.names())
+def test_experiment_end_to_end_at_tiny_size(name, tmp_path, ctx):
+    exp = experiment.load(name)
+    result = harness.run(exp, "quick", tmp_path, device="tiny")
+    assert result.measured and not result.failed
+    frame = results.read([result.path])
+    assert tuple(frame.columns) == results.COLUMNS
+    assert set(frame["stage"]) == set(exp.stages)
+    points = exp.points("quick")
+    assert len(frame) == len(points) * exp.profiles["quick"].repeats * len(exp.stages)
+    assert (frame["ms"] > 0).all() and frame["N"].notna().all()
+    written = report.plot([result.path], tmp_path)
+    figure = exp.name if name != "frame" else "frame"
+    assert (tmp_path / "figures" / f"{figure}.png").stat().st_size > 1000
+    assert (tmp_path / "figures" / f"{figure}.svg").exists()
+    assert (tmp_path / "tables" / f"{exp.name}.md") in written
+
+
+def test_every_experiment_has_three_profiles_and_valid_checks():
+    for exp in experiment.load_all():
+        assert set(exp.profiles) == set(experiment.PROFILES), exp.name
+        assert exp.points("default") and exp.points("full")
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["run", "nope"], "unknown experiment"),
+    (["run", "sorting", "--set", "Q=1"], "not a parameter"),
+    (["run", "sorting", "--set", "N=abc"], "must be an integer"),
+    (["run", "sorting", "--variants", "nope"], "not a variant"),
+    (["run", "sorting", "--shard", "5/2"], "--shard"),
+    (["run", "sorting", "--profile", "huge"], "invalid choice"),
+    (["plot", "missing.csv"], "no such results CSV"),
+])
+def test_cli_errors_exit_2(argv, message, capsys, tmp_path):
+    with pytest.raises(SystemExit) as exit_info:
+        raise SystemExit(main([*argv, "--out", str(tmp_path)]))
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and err.count("\n") == 1
+
+
+def test_cli_list(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for name in experiment.names():
+        assert name in out
+    assert "dam-break" in out
+
+
+def test_reproduce_quick(tmp_path, capsys, ctx):
+    assert main(["reproduce", "--profile", "quick", "--out", str(tmp_path),
+                 "--device-label", "test-device"]) == 0
+    text = (tmp_path / "REPORT.md").read_text()
+    for exp in experiment.load_all():
+        assert (tmp_path / "data" / f"{exp.name}.csv").exists()
+        assert f"`{exp.name}`" in text
+    assert "test-device" in text
+    assert any(word in text for word in ("reproduced", "partly", "not measured"))

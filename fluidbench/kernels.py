@@ -80,11 +80,14 @@ def tait_pressure(density: np.ndarray, rest_density: float, speed_of_sound: floa
 # --------------------------------------------------------------------------- time step
 #
 # Explicit weakly compressible SPH is stable while sound crosses less than a fraction lambda of
-# h per step (CFL; Monaghan 1992) and, with viscosity, while momentum diffuses less than about
-# h^2 / 8 per step (kinematic viscosity mu / rho0).
+# h per step (CFL; Monaghan 1992) and, with viscosity, while the explicit diffusion step stays
+# stable: the viscosity term is mu / rho_i sum_j m / rho_j lap W_ij (v_j - v_i), whose
+# neighbour sum is about int lap W dV = 15 / h^2 for the viscosity kernel, so forward Euler
+# needs dt < rho h^2 / (15 mu); the number below keeps a margin for the free surface, where
+# rho_i falls to about half of rho0.
 
 CFL_NUMBER = 0.4  # lambda, the default Courant number
-VISCOUS_NUMBER = 0.125
+VISCOUS_NUMBER = 0.03
 
 
 def cfl_dt(h: float, speed_of_sound: float, max_speed: float, cfl: float = CFL_NUMBER) -> float:
@@ -99,7 +102,7 @@ def cfl_speed_limit(h: float, speed_of_sound: float, dt: float, cfl: float = CFL
 
 
 def viscous_dt(h: float, rest_density: float, viscosity: float) -> float:
-    """The diffusion bound dt <= h^2 / 8 rho0 / mu (infinite without viscosity)."""
+    """The diffusion bound dt <= 0.03 h^2 rho0 / mu (infinite without viscosity)."""
     return VISCOUS_NUMBER * h * h * rest_density / viscosity if viscosity > 0 else math.inf
 
 

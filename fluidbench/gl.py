@@ -143,20 +143,27 @@ def program(
     defines: Mapping[str, object] | None = None,
     varyings: Sequence[str] = (),
     capture: str = "interleaved",
-) -> moderngl.Program:
-    """Compile (once per distinct set of defines) the program in ``shaders/<name>.glsl``."""
-    key = (name, tuple(sorted((defines or {}).items())), tuple(varyings), capture)
+    compute: bool = False,
+) -> moderngl.Program | moderngl.ComputeShader:
+    """Compile (once per distinct set of defines) the program in ``shaders/<name>.glsl``.
+
+    A file may hold a vertex-shader pass and its compute-shader twin (the compute backend):
+    ``compute`` picks the compute stage, otherwise the graphics stages are compiled.  A file
+    with only a compute stage is a compute program either way.
+    """
+    key = (name, tuple(sorted((defines or {}).items())), tuple(varyings), capture, compute)
     return _compiled(key)
 
 
 @cache
-def _compiled(key: tuple) -> moderngl.Program:
-    name, defines, varyings, capture = key
+def _compiled(key: tuple) -> moderngl.Program | moderngl.ComputeShader:
+    name, defines, varyings, capture, compute = key
     defines = dict(defines)
     stages = shader_stages(name)
-    sources = {f"{stage}_shader": shader_source(name, stage, defines) for stage in stages}
-    if "compute" in stages:
-        return context().compute_shader(sources["compute_shader"])
+    if compute or stages == ["compute"]:
+        return context().compute_shader(shader_source(name, "compute", defines))
+    sources = {f"{stage}_shader": shader_source(name, stage, defines)
+               for stage in stages if stage != "compute"}
     return context().program(
         **sources, varyings=list(varyings), varyings_capture_mode=capture
     )
@@ -363,7 +370,7 @@ class Kernel:
 
     def __init__(self, name: str, defines: Mapping[str, object] | None = None) -> None:
         self.name = name
-        self.program = program(name, {"LOCAL_SIZE": LOCAL_SIZE, **(defines or {})})
+        self.program = program(name, {"LOCAL_SIZE": LOCAL_SIZE, **(defines or {})}, compute=True)
 
     def set(self, **uniforms: object) -> None:
         for key, value in uniforms.items():
@@ -377,9 +384,10 @@ class Kernel:
 
     def run(self, count: int, buffers: Mapping[int, Storage], groups: int | None = None,
             **uniforms: object) -> None:
-        """``count`` invocations (``u_count`` is set to it), or exactly ``groups`` work groups."""
+        """``count`` invocations, or exactly ``groups`` work groups; ``u_count`` is set to
+        ``count`` unless the uniforms name it."""
         self._bind(buffers)
-        self.set(u_count=count, **uniforms)
+        self.set(**{"u_count": count, **uniforms})
         total = -(-count // LOCAL_SIZE) if groups is None else groups
         if total > 0:
             x = min(total, _MAX_GROUPS_X)

@@ -6,6 +6,7 @@
 // the block size; LOCAL_MERGE: the tail of stage u_k), so a sort of P pairs needs about
 // log2(P / block)^2 / 2 dispatches instead of log2(P)^2 / 2.  The network, and so the
 // result, is the same as the vertex-shader sort's.
+// defines: LOCAL_SIZE=256
 #if defined COMPUTE_SHADER
 precision highp int;
 #include "compute_inc.glsl"

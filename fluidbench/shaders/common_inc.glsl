@@ -3,3 +3,12 @@
 ivec2 texel(int i) {
     return ivec2(i & (TEX_WIDTH - 1), i >> TEX_SHIFT);
 }
+
+// Element i of an array: a texel of its texture in the vertex-shader passes (the report's
+// GLES 3.0 path), an element of its storage buffer in their compute-shader twins (the
+// compute backend), which declare the arrays as buffer blocks under the same names.
+#if defined COMPUTE_SHADER
+#define AT(array, i) array[i]
+#else
+#define AT(array, i) texelFetch(array, texel(i), 0)
+#endif

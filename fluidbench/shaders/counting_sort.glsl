@@ -5,6 +5,7 @@
 // ranks come in no particular order, so STABILISE re-ranks each pair by slot within its cell
 // (a cell holds a few dozen particles): the result is exactly the (key, slot) order of the
 // bitonic sort, and the two sorts are interchangeable.
+// defines: LOCAL_SIZE=256 COUNT=1
 #if defined COMPUTE_SHADER
 precision highp int;
 #include "compute_inc.glsl"

@@ -1,5 +1,6 @@
 #version 310 es
 // data[i] = u_value for i < u_count: clears counters on the GPU (no host upload per step).
+// defines: LOCAL_SIZE=256
 #if defined COMPUTE_SHADER
 precision highp int;
 #include "compute_inc.glsl"

@@ -8,6 +8,7 @@
 // pass (zero beyond q) for indirect dispatch, so nothing is read back.  SPLIT gathers the
 // moved pairs into B and the others into A; MERGE puts each pair at its rank in its own list
 // plus its rank in the other (a binary search), the merge path of two sorted lists.
+// defines: LOCAL_SIZE=256 MERGE=1
 #if defined COMPUTE_SHADER
 precision highp int;
 #include "compute_inc.glsl"

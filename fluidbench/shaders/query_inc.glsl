@@ -16,7 +16,11 @@ void query_range(vec3 p, out ivec3 lo, out ivec3 hi) {
 }
 
 int cell_start_of(int key) {
+#if defined COMPUTE_SHADER
+    return u_cell_start[key];
+#else
     return texelFetch(u_cell_start, texel(key), 0).r;
+#endif
 }
 
 // The sorted-particle span of the cells (x .. x_end, y, z).  With linear keys the cells of a

@@ -3,6 +3,7 @@
 // invocation sums its four, the work group scans the LOCAL_SIZE sums in shared memory
 // (Hillis-Steele) and writes the block's total to block_sum; the host scans block_sum the
 // same way and SCAN_ADD adds each block's offset (the three-kernel scan of the CUDA samples).
+// defines: LOCAL_SIZE=256
 #if defined COMPUTE_SHADER
 precision highp float;
 precision highp int;

@@ -301,6 +301,16 @@ class CellKeys:
         self.pass_.run(pairs.n, pairs, {"u_position": position}, u_count=n)
 
 
+class CellKeysCompute:
+    """Stage 1 as a compute kernel (the compute backend), same shader file."""
+
+    def __init__(self, defines: dict[str, object]) -> None:
+        self.kernel = Kernel("cell_keys", defines)
+
+    def run(self, position: GpuArray, pairs: GpuArray, n: int) -> None:
+        self.kernel.run(pairs.n, {0: position, 1: pairs}, u_count=n, u_size=pairs.n)
+
+
 class Reorder:
     """Gather position, velocity and id into the order of the sorted pairs."""
 
@@ -315,6 +325,22 @@ class Reorder:
         position.swap()
         velocity.swap()
         ids.swap()
+
+
+class ReorderCompute:
+    """The reorder as a compute kernel (the compute backend); textures are kept in step for
+    the vertex-shader passes that may read the particles next (step control, surface)."""
+
+    def __init__(self) -> None:
+        self.kernel = Kernel("reorder")
+
+    def run(self, pairs: GpuArray, position: PingPong, velocity: PingPong, ids: PingPong,
+            n: int) -> None:
+        self.kernel.run(n, {0: pairs, 1: position.front, 2: velocity.front, 3: ids.front,
+                            4: position.back, 5: velocity.back, 6: ids.back})
+        for array in (position, velocity, ids):
+            array.swap()
+            array.front.sync()
 
 
 def gpu_sort(keys: np.ndarray, method: str = "bitonic", backend: str = "vertex",

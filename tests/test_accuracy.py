@@ -1,0 +1,103 @@
+"""The accuracy metrics (fluidbench.accuracy) against independent answers."""
+
+import math
+
+import numpy as np
+import pytest
+from conftest import scene_dict
+from scipy.spatial import cKDTree
+
+from fluidbench import accuracy
+from fluidbench.scene import Scene
+
+
+def random_scene(rng, n=1500, **overrides):
+    raw = scene_dict(**{"fluid": None, **overrides})
+    raw["particles"] = [{"position": rng.uniform(0.0, 1.0, (n, 3)).tolist(), "spacing": 0.05,
+                         "velocity": rng.normal(0.0, 0.5, (n, 3)).tolist()}]
+    return Scene.from_dict(raw)
+
+
+def test_full_coverage_query_has_recall_one(rng):
+    scene = random_scene(rng)  # cell27, cell = h
+    acc = accuracy.neighbour_accuracy(scene)
+    assert acc.recall == 1.0 and acc.density_error_max == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.filterwarnings("ignore::fluidbench.scene.QueryCoverageWarning")
+def test_corner8_recall_matches_brute_force(rng):
+    scene = random_scene(rng, **{"grid.query": "corner8"})  # cell = h: sees only h/2
+    local = scene.positions - scene.domain.lo
+    true = 2 * len(cKDTree(local).query_pairs(0.1 * (1 - 1e-9)))
+    from fluidbench.stages.density import neighbour_pairs
+
+    i, j = neighbour_pairs(scene, local)
+    found = np.count_nonzero(i != j)
+    acc = accuracy.neighbour_accuracy(scene)
+    assert acc.recall == pytest.approx(found / true, rel=1e-12)
+    assert 0.3 < acc.recall < 1.0 and acc.density_error_mean > 0.0
+
+
+def test_neighbour_sweep_recall_falls_with_c(rng):
+    scene = random_scene(rng, n=800)
+    rows = accuracy.neighbour_sweep(scene, [5, 10, 20])
+    by = {(r.query, r.cells[0]): r.recall for r in rows}
+    assert by[("cell27", 5)] == by[("cell27", 10)] == 1.0 == by[("corner8", 5)]
+    assert by[("corner8", 20)] < by[("corner8", 10)] < 1.0
+    assert by[("cell27", 20)] < 1.0
+
+
+def test_stage_error_is_float32_small(ctx, rng):
+    scene = random_scene(rng, n=1000)
+    err = accuracy.stage_error(scene)
+    assert 0.0 <= err.density < 1e-4 and 0.0 <= err.force < 1e-3
+
+
+@pytest.mark.filterwarnings("ignore::fluidbench.scene.QueryCoverageWarning")
+def test_stage_error_against_exact_shows_the_query(ctx, rng):
+    scene = random_scene(rng, n=1000, **{"grid.query": "corner8"})
+    assert accuracy.stage_error(scene, exact=True).density > 100 * accuracy.stage_error(
+        scene).density
+
+
+def test_time_step_divergence_shrinks_with_dt(ctx):
+    scene = Scene.from_dict(scene_dict(**{"sph.dt": 1e-3}))
+    coarse = accuracy.time_step_divergence(scene, time=0.04, refine=4)
+    finer = accuracy.time_step_divergence(scene.with_values({"sph.dt": 5e-4}), 0.04, refine=4)
+    assert coarse.time == pytest.approx(0.04)
+    assert 0.0 < finer.rms < coarse.rms
+
+
+def test_hydrostatic_metric_on_exact_and_wrong_pressure():
+    scene = Scene.load("column")
+    pos = scene.positions
+    surface = pos[:, 1].max() + 0.5 * scene.spacing
+    exact = scene.sph.rest_density * 9.81 * (surface - pos[:, 1])
+    good = accuracy.hydrostatic_error(scene, pos, exact)
+    assert good.slope_ratio == pytest.approx(1.0, rel=1e-9)
+    assert good.error == pytest.approx(0.0, abs=1e-12)
+    assert accuracy.hydrostatic_error(scene, pos, 1.1 * exact).slope_ratio == pytest.approx(1.1)
+
+
+def test_martin_moyce_data_from_the_package():
+    mm = accuracy.martin_moyce()
+    assert len(mm["T"]) == 25 and set(mm["a_in"]) == {1.125, 2.25}
+    for a in (1.125, 2.25):
+        series = mm["a_in"] == a
+        assert np.all(np.diff(mm["T"][series]) > 0) and np.all(np.diff(mm["Z"][series]) > 0)
+
+
+def test_surge_front_against_its_own_data_and_the_bound():
+    scene = Scene.load("dam-break")
+    a, g, height = 0.4, 9.81, 0.8
+    mm = accuracy.martin_moyce()
+    series = mm["a_in"] == 2.25
+    times = mm["T"][series] / math.sqrt(2 * g / a)
+    front = accuracy.surge_front(scene, times, mm["Z"][series] * a)
+    assert front.a == pytest.approx(a) and front.height == pytest.approx(height)
+    assert len(front.mm_T) > 0 and np.all(front.mm_Z * a < 1.0)  # before the far wall
+    # the other series lies close to this one: a small but non-zero disagreement
+    assert 0.0 < front.mean_abs_error < 0.3
+    t = np.linspace(0.0, 0.1, 11)
+    bound = accuracy.surge_front(scene, t, a + 2 * math.sqrt(g * height) * t)
+    assert bound.shallow_water_ratio == pytest.approx(1.0)

@@ -7,6 +7,13 @@ One step, in the report's order (chapter 2):
     density  rho and Tait pressure
     force    pressure + viscosity + gravity, semi-implicit Euler, walls
 
+A scene with a ``[surface]`` table also runs, every E-th step right after density (where the
+particles, their index and their densities describe one state), the surface half:
+
+    field    the S^3 colour field and its gradient
+    mesh     marching cubes, drawn into the offscreen frame
+    render   the particles as points, when the camera asks for them
+
 State stays on the GPU between passes and steps; nothing is read back inside a step.  Particles
 live in the order of the last sort (which is what lets an incremental sort exploit temporal
 coherence); ``ids`` maps slots back to particle ids for :meth:`Simulation.state`.
@@ -28,6 +35,7 @@ from fluidbench.stages.force import ForceIntegrate
 from fluidbench.stages.index import CellStart
 from fluidbench.stages.sort import CellKeys, Reorder, make_sort, next_pow2
 from fluidbench.stages.step_control import CHECK_EVERY, StepControl
+from fluidbench.surface import Surface
 
 STAGES = ("sort", "index", "density", "force", "field", "mesh", "render")
 
@@ -90,6 +98,7 @@ class Simulation:
         self.force = ForceIntegrate(defines)
         self.control = StepControl(scene, defines, self.n)
         self.timer = StageTimer()
+        self.surface = Surface(scene, defines) if scene.surface is not None else None
         self.steps = 0
         self._upload(scene.positions, scene.velocities)
 
@@ -136,6 +145,8 @@ class Simulation:
                 self.timer.ms = {}
             self.bin()
             self.update_density()
+            if self.surface is not None and self.surface.due(self.steps):
+                self.surface.run(self.buffers, self.n, self.timer)
             self.integrate(self.scene.sph.dt)
             self.steps += 1
             if self.steps % CHECK_EVERY == 0:
@@ -151,13 +162,19 @@ class Simulation:
 
     def memory(self) -> dict[str, int]:
         """Bytes of GPU memory allocated, by owner (buffer plus texture of every array)."""
-        return {"particles": self.buffers.nbytes, "step_control": self.control.nbytes}
+        memory = {"particles": self.buffers.nbytes, "step_control": self.control.nbytes}
+        if self.surface is not None:
+            memory["surface"] = self.surface.nbytes
+        return memory
 
     def prepare(self) -> None:
-        """Sort, index and density without moving anything (``--steps 0``)."""
+        """Sort, index and density without moving anything (``--steps 0``), and the surface of
+        that state when the scene has one."""
         self.timer.enabled, self.timer.ms = True, {}
         self.bin()
         self.update_density()
+        if self.surface is not None:
+            self.surface.run(self.buffers, self.n, self.timer)
         self.timer.enabled = False
 
     @property
@@ -194,3 +211,5 @@ class Simulation:
     def release(self) -> None:
         self.buffers.release()
         self.control.release()
+        if self.surface is not None:
+            self.surface.release()

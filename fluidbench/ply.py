@@ -1,0 +1,62 @@
+"""Binary little-endian PLY: vertices with per-vertex normals and triangle faces.
+
+Readable by MeshLab, Blender, Open3D and trimesh.  :func:`read_ply` reads back what
+:func:`write_ply` writes (for tests and round trips), not PLY in general.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from fluidbench.errors import InputError
+
+_VERTEX = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
+                    ("nx", "<f4"), ("ny", "<f4"), ("nz", "<f4")])
+_FACE = np.dtype([("count", "u1"), ("index", "<i4", 3)])
+
+
+def write_ply(path: str | Path, vertices: np.ndarray, normals: np.ndarray, faces: np.ndarray,
+              comment: str = "") -> None:
+    vertices = np.asarray(vertices)
+    faces = np.asarray(faces)
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or np.shape(normals) != vertices.shape:
+        raise ValueError(f"vertices and normals must be (V, 3), got {vertices.shape}, "
+                         f"{np.shape(normals)}")
+    if faces.ndim != 2 or faces.shape[1] != 3:
+        raise ValueError(f"faces must be (F, 3), got {faces.shape}")
+    vert = np.empty(len(vertices), _VERTEX)
+    for k, name in enumerate(("x", "y", "z")):
+        vert[name] = vertices[:, k]
+        vert["n" + name] = np.asarray(normals)[:, k]
+    face = np.empty(len(faces), _FACE)
+    face["count"] = 3
+    face["index"] = faces
+    lines = ["ply", "format binary_little_endian 1.0"]
+    lines += [f"comment {line}" for line in comment.splitlines() if line]
+    lines += [f"element vertex {len(vert)}"]
+    lines += [f"property float {name}" for name in _VERTEX.names]
+    lines += [f"element face {len(face)}", "property list uchar int vertex_indices", "end_header"]
+    try:
+        with open(path, "wb") as out:
+            out.write(("\n".join(lines) + "\n").encode("ascii"))
+            out.write(vert.tobytes())
+            out.write(face.tobytes())
+    except OSError as exc:
+        raise InputError(f"{path}: cannot write PLY ({exc.strerror})") from exc
+
+
+def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(vertices, normals, faces) of a file :func:`write_ply` wrote."""
+    data = Path(path).read_bytes()
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    header = data[:end].decode("ascii").splitlines()
+    counts = {line.split()[1]: int(line.split()[2]) for line in header
+              if line.startswith("element")}
+    n_vert, n_face = counts["vertex"], counts["face"]
+    vert = np.frombuffer(data, _VERTEX, count=n_vert, offset=end)
+    face = np.frombuffer(data, _FACE, count=n_face, offset=end + n_vert * _VERTEX.itemsize)
+    vertices = np.stack([vert[k] for k in ("x", "y", "z")], axis=1)
+    normals = np.stack([vert[k] for k in ("nx", "ny", "nz")], axis=1)
+    return vertices, normals, face["index"].astype(np.int64)

@@ -1,0 +1,13 @@
+#version 310 es
+// Classic marching cubes, pass 1 (report section 2.4): one invocation per cell ((S-1)^3 in all)
+// computes the cell's 8-bit cube index.
+#if defined VERTEX_SHADER
+precision highp float;
+precision highp int;
+#include "common_inc.glsl"
+#include "mc_inc.glsl"
+flat out int v_cube;
+void main() {
+    v_cube = cube_index(cell_coords(gl_VertexID));
+}
+#endif

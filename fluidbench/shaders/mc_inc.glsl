@@ -1,0 +1,63 @@
+// Marching cubes over S^3 node-centred samples (report section 2.4), shared by both forms.
+// Needs: u_field (phi, grad phi) per sample, u_triangles (the 256 x 16 case table as an integer
+// texture: GLES uniform arrays are too small for it), u_samples, u_iso, u_spacing.
+uniform highp sampler2D u_field;
+uniform highp isampler2D u_triangles;
+uniform int u_samples;
+uniform float u_iso;
+uniform vec3 u_spacing;
+
+const ivec3 MC_CORNER[8] = ivec3[8](ivec3(0, 0, 0), ivec3(1, 0, 0), ivec3(1, 1, 0), ivec3(0, 1, 0),
+                                    ivec3(0, 0, 1), ivec3(1, 0, 1), ivec3(1, 1, 1), ivec3(0, 1, 1));
+// edge e runs from its lower corner MC_EDGE_ORIGIN[e] one step along axis MC_EDGE_AXIS[e]
+const ivec3 MC_EDGE_ORIGIN[12] = ivec3[12](
+    ivec3(0, 0, 0), ivec3(1, 0, 0), ivec3(0, 1, 0), ivec3(0, 0, 0),
+    ivec3(0, 0, 1), ivec3(1, 0, 1), ivec3(0, 1, 1), ivec3(0, 0, 1),
+    ivec3(0, 0, 0), ivec3(1, 0, 0), ivec3(1, 1, 0), ivec3(0, 1, 0));
+const int MC_EDGE_AXIS[12] = int[12](0, 1, 0, 1, 0, 1, 0, 1, 2, 2, 2, 2);
+
+int node_index(ivec3 n) {
+    return n.x + u_samples * (n.y + u_samples * n.z);
+}
+
+vec4 field_at(ivec3 n) {
+    return texelFetch(u_field, texel(node_index(n)), 0);
+}
+
+ivec3 cell_coords(int cell) {
+    int c = u_samples - 1;
+    return ivec3(cell % c, (cell / c) % c, cell / (c * c));
+}
+
+// Bit c is set when corner c is higher than the iso value (inside the fluid).
+int cube_index(ivec3 cell) {
+    int cube = 0;
+    for (int c = 0; c < 8; ++c) {
+        if (field_at(cell + MC_CORNER[c]).x > u_iso) {
+            cube |= 1 << c;
+        }
+    }
+    return cube;
+}
+
+int triangle_edge(int cube, int slot) {
+    return texelFetch(u_triangles, ivec2(slot, cube), 0).r;
+}
+
+// The vertex on edge e of a cell, interpolated at the iso value.  It is always computed from
+// the edge's lower node to its upper one, so the cells sharing an edge produce identical bits;
+// edge_id = 3 * (lower node) + axis names it for welding and comparison.
+void edge_vertex(ivec3 cell, int e, out vec3 position, out vec3 normal, out int edge_id) {
+    int axis = MC_EDGE_AXIS[e];
+    ivec3 unit = ivec3(equal(ivec3(axis), ivec3(0, 1, 2)));
+    ivec3 n0 = cell + MC_EDGE_ORIGIN[e];
+    vec4 a = field_at(n0);
+    vec4 b = field_at(n0 + unit);
+    float t = (u_iso - a.x) / (b.x - a.x);
+    position = (vec3(n0) + t * vec3(unit)) * u_spacing;
+    vec3 g = mix(a.yzw, b.yzw, t);
+    float len = length(g);
+    // the normal points down the gradient: out of the fluid
+    normal = len > 0.0 ? -g / len : vec3(0.0);
+    edge_id = 3 * node_index(n0) + axis;
+}

@@ -1,0 +1,386 @@
+"""Stage 8: marching cubes (report section 2.4) in the report's two forms, same case table.
+
+- ``classic``: pass 1, one invocation per cell ((S-1)^3) computes the cube index; pass 2, with the
+  rasteriser on, 15 vertex invocations per cell look the case table up and each emits a vertex
+  or a degenerate one.
+- ``geometry``: one invocation per cell; a geometry shader emits the cell's 0-5 triangles.
+
+Both draw straight into a framebuffer (the report's formulation: marching cubes output goes to
+the rasteriser) and both can instead capture their triangles through transform feedback, for
+export and accuracy measurements (:meth:`MarchingCubes.capture`).  Vertices are interpolated on
+cell edges at the iso value; normals are the interpolated field gradient, negated (out of the
+fluid).  Every vertex carries the id of the grid edge it lies on (``3 * lower node + axis``): two
+cells sharing an edge compute the same vertex, so the id welds the triangle soup into an indexed
+mesh and makes "the same triangle set" an exact comparison.
+
+:data:`METHODS` maps a scene's ``[surface] method`` to its class; :func:`marching_cubes_reference`
+is the float64 NumPy version with the same table.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache
+from typing import TYPE_CHECKING
+
+import moderngl
+import numpy as np
+
+from fluidbench.errors import InputError
+from fluidbench.gl import GpuArray, Pass, context, program
+from fluidbench.stages.field import SampleGrid, as_volume
+from fluidbench.stages.mc_tables import CORNERS, SLOTS, edge_axis_origin, triangle_table
+
+if TYPE_CHECKING:
+    from fluidbench.stages.render import Frame, View
+
+VARYINGS = ["v_position", "v_normal", "v_edge"]
+#: One captured vertex: local position, normal, grid edge id (-1: a degenerate slot).
+VERTEX = np.dtype([("position", "<f4", 3), ("normal", "<f4", 3), ("edge", "<i4")])
+#: Largest transform-feedback buffer one capture chunk writes.
+CAPTURE_BYTES = 64 << 20
+
+
+# --------------------------------------------------------------------------- host mesh
+
+
+@dataclass
+class Mesh:
+    """An indexed triangle mesh: world-space vertices, unit normals, faces, and for every
+    vertex the grid edge it was interpolated on."""
+
+    vertices: np.ndarray  # (V, 3) float64
+    normals: np.ndarray  # (V, 3)
+    faces: np.ndarray  # (F, 3) int64, counter-clockwise seen from outside the fluid
+    edges: np.ndarray  # (V,) int64 grid edge ids
+
+    @classmethod
+    def from_soup(cls, positions: np.ndarray, normals: np.ndarray, edges: np.ndarray,
+                  grid: SampleGrid) -> Mesh:
+        """Weld 3F soup vertices (domain-local) by grid edge id."""
+        edges = np.asarray(edges, dtype=np.int64)
+        unique, first, inverse = np.unique(edges, return_index=True, return_inverse=True)
+        local = np.asarray(positions, dtype=np.float64)[first]
+        return cls(local + np.asarray(grid.origin), np.asarray(normals, dtype=np.float64)[first],
+                   inverse.reshape(-1, 3).astype(np.int64), unique)
+
+    @property
+    def n_triangles(self) -> int:
+        return int(len(self.faces))
+
+    def triangle_set(self) -> np.ndarray:
+        """(F, 3) edge-id triples, each rotated to start at its smallest id (winding kept),
+        rows sorted: two meshes with the same triangles (up to order) give equal arrays."""
+        tri = self.edges[self.faces]
+        shift = np.argmin(tri, axis=1)
+        rows = np.arange(len(tri))[:, None]
+        rotated = tri[rows, (shift[:, None] + np.arange(3)) % 3]
+        return rotated[np.lexsort(rotated.T[::-1])]
+
+    def area(self) -> float:
+        v = self.vertices[self.faces]
+        return float(0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]),
+                                          axis=1).sum())
+
+    def volume(self) -> float:
+        """Signed enclosed volume (divergence theorem); positive for outward winding."""
+        v = self.vertices[self.faces]
+        return float(np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])).sum() / 6.0)
+
+    def edge_use(self) -> np.ndarray:
+        """How many triangles use each undirected mesh edge (2 everywhere on a closed mesh)."""
+        pairs = np.concatenate([self.faces[:, [0, 1]], self.faces[:, [1, 2]],
+                                self.faces[:, [2, 0]]])
+        _, counts = np.unique(np.sort(pairs, axis=1), axis=0, return_counts=True)
+        return counts
+
+
+def _empty_mesh() -> Mesh:
+    return Mesh(np.empty((0, 3)), np.empty((0, 3)), np.empty((0, 3), dtype=np.int64),
+                np.empty(0, dtype=np.int64))
+
+
+def check_iso(iso: float) -> float:
+    value = float(iso)
+    if not np.isfinite(value):
+        raise InputError(f"iso = {iso!r} must be a finite number")
+    return value
+
+
+# --------------------------------------------------------------------------- GPU forms
+
+
+@cache
+def _table_texture(ctx_id: int) -> moderngl.Texture:
+    table = triangle_table()
+    texture = context().texture((table.shape[1], table.shape[0]), 1,
+                                np.ascontiguousarray(table).tobytes(), dtype="i4")
+    texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
+    return texture
+
+
+def table_texture() -> moderngl.Texture:
+    """The case table as a 16 x 256 integer texture (one per context)."""
+    return _table_texture(id(context()))
+
+
+def _set(prog: moderngl.Program, **uniforms: object) -> None:
+    for key, value in uniforms.items():
+        if key not in prog:
+            continue  # optimised away by the compiler
+        if isinstance(value, np.ndarray):
+            # GLSL matrices are column-major
+            prog[key].write(np.ascontiguousarray(value.T, dtype="f4").tobytes())
+        else:
+            prog[key].value = value
+
+
+class MarchingCubes:
+    """Interface of a marching-cubes form.  ``draw`` renders the iso surface of a (S^3, 4)
+    field into a frame; ``capture`` returns its triangles; ``run`` is the stage as the report
+    times it (``draw`` into a default 640x480 frame when none is given)."""
+
+    name = ""
+
+    def __init__(self) -> None:
+        self._frame: Frame | None = None
+        self.triangles = 0  # of the last capture
+
+    def draw(self, field: GpuArray, grid: SampleGrid, iso: float, frame: Frame,
+             view: View) -> None:
+        raise NotImplementedError
+
+    def capture(self, field: GpuArray, grid: SampleGrid, iso: float) -> Mesh:
+        raise NotImplementedError
+
+    def run(self, field: GpuArray, grid: SampleGrid, iso: float, frame: Frame | None = None,
+            view: View | None = None) -> None:
+        from fluidbench.stages.render import Frame, View
+
+        if frame is None:
+            if self._frame is None:
+                self._frame = Frame((640, 480))
+            frame = self._frame
+        if view is None:
+            view = View.of_box(grid.origin, grid.upper, frame.aspect, origin=grid.origin)
+        with frame.bound():
+            frame.clear()
+            self.draw(field, grid, check_iso(iso), frame, view)
+
+    def _uniforms(self, prog: moderngl.Program, field: GpuArray, grid: SampleGrid,
+                  iso: float, **extra: object) -> None:
+        _check_field(field, grid)
+        field.texture.use(0)
+        table_texture().use(1)
+        _set(prog, u_field=0, u_triangles=1, u_samples=grid.samples, u_iso=float(iso),
+             u_spacing=grid.spacing, **extra)
+
+    @staticmethod
+    def _view_uniforms(view: View) -> dict[str, object]:
+        return {"u_mvp": view.mvp, "u_eye": tuple(view.eye), "u_light": tuple(view.light),
+                "u_colour": SURFACE_COLOUR}
+
+    def _chunks(self, grid: SampleGrid, vertices_per_cell: int) -> list[tuple[int, int]]:
+        per_chunk = max(1, CAPTURE_BYTES // (vertices_per_cell * VERTEX.itemsize))
+        return [(c, min(per_chunk, grid.cells - c)) for c in range(0, grid.cells, per_chunk)]
+
+    def release(self) -> None:
+        if self._frame is not None:
+            self._frame.release()
+            self._frame = None
+
+
+SURFACE_COLOUR = (0.25, 0.55, 0.85)
+
+
+def _check_field(field: GpuArray, grid: SampleGrid) -> None:
+    if field.n != grid.n or field.components != 4:
+        raise ValueError(f"field array must be ({grid.n}, 4) for S = {grid.samples}, got "
+                         f"({field.n}, {field.components})")
+
+
+class ClassicMarchingCubes(MarchingCubes):
+    """The report's classic form: classify pass + 15 vertex invocations per cell."""
+
+    name = "classic"
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.classify = Pass("mc_classify", None, ["v_cube"])
+        self.program = program("mc_classic", None, VARYINGS)
+        self.vao = context().vertex_array(self.program, [])
+        self.cubes: GpuArray | None = None
+
+    def _classify(self, field: GpuArray, grid: SampleGrid, iso: float) -> None:
+        _check_field(field, grid)
+        if self.cubes is None or self.cubes.n != grid.cells:
+            if self.cubes is not None:
+                self.cubes.release()
+            self.cubes = GpuArray(grid.cells, 1, "i4")
+        self.classify.run(grid.cells, self.cubes, {"u_field": field},
+                          u_samples=grid.samples, u_iso=float(iso))
+
+    def _bind(self, field: GpuArray, grid: SampleGrid, iso: float, **extra: object) -> None:
+        assert self.cubes is not None
+        self._uniforms(self.program, field, grid, iso, u_cubes=2, **extra)
+        self.cubes.texture.use(2)
+
+    def draw(self, field: GpuArray, grid: SampleGrid, iso: float, frame: Frame,
+             view: View) -> None:
+        self._classify(field, grid, iso)
+        with frame.bound():
+            self._bind(field, grid, iso, **self._view_uniforms(view))
+            self.vao.render(moderngl.TRIANGLES, vertices=SLOTS * grid.cells)
+
+    def capture(self, field: GpuArray, grid: SampleGrid, iso: float) -> Mesh:
+        iso = check_iso(iso)
+        self._classify(field, grid, iso)
+        self._bind(field, grid, iso, u_mvp=np.eye(4))
+        ctx = context()
+        parts = []
+        buffer = ctx.buffer(reserve=min(grid.cells, self._chunks(grid, SLOTS)[0][1])
+                            * SLOTS * VERTEX.itemsize)
+        try:
+            for first, count in self._chunks(grid, SLOTS):
+                ctx.enable_only(moderngl.RASTERIZER_DISCARD)
+                self.vao.transform(buffer, mode=moderngl.TRIANGLES, vertices=SLOTS * count,
+                                   first=SLOTS * first)
+                ctx.disable(moderngl.RASTERIZER_DISCARD)
+                soup = np.frombuffer(buffer.read(size=SLOTS * count * VERTEX.itemsize), VERTEX)
+                parts.append(soup[soup["edge"] >= 0])
+        finally:
+            buffer.release()
+        return _weld(parts, grid, self)
+
+    def release(self) -> None:
+        super().release()
+        if self.cubes is not None:
+            self.cubes.release()
+            self.cubes = None
+
+
+class GeometryMarchingCubes(MarchingCubes):
+    """The report's geometry-shader form: one invocation per cell emits its triangles."""
+
+    name = "geometry"
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.program = program("mc_geometry", None, VARYINGS)
+        self.vao = context().vertex_array(self.program, [])
+
+    def draw(self, field: GpuArray, grid: SampleGrid, iso: float, frame: Frame,
+             view: View) -> None:
+        with frame.bound():
+            self._uniforms(self.program, field, grid, iso, **self._view_uniforms(view))
+            self.vao.render(moderngl.POINTS, vertices=grid.cells)
+
+    def capture(self, field: GpuArray, grid: SampleGrid, iso: float) -> Mesh:
+        iso = check_iso(iso)
+        self._uniforms(self.program, field, grid, iso, u_mvp=np.eye(4))
+        ctx = context()
+        chunks = self._chunks(grid, SLOTS)
+        buffer = ctx.buffer(reserve=chunks[0][1] * SLOTS * VERTEX.itemsize)
+        parts = []
+        try:
+            for first, count in chunks:
+                query = ctx.query(primitives=True)
+                ctx.enable_only(moderngl.RASTERIZER_DISCARD)
+                with query:
+                    self.vao.transform(buffer, mode=moderngl.POINTS, vertices=count, first=first)
+                ctx.disable(moderngl.RASTERIZER_DISCARD)
+                written = 3 * query.primitives
+                if written:  # a zero-size read cannot map the buffer
+                    parts.append(np.frombuffer(buffer.read(size=written * VERTEX.itemsize),
+                                               VERTEX))
+        finally:
+            buffer.release()
+        return _weld(parts, grid, self)
+
+
+def _weld(parts: list[np.ndarray], grid: SampleGrid, form: MarchingCubes) -> Mesh:
+    soup = np.concatenate(parts) if parts else np.empty(0, VERTEX)
+    form.triangles = len(soup) // 3
+    if len(soup) == 0:
+        return _empty_mesh()
+    return Mesh.from_soup(soup["position"], soup["normal"], soup["edge"], grid)
+
+
+#: ``[surface] method`` -> form.  The stream-compaction form (``compact``) registers here too.
+METHODS: dict[str, type[MarchingCubes]] = {
+    "classic": ClassicMarchingCubes,
+    "geometry": GeometryMarchingCubes,
+}
+
+
+def make_mesher(method: str) -> MarchingCubes:
+    if method not in METHODS:
+        raise InputError(f"marching-cubes method {method!r} is not built; available: "
+                         f"{', '.join(METHODS)}")
+    return METHODS[method]()
+
+
+def gpu_marching_cubes(field: np.ndarray, grid: SampleGrid, iso: float,
+                       method: str = "geometry") -> Mesh:
+    """Capture one form's mesh of a NumPy (S^3, 4) field (for tests, export, benchmarks)."""
+    mesher = make_mesher(method)
+    array = upload_field(field, grid)
+    try:
+        return mesher.capture(array, grid, iso)
+    finally:
+        array.release()
+        mesher.release()
+
+
+def upload_field(field: np.ndarray, grid: SampleGrid) -> GpuArray:
+    field = np.asarray(field)
+    if field.shape != (grid.n, 4):
+        raise InputError(f"field must have shape ({grid.n}, 4) for S = {grid.samples}, got "
+                         f"{field.shape}")
+    array = GpuArray(grid.n, 4)
+    array.upload(field)
+    return array
+
+
+# --------------------------------------------------------------------------- reference
+
+
+def cube_indices(values: np.ndarray) -> np.ndarray:
+    """(S-1, S-1, S-1) cube index of every cell of an (S, S, S) volume indexed [i, j, k]."""
+    s = values.shape[0]
+    inside = values > 0  # values already shifted by iso
+    cube = np.zeros((s - 1,) * 3, dtype=np.int64)
+    for c, (dx, dy, dz) in enumerate(CORNERS):
+        cube |= inside[dx:s - 1 + dx, dy:s - 1 + dy, dz:s - 1 + dz].astype(np.int64) << c
+    return cube
+
+
+def marching_cubes_reference(field: np.ndarray, grid: SampleGrid, iso: float) -> Mesh:
+    """Float64 marching cubes of a (S^3, 4) (phi, grad phi) field with the same table."""
+    iso = check_iso(iso)
+    s = grid.samples
+    field = np.asarray(field, dtype=np.float64)
+    cube = cube_indices(as_volume(field[:, 0], s) - iso).reshape(-1, order="F")
+    rows = triangle_table()[cube][:, :SLOTS]
+    cell, slot = np.nonzero(rows >= 0)
+    if len(cell) == 0:
+        return _empty_mesh()
+    local = rows[cell, slot]
+    axis, origin = edge_axis_origin()
+    c = s - 1
+    coords = np.stack([cell % c, (cell // c) % c, cell // (c * c)], axis=1)
+    node = coords + origin[local]
+    node_id = node[:, 0] + s * (node[:, 1] + s * node[:, 2])
+    edge = 3 * node_id + axis[local]
+    unique, inverse = np.unique(edge, return_inverse=True)
+    n0, ax = unique // 3, unique % 3
+    unit = np.eye(3, dtype=np.int64)[ax]
+    coords0 = np.stack([n0 % s, (n0 // s) % s, n0 // (s * s)], axis=1)
+    n1 = n0 + np.array([1, s, s * s])[ax]
+    a, b = field[n0], field[n1]
+    t = (iso - a[:, 0]) / (b[:, 0] - a[:, 0])
+    position = (coords0 + t[:, None] * unit) * np.asarray(grid.spacing) + np.asarray(grid.origin)
+    g = a[:, 1:] + t[:, None] * (b[:, 1:] - a[:, 1:])
+    length = np.linalg.norm(g, axis=1, keepdims=True)
+    normal = np.where(length > 0, -g / np.where(length > 0, length, 1.0), 0.0)
+    return Mesh(position, normal, inverse.reshape(-1, 3).astype(np.int64), unique)

@@ -1,0 +1,194 @@
+"""Stage 9: drawing the surface with the OpenGL rasteriser (the report's last step).
+
+An offscreen :class:`Frame` (colour + depth) in the same headless context, a :class:`View` (the
+camera as one matrix over domain-local coordinates, where positions live on the GPU), and a
+:class:`Renderer` that owns both and adds the particles as points.  The marching-cubes forms
+draw the shaded surface into the frame themselves (their output goes straight to the rasteriser,
+as in the report); frames are written as PNG, and as a video when imageio-ffmpeg is installed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import moderngl
+import numpy as np
+
+from fluidbench.errors import InputError
+from fluidbench.gl import GpuArray, context, program
+from fluidbench.scene import Camera, Scene
+
+BACKGROUND = (0.93, 0.94, 0.96, 1.0)
+PARTICLE_COLOUR = (0.9, 0.35, 0.2)
+
+
+class Frame:
+    """An offscreen framebuffer: RGBA8 colour and a 24-bit depth buffer."""
+
+    def __init__(self, size: Sequence[int]) -> None:
+        width, height = int(size[0]), int(size[1])
+        if not (1 <= width <= 8192 and 1 <= height <= 8192):
+            raise InputError(f"frame size {width}x{height} is out of range: 1..8192 each")
+        ctx = context()
+        self.size = (width, height)
+        self.colour = ctx.renderbuffer(self.size, 4)
+        self.depth = ctx.depth_renderbuffer(self.size)
+        self.fbo = ctx.framebuffer([self.colour], self.depth)
+
+    @property
+    def aspect(self) -> float:
+        return self.size[0] / self.size[1]
+
+    @contextmanager
+    def bound(self) -> Iterator[None]:
+        """Draw into this frame with depth testing; the transform-feedback passes need the
+        context's small framebuffer bound again afterwards (surfaceless EGL)."""
+        ctx = context()
+        self.fbo.use()
+        ctx.enable_only(moderngl.DEPTH_TEST | moderngl.PROGRAM_POINT_SIZE)
+        try:
+            yield
+        finally:
+            ctx.enable_only(moderngl.NOTHING)
+            ctx.extra["null_fbo"].use()
+
+    def clear(self, colour: Sequence[float] = BACKGROUND) -> None:
+        self.fbo.clear(*colour, depth=1.0)
+
+    def image(self) -> np.ndarray:
+        """(height, width, 3) uint8, top row first."""
+        raw = np.frombuffer(self.fbo.read(components=3, alignment=1), dtype=np.uint8)
+        return raw.reshape(self.size[1], self.size[0], 3)[::-1].copy()
+
+    def release(self) -> None:
+        self.fbo.release()
+        self.colour.release()
+        self.depth.release()
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
+    forward = target - eye
+    norm = np.linalg.norm(forward)
+    if norm == 0:
+        raise InputError("camera eye and target coincide")
+    forward = forward / norm
+    side = np.cross(forward, up)
+    if np.linalg.norm(side) < 1e-9:
+        raise InputError("camera up is parallel to the viewing direction")
+    side /= np.linalg.norm(side)
+    true_up = np.cross(side, forward)
+    view = np.eye(4)
+    view[0, :3], view[1, :3], view[2, :3] = side, true_up, -forward
+    view[:3, 3] = -view[:3, :3] @ eye
+    return view
+
+
+def perspective(fov_deg: float, aspect: float, near: float, far: float) -> np.ndarray:
+    f = 1.0 / math.tan(math.radians(fov_deg) / 2.0)
+    proj = np.zeros((4, 4))
+    proj[0, 0], proj[1, 1] = f / aspect, f
+    proj[2, 2] = (far + near) / (near - far)
+    proj[2, 3] = 2.0 * far * near / (near - far)
+    proj[3, 2] = -1.0
+    return proj
+
+
+@dataclass(frozen=True)
+class View:
+    """A camera over coordinates relative to ``origin``: clip = mvp @ (x - origin, 1)."""
+
+    mvp: np.ndarray  # (4, 4), row-major
+    eye: np.ndarray  # (3,) relative to origin
+    light: np.ndarray  # (3,) direction towards the light
+
+    @classmethod
+    def look(cls, eye: Sequence[float], target: Sequence[float], up: Sequence[float],
+             fov: float, aspect: float, origin: Sequence[float], radius: float) -> View:
+        """``radius``: of a sphere around ``target`` holding the scene, for the depth range."""
+        o = np.asarray(origin, dtype=np.float64)
+        eye_, target_ = np.asarray(eye, dtype=np.float64) - o, np.asarray(target) - o
+        distance = float(np.linalg.norm(eye_ - target_))
+        near = max(distance - 2.0 * radius, 1e-3 * max(distance, radius))
+        far = distance + 2.0 * radius
+        mvp = perspective(fov, aspect, near, far) @ look_at(eye_, target_, np.asarray(up, float))
+        # key light over the viewer's shoulder
+        to_eye = (eye_ - target_) / max(distance, 1e-12)
+        light = to_eye + np.asarray(up, dtype=np.float64) * 0.8
+        return cls(mvp, eye_, light / np.linalg.norm(light))
+
+    @classmethod
+    def of_camera(cls, camera: Camera, scene: Scene, aspect: float | None = None) -> View:
+        radius = 0.5 * float(np.linalg.norm(scene.domain.extent))
+        return cls.look(camera.eye, camera.target, camera.up, camera.fov,
+                        aspect or camera.size[0] / camera.size[1], scene.domain.min, radius)
+
+    @classmethod
+    def of_box(cls, lo: Sequence[float], hi: Sequence[float], aspect: float,
+               origin: Sequence[float]) -> View:
+        """The scenes' default camera framing a box: above and in front of one corner."""
+        lo_, hi_ = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+        centre, radius = 0.5 * (lo_ + hi_), float(np.linalg.norm(hi_ - lo_))
+        eye = centre + radius * np.array([0.9, 0.6, 1.3])
+        return cls.look(eye, centre, (0.0, 1.0, 0.0), 40.0, aspect, origin, 0.5 * radius)
+
+
+class Renderer:
+    """The frame of a scene: the surface (drawn by a marching-cubes form) and the particles."""
+
+    def __init__(self, scene: Scene, size: Sequence[int] | None = None,
+                 eye: Sequence[float] | None = None, target: Sequence[float] | None = None,
+                 particles: bool | None = None) -> None:
+        cam = scene.camera
+        self.frame = Frame(size or cam.size)
+        camera = Camera(eye=tuple(eye or cam.eye), target=tuple(target or cam.target),  # type: ignore[arg-type]
+                        up=cam.up, fov=cam.fov, size=self.frame.size,
+                        particles=cam.particles if particles is None else particles)
+        self.camera = camera
+        self.view = View.of_camera(camera, scene, self.frame.aspect)
+        self.particles = camera.particles
+        # a particle drawn as large on screen as its spacing: projected size f * d / w pixels
+        f = 1.0 / math.tan(math.radians(camera.fov) / 2.0)
+        self.point_size = 0.5 * self.frame.size[1] * f * scene.spacing
+        self.points = program("particles")
+        self.points_vao = context().vertex_array(self.points, [])
+
+    def clear(self) -> None:
+        with self.frame.bound():
+            self.frame.clear()
+
+    def draw_particles(self, position: GpuArray, n: int) -> None:
+        with self.frame.bound():
+            position.texture.use(0)
+            prog = self.points
+            prog["u_position"].value = 0
+            prog["u_mvp"].write(np.ascontiguousarray(self.view.mvp.T, dtype="f4").tobytes())
+            prog["u_point_size"].value = self.point_size
+            prog["u_colour"].value = PARTICLE_COLOUR
+            self.points_vao.render(moderngl.POINTS, vertices=n)
+
+    def image(self) -> np.ndarray:
+        return self.frame.image()
+
+    def release(self) -> None:
+        self.frame.release()
+
+
+def save_png(image: np.ndarray, path: str | Path) -> None:
+    from PIL import Image
+
+    Image.fromarray(image).save(path)
+
+
+def video_writer(path: str | Path, fps: int = 30):  # type: ignore[no-untyped-def]
+    """An imageio writer for an mp4; InputError naming the extra when imageio-ffmpeg is missing."""
+    try:
+        import imageio.v2 as imageio
+        import imageio_ffmpeg  # noqa: F401
+    except ImportError as exc:
+        raise InputError(f"--video {path}: needs imageio-ffmpeg (pip install "
+                         "'fluidbench[video]')") from exc
+    return imageio.get_writer(str(path), fps=fps, macro_block_size=1)

@@ -1,0 +1,142 @@
+"""The surface half of a frame, owned by a :class:`~fluidbench.pipeline.Simulation` whose scene
+has a ``[surface]`` table: field -> mesh -> render on the simulation's GPU buffers.
+
+It runs right after the density stage, where the particles, their grid index and their densities
+all describe the same state (the force stage moves the particles but not their index).
+Timed stages: ``field`` (the S^3 samples), ``mesh`` (clearing the frame and the marching-cubes
+passes, which rasterise the surface themselves), ``render`` (the particles as points, when the
+camera asks for them).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from fluidbench.errors import InputError, SceneError
+from fluidbench.gl import GpuArray, StageTimer
+from fluidbench.ply import write_ply
+from fluidbench.scene import Scene
+from fluidbench.stages.field import Field, SampleGrid, as_volume, from_volume
+from fluidbench.stages.mesh import METHODS, Mesh, check_iso, gpu_marching_cubes, make_mesher
+from fluidbench.stages.render import Renderer
+
+if TYPE_CHECKING:
+    from fluidbench.pipeline import ParticleBuffers
+
+
+class Surface:
+    """``every``: run inside every E-th step; 0 runs it only when asked (``Simulation.prepare``)."""
+
+    def __init__(self, scene: Scene, defines: dict[str, object],
+                 renderer: Renderer | None = None) -> None:
+        surface = scene.surface
+        if surface is None:
+            raise SceneError(f"{scene.source}: the scene has no [surface] table")
+        if surface.method not in METHODS:
+            raise SceneError(f"{scene.source}: surface.method = {surface.method!r} is not built "
+                             f"yet; available: {', '.join(METHODS)}")
+        if surface.bounds != "domain":
+            raise SceneError(f"{scene.source}: surface.bounds = {surface.bounds!r} is not built "
+                             "yet; available: 'domain'")
+        if surface.reuse != 0.0:
+            raise SceneError(f"{scene.source}: surface.reuse = {surface.reuse:g} (field reuse) "
+                             "is not built yet; allowed: 0")
+        self.grid = SampleGrid.of_domain(scene.domain, surface.samples)
+        self.iso = surface.iso
+        self.every = surface.every
+        self.field_stage = Field(defines)
+        self.field = GpuArray(self.grid.n, 4)
+        self.mesher = make_mesher(surface.method)
+        self.renderer = renderer or Renderer(scene)
+
+    def due(self, step: int) -> bool:
+        return self.every > 0 and step % self.every == 0
+
+    def run(self, buffers: ParticleBuffers, n: int, timer: StageTimer) -> None:
+        with timer.stage("field"):
+            self.field_stage.run(buffers.position.front, buffers.density, buffers.cell_start,
+                                 self.field, self.grid)
+        r = self.renderer
+        with timer.stage("mesh"):
+            r.clear()
+            self.mesher.draw(self.field, self.grid, self.iso, r.frame, r.view)
+        with timer.stage("render"):
+            if r.particles:
+                r.draw_particles(buffers.position.front, n)
+
+    # ------------------------------------------------------------------ read-back
+
+    def values(self) -> np.ndarray:
+        """phi as float32 (S, S, S), indexed [i, j, k] = (x, y, z)."""
+        return as_volume(self.field.read()[:, 0], self.grid.samples).astype(np.float32)
+
+    def capture(self) -> Mesh:
+        return self.mesher.capture(self.field, self.grid, self.iso)
+
+    def image(self) -> np.ndarray:
+        return self.renderer.image()
+
+    @property
+    def nbytes(self) -> int:
+        return self.field.nbytes
+
+    def release(self) -> None:
+        self.field.release()
+        self.mesher.release()
+        self.renderer.release()
+
+
+# --------------------------------------------------------------------------- standalone use
+
+
+def surface_scene(scene: Scene, samples: int | None = None, method: str | None = None) -> Scene:
+    """The scene with ``[surface]`` samples/method overridden; a scene without the table needs
+    ``samples`` (the table is then created with its defaults)."""
+    values: dict[str, object] = {}
+    if samples is not None:
+        values["surface.samples"] = samples
+    if method is not None:
+        values["surface.method"] = method
+    if scene.surface is None and samples is None:
+        raise SceneError(f"{scene.source}: the scene has no [surface] table; add one "
+                         "(samples = S, iso, method) or pass --samples S")
+    return scene.with_values(values) if values else scene
+
+
+def load_volume(path: str | Path) -> np.ndarray:
+    """A scalar field file: a float (S, S, S) .npy, S >= 2, finite values."""
+    try:
+        values = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"--field {path}: cannot read a .npy array ({exc})") from exc
+    if not isinstance(values, np.ndarray) or values.ndim != 3:
+        raise InputError(f"--field {path}: must be a 3-D array (S, S, S), got shape "
+                         f"{np.shape(values)}")
+    if len(set(values.shape)) != 1:
+        raise InputError(f"--field {path}: must be cubic (S, S, S), got shape {values.shape}")
+    if values.dtype.kind != "f":
+        raise InputError(f"--field {path}: dtype must be float32 or float64, got {values.dtype}")
+    if values.shape[0] < 2:
+        raise InputError(f"--field {path}: S = {values.shape[0]} is out of range: must be >= 2")
+    if not np.all(np.isfinite(values)):
+        raise InputError(f"--field {path}: holds {int(np.sum(~np.isfinite(values)))} non-finite "
+                         "values")
+    return values
+
+
+def mesh_of_volume(values: np.ndarray, iso: float, method: str,
+                   bounds: tuple[Sequence[float], Sequence[float]] = ((0, 0, 0), (1, 1, 1))
+                   ) -> Mesh:
+    """Marching cubes (a GPU form) of an (S, S, S) array indexed [i, j, k]; sample (0, 0, 0)
+    at ``bounds[0]``, (S-1, S-1, S-1) at ``bounds[1]``; normals from central differences."""
+    check_iso(iso)
+    grid = SampleGrid.from_bounds(bounds[0], bounds[1], int(values.shape[0]))
+    return gpu_marching_cubes(from_volume(values, grid.spacing), grid, iso, method)
+
+
+def write_mesh(mesh: Mesh, path: str | Path, comment: str = "") -> None:
+    write_ply(path, mesh.vertices, mesh.normals, mesh.faces, comment)

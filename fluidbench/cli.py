@@ -255,9 +255,196 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- field, mesh, render
+
+
+def _method(text: str) -> str:
+    from fluidbench.stages.mesh import METHODS
+
+    if text not in METHODS:
+        raise argparse.ArgumentTypeError(f"--method {text!r} is not one of {', '.join(METHODS)}")
+    return text
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--size must be WxH (e.g. 640x480), "
+                                         f"got {text!r}") from None
+    if not (1 <= width <= 8192 and 1 <= height <= 8192):
+        raise argparse.ArgumentTypeError(f"--size {text}: width and height must be 1..8192")
+    return width, height
+
+
+def _surface_args(p: argparse.ArgumentParser, scene_required: bool = True) -> None:
+    p.add_argument("scene", nargs=None if scene_required else "?",
+                   help="scene TOML file, or the name of a shipped scene")
+    p.add_argument("--steps", type=positive_int("--steps"), default=0,
+                   help="simulation steps before the surface is taken (default 0)")
+    p.add_argument("--samples", type=positive_int("--samples", 2), default=None,
+                   help="S samples per axis (default: the scene's [surface] samples)")
+
+
+def _surface_simulation(args: argparse.Namespace, method: str | None = None):  # type: ignore[no-untyped-def]
+    """A Simulation of the scene whose surface runs only when asked (``prepare``)."""
+    from fluidbench.pipeline import Simulation
+    from fluidbench.scene import Scene
+    from fluidbench.surface import surface_scene
+
+    scene = surface_scene(Scene.load(args.scene), args.samples, method)
+    sim = Simulation(scene)
+    assert sim.surface is not None
+    sim.surface.every = 0
+    return sim
+
+
+def _advance(sim, steps: int, bar) -> None:  # type: ignore[no-untyped-def]
+    chunk = max(1, steps // 100)
+    done = 0
+    while done < steps:
+        k = min(chunk, steps - done)
+        sim.step(k)
+        done += k
+        bar.update(k)
+
+
+def _args_field(p: argparse.ArgumentParser) -> None:
+    _surface_args(p)
+    p.add_argument("--out", required=True,
+                   help="FIELD.npy: float32 (S, S, S), [i, j, k] = (x, y, z)")
+
+
+def _cmd_field(args: argparse.Namespace) -> int:
+    from fluidbench import gl
+
+    out = writable(args.out)
+    sim = _surface_simulation(args)
+    with progress(args.steps, sim.scene.name) as bar:
+        _advance(sim, args.steps, bar)
+    sim.prepare()
+    values = sim.surface.values()
+    with open(out, "wb") as handle:
+        np.save(handle, values)
+    _print_timings(sim.timings, gl.renderer(), sim.timer.clock)
+    s = values.shape[0]
+    print(f"wrote {out} (S = {s}, phi in [{values.min():.4g}, {values.max():.4g}], "
+          f"{sim.steps} steps)")
+    return 0
+
+
+def _args_mesh(p: argparse.ArgumentParser) -> None:
+    _surface_args(p, scene_required=False)
+    p.add_argument("--field", help="FIELD.npy: a float (S, S, S) array instead of a scene")
+    p.add_argument("--iso", type=float, default=None,
+                   help="iso value (required with --field; default: the scene's)")
+    p.add_argument("--bounds", type=float, nargs=6, metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
+                   help="with --field: where samples (0,0,0) and (S-1,S-1,S-1) lie "
+                        "(default the unit cube)")
+    p.add_argument("--method", type=_method, default=None,
+                   help="classic | geometry (default: the scene's, or classic)")
+    p.add_argument("--out", required=True, help="MESH.ply to write")
+
+
+def _cmd_mesh(args: argparse.Namespace) -> int:
+    from fluidbench.stages.mesh import check_iso
+    from fluidbench.surface import load_volume, mesh_of_volume, write_mesh
+
+    if (args.scene is None) == (args.field is None):
+        raise InputError("mesh: give either SCENE or --field FIELD.npy (exactly one)")
+    if args.field is not None:
+        if args.iso is None:
+            raise InputError("--iso is required with --field")
+        if args.steps or args.samples:
+            raise InputError("--steps and --samples need a SCENE, not --field")
+        iso = check_iso(args.iso)
+        out = writable(args.out)
+        values = load_volume(args.field)
+        bounds = ((args.bounds[:3], args.bounds[3:]) if args.bounds is not None
+                  else ((0.0, 0.0, 0.0), (1.0, 1.0, 1.0)))
+        method = args.method or "classic"
+        mesh = mesh_of_volume(values, iso, method, bounds)
+        source = f"{args.field} iso {iso:g}"
+    else:
+        if args.bounds is not None:
+            raise InputError("--bounds goes with --field (a scene's surface spans its domain)")
+        out = writable(args.out)
+        sim = _surface_simulation(args, args.method)
+        if args.iso is not None:
+            sim.surface.iso = check_iso(args.iso)
+        with progress(args.steps, sim.scene.name) as bar:
+            _advance(sim, args.steps, bar)
+        sim.prepare()
+        mesh = sim.surface.capture()
+        method = sim.surface.mesher.name
+        source = f"{sim.scene.name} after {sim.steps} steps, S {sim.surface.grid.samples}, " \
+                 f"iso {sim.surface.iso:g}"
+    write_mesh(mesh, out, f"fluidbench marching cubes ({method}): {source}")
+    print(f"wrote {out} ({mesh.n_triangles} triangles, {len(mesh.vertices)} vertices, "
+          f"method {method})")
+    return 0
+
+
+def _args_render(p: argparse.ArgumentParser) -> None:
+    _surface_args(p)
+    p.set_defaults(steps=100)
+    p.add_argument("--every", type=positive_int("--every", 1), default=10,
+                   help="steps between frames (default 10)")
+    p.add_argument("--out", required=True, help="folder for frame_STEP.png")
+    p.add_argument("--video", help="also write FILE.mp4 (needs the 'video' extra)")
+    p.add_argument("--size", type=_size, default=None, help="WxH (default: the scene camera's)")
+    p.add_argument("--eye", type=float, nargs=3, metavar=("X", "Y", "Z"), help="camera position")
+    p.add_argument("--target", type=float, nargs=3, metavar=("X", "Y", "Z"),
+                   help="point the camera looks at")
+    p.add_argument("--particles", action="store_true", help="draw the particles as points too")
+    p.add_argument("--method", type=_method, default=None,
+                   help="marching-cubes form (default: the scene's)")
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    from fluidbench.stages.render import Renderer, save_png, video_writer
+
+    folder = Path(args.out)
+    writable(str(folder / "frame_000000.png"))
+    video = None
+    if args.video:
+        writable(args.video)
+        video = video_writer(args.video)
+    sim = _surface_simulation(args, args.method)
+    surface = sim.surface
+    if args.size or args.eye or args.target or args.particles:
+        surface.renderer.release()
+        surface.renderer = Renderer(sim.scene, args.size, args.eye, args.target,
+                                    True if args.particles else None)
+    frames = []
+    try:
+        with progress(args.steps, sim.scene.name) as bar:
+            while True:
+                sim.prepare()
+                image = surface.image()
+                path = folder / f"frame_{sim.steps:06d}.png"
+                save_png(image, path)
+                frames.append(path)
+                if video is not None:
+                    video.append_data(image)
+                if sim.steps + args.every > args.steps:
+                    break
+                _advance(sim, args.every, bar)
+    finally:
+        if video is not None:
+            video.close()
+    print(f"wrote {len(frames)} frames to {folder}" + (f" and {args.video}" if video else ""))
+    return 0
+
+
 COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
                           Callable[[argparse.Namespace], int]]] = {
     "simulate": ("run a scene and write its final state", _args_simulate, _cmd_simulate),
+    "field": ("the scalar field of a scene after K steps, as FIELD.npy", _args_field, _cmd_field),
+    "mesh": ("the marching-cubes surface of a scene or a FIELD.npy, as PLY", _args_mesh,
+             _cmd_mesh),
+    "render": ("frames of a simulation's surface as PNG (and a video)", _args_render,
+               _cmd_render),
     "device": ("the GL device, its limits, and whether it meets the GLES 3.2 minimums",
                _args_device, _cmd_device),
     "list": ("the experiments, their parameters and sweeps, and the scenes", _args_list,

@@ -1,0 +1,125 @@
+"""The field, mesh and render commands: outputs, and one line with exit 2 on bad input."""
+
+import numpy as np
+import pytest
+from conftest import scene_dict
+
+from fluidbench.cli import main
+from fluidbench.ply import read_ply
+
+
+@pytest.fixture(scope="module")
+def small_scene(tmp_path_factory):
+    """A small scene with a [surface] table, as a TOML file."""
+    path = tmp_path_factory.mktemp("scene") / "small.toml"
+    raw = scene_dict(**{"surface.samples": 24, "surface.iso": 0.5,
+                        "surface.method": "geometry", "camera.size": [160, 120]})
+    lines = []
+    for table in ("domain", "sph", "grid", "surface", "camera"):
+        lines.append(f"[{table}]")
+        lines += [f"{k} = {v!r}".replace("'", '"') for k, v in raw[table].items()]
+    lines += ["[[fluid]]"] + [f"{k} = {v!r}" for k, v in raw["fluid"][0].items()]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_field_then_mesh_from_file_equals_mesh_of_scene(ctx, small_scene, tmp_path, capsys):
+    field = tmp_path / "field.npy"
+    assert main(["field", str(small_scene), "--steps", "2", "--out", str(field)]) == 0
+    values = np.load(field)
+    assert values.shape == (24, 24, 24) and values.dtype == np.float32
+    assert values.max() > 0.5 > values.min() >= 0.0
+    # the fluid box [0.2, 0.6] x [0, 0.4] x [0.2, 0.6]: [i, j, k] = (x, y, z)
+    x = np.linspace(0.0, 1.0, 24)
+    assert values[np.argmin(abs(x - 0.4)), np.argmin(abs(x - 0.2)), np.argmin(abs(x - 0.4))] > 0.5
+    assert values[np.argmin(abs(x - 0.4)), np.argmin(abs(x - 0.8)), np.argmin(abs(x - 0.4))] == 0.0
+    meshes = {}
+    for method in ("classic", "geometry"):
+        out = tmp_path / f"{method}.ply"
+        assert main(["mesh", "--field", str(field), "--iso", "0.5", "--method", method,
+                     "--out", str(out)]) == 0
+        meshes[method] = read_ply(out)
+    v, n, f = meshes["classic"]
+    assert len(f) > 100 and f.max() < len(v)
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-5)
+    assert v.min() >= 0.0 and v.max() <= 1.0
+    np.testing.assert_array_equal(meshes["geometry"][2], f)
+    # --bounds maps the same mesh affinely
+    out = tmp_path / "moved.ply"
+    assert main(["mesh", "--field", str(field), "--iso", "0.5", "--bounds", "1", "2", "3",
+                 "3", "4", "5", "--method", "classic", "--out", str(out)]) == 0
+    np.testing.assert_allclose(read_ply(out)[0], 2.0 * v + [1, 2, 3], atol=1e-5)
+    # the scene's own mesh after the same steps has the same triangle count
+    out = tmp_path / "scene.ply"
+    assert main(["mesh", str(small_scene), "--steps", "2", "--out", str(out)]) == 0
+    assert len(read_ply(out)[2]) == len(f)
+    assert "triangles" in capsys.readouterr().out
+
+
+def test_render_writes_frames(ctx, small_scene, tmp_path):
+    out = tmp_path / "frames"
+    assert main(["render", str(small_scene), "--steps", "4", "--every", "2", "--out", str(out),
+                 "--size", "64x48", "--particles"]) == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["frame_000000.png", "frame_000002.png", "frame_000004.png"]
+    from PIL import Image
+
+    assert Image.open(out / names[0]).size == (64, 48)
+
+
+def exit_code(args):
+    """main's return value, or the code of an argparse usage error."""
+    try:
+        return main(args)
+    except SystemExit as exc:
+        return exc.code
+
+
+def bad_field(tmp_path, array, name="bad.npy"):
+    path = tmp_path / name
+    np.save(path, array)
+    return str(path)
+
+
+@pytest.mark.parametrize("case, message", [
+    ("rank", "3-D array"), ("dtype", "dtype"), ("small", "S = 1"), ("cubic", "cubic"),
+    ("nan_values", "non-finite"), ("nan_iso", "iso"), ("method", "--method"),
+    ("unwritable", "--out"), ("no_input", "exactly one"), ("no_iso", "--iso"),
+    ("missing", "cannot read")])
+def test_mesh_bad_input_is_one_line_exit_2(ctx, tmp_path, capsys, case, message):
+    good = np.zeros((4, 4, 4), dtype=np.float32)
+    field = {"rank": np.zeros((4, 4)), "dtype": np.zeros((4, 4, 4), dtype=np.int32),
+             "small": np.zeros((1, 1, 1)), "cubic": np.zeros((4, 4, 5)),
+             "nan_values": np.full((3, 3, 3), np.nan)}.get(case, good)
+    args = ["mesh", "--field", bad_field(tmp_path, field), "--iso", "0.5",
+            "--out", str(tmp_path / "m.ply")]
+    if case == "nan_iso":
+        args[4] = "nan"
+    elif case == "method":
+        args += ["--method", "marching-squares"]
+    elif case == "unwritable":
+        (tmp_path / "file").write_text("")
+        args[-1] = str(tmp_path / "file" / "m.ply")
+    elif case == "no_input":
+        args = ["mesh", "--iso", "0.5", "--out", str(tmp_path / "m.ply")]
+    elif case == "no_iso":
+        del args[3:5]
+    elif case == "missing":
+        args[2] = str(tmp_path / "nope.npy")
+    code = exit_code(args)
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err, err
+    assert not (tmp_path / "m.ply").exists()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["field", "column", "--out", "X"], "[surface]"),
+    (["field", "drop", "--samples", "1", "--out", "X"], "--samples"),
+    (["render", "drop", "--size", "0x10", "--out", "X"], "--size"),
+])
+def test_field_and_render_bad_input(tmp_path, capsys, args, message):
+    args = [str(tmp_path / a) if a == "X" else a for a in args]
+    assert exit_code(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err, err

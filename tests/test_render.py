@@ -1,0 +1,82 @@
+"""Rendering: frames of `drop` show the shaded surface and move with the simulation."""
+
+import numpy as np
+import pytest
+
+from fluidbench.pipeline import Simulation
+from fluidbench.scene import Scene
+from fluidbench.stages.field import SampleGrid, from_volume
+from fluidbench.stages.mesh import METHODS, upload_field
+from fluidbench.stages.render import BACKGROUND, Frame, View, save_png
+
+
+def background_share(image):
+    bg = np.round(np.asarray(BACKGROUND[:3]) * 255)
+    return np.mean(np.all(np.abs(image.astype(int) - bg) <= 1, axis=2))
+
+
+@pytest.fixture(scope="module")
+def falling_drop():
+    scene = Scene.load("drop")
+    raw = dict(scene.raw)
+    # the block falls fast from the start, so a few steps move it by pixels
+    raw["fluid"][1]["velocity"] = [0.0, -4.0, 0.0]
+    raw["camera"]["size"] = [320, 240]
+    raw["surface"]["samples"] = 48
+    return Scene.from_dict(raw)
+
+
+def test_drop_frame_is_not_blank_and_changes(ctx, falling_drop, tmp_path):
+    sim = Simulation(falling_drop)
+    sim.surface.every = 0
+    sim.prepare()
+    first = sim.surface.image()
+    assert first.shape == (240, 320, 3) and first.dtype == np.uint8
+    share = background_share(first)
+    assert 0.1 < share < 0.95, f"background covers {share:.0%} of the frame"
+    surface = first[~np.all(first == first[0, 0], axis=2)]
+    assert surface.std(axis=0).max() > 10, "the surface is not shaded"
+    sim.step(10)
+    sim.prepare()
+    later = sim.surface.image()
+    changed = np.mean(np.any(later != first, axis=2))
+    assert changed > 0.002, f"only {changed:.2%} of the pixels changed in 10 steps"
+    save_png(later, tmp_path / "frame.png")
+    from PIL import Image
+
+    np.testing.assert_array_equal(np.asarray(Image.open(tmp_path / "frame.png")), later)
+    sim.release()
+
+
+def test_particles_drawn_as_points(ctx, falling_drop):
+    sim = Simulation(falling_drop)
+    sim.surface.every = 0
+    sim.surface.renderer.particles = True
+    sim.prepare()
+    image = sim.surface.image().astype(int)
+    # the particle colour is red-dominant, the surface blue-dominant
+    assert np.mean(image[..., 0] > image[..., 2] + 40) > 0.001
+    sim.release()
+
+
+def test_both_forms_draw_the_same_picture(ctx):
+    s = 40
+    grid = SampleGrid.from_bounds((0, 0, 0), (1, 1, 1), s)
+    x = np.linspace(0, 1, s)
+    X, Y, Z = np.meshgrid(x, x, x, indexing="ij")
+    field = upload_field(from_volume(0.45 - np.sqrt((X - .5)**2 + (Y - .4)**2 + (Z - .5)**2),
+                                     grid.spacing), grid)
+    frame = Frame((200, 150))
+    view = View.of_box((0, 0, 0), (1, 1, 1), frame.aspect, origin=(0, 0, 0))
+    images = {}
+    for name, cls in METHODS.items():
+        mesher = cls()
+        mesher.run(field, grid, 0.0, frame, view)
+        images[name] = frame.image()
+        mesher.release()
+    for image in images.values():
+        assert background_share(image) < 0.9
+    # the same triangles rasterised: identical up to a few pixels on shared edges
+    assert np.mean(np.any(images["classic"] != images["geometry"], axis=2)) < 0.002
+    field.release()
+    frame.release()

@@ -30,10 +30,17 @@ from fluidbench.errors import DeviceError
 from fluidbench.gl import GpuArray, PingPong, StageTimer, max_elements
 from fluidbench.grid import GridSpec
 from fluidbench.scene import Scene
-from fluidbench.stages.density import Density
-from fluidbench.stages.force import ForceIntegrate
-from fluidbench.stages.index import CellStart
-from fluidbench.stages.sort import CellKeys, Reorder, make_sort, next_pow2
+from fluidbench.stages.density import Density, DensityCompute
+from fluidbench.stages.force import ForceIntegrate, ForceIntegrateCompute
+from fluidbench.stages.index import CellStart, CellStartCompute
+from fluidbench.stages.sort import (
+    CellKeys,
+    CellKeysCompute,
+    Reorder,
+    ReorderCompute,
+    make_sort,
+    next_pow2,
+)
 from fluidbench.stages.step_control import CHECK_EVERY, StepControl
 from fluidbench.surface import Surface
 
@@ -69,6 +76,30 @@ class ParticleBuffers:
             array.release()
 
 
+@dataclass(frozen=True)
+class Backend:
+    """The implementations of the particle stages for one ``backend`` of the scene: the
+    report's vertex shaders with transform feedback, or their compute-shader twins."""
+
+    cell_keys: type[CellKeys] | type[CellKeysCompute]
+    reorder: type[Reorder] | type[ReorderCompute]
+    index: type[CellStart] | type[CellStartCompute]
+    density: type[Density] | type[DensityCompute]
+    force: type[ForceIntegrate] | type[ForceIntegrateCompute]
+
+
+BACKENDS = {
+    "vertex": Backend(CellKeys, Reorder, CellStart, Density, ForceIntegrate),
+    "compute": Backend(CellKeysCompute, ReorderCompute, CellStartCompute, DensityCompute,
+                       ForceIntegrateCompute),
+}
+
+
+def variant_name(name: str, backend: str) -> str:
+    """The CSV ``variant`` of a stage implementation: ``bitonic``, ``counting-compute`` ..."""
+    return name if backend == "vertex" else f"{name}-{backend}"
+
+
 def check_capacity(n: int, n_keys: int = 1) -> None:
     """Refuse, before allocating anything, a scene whose arrays the device cannot hold."""
     limit = max_elements()
@@ -90,12 +121,13 @@ class Simulation:
         check_capacity(self.n, self.spec.n_keys)
         defines = kernels.shader_defines(scene)
         self.buffers = ParticleBuffers.allocate(self.n, self.spec.n_keys)
-        self.cell_keys = CellKeys(defines)
-        self.sorter = make_sort(scene.grid.sort)
-        self.reorder = Reorder()
-        self.index = CellStart()
-        self.density = Density(defines)
-        self.force = ForceIntegrate(defines)
+        stages = BACKENDS[scene.backend]
+        self.cell_keys = stages.cell_keys(defines)
+        self.sorter = make_sort(scene.grid.sort, self.spec.n_keys, scene.backend)
+        self.reorder = stages.reorder()
+        self.index = stages.index()
+        self.density = stages.density(defines)
+        self.force = stages.force(defines)
         self.control = StepControl(scene, defines, self.n)
         self.timer = StageTimer()
         self.surface = Surface(scene, defines) if scene.surface is not None else None
@@ -119,10 +151,14 @@ class Simulation:
         b, n = self.buffers, self.n
         with self.timer.stage("sort"):
             self.cell_keys.run(b.position.front, b.pairs.front, n)
-            self.sorter.sort(b.pairs, n)
+            self.sorter.sort(b.pairs, n, b.cell_start)
             self.reorder.run(b.pairs.front, b.position, b.velocity, b.ids, n)
         with self.timer.stage("index"):
-            self.index.run(b.pairs.front, b.cell_start, n)
+            if self.sorter.writes_cell_start:
+                # the counting sort's scan is cell_start: what is left is its texture copy
+                b.cell_start.sync()
+            else:
+                self.index.run(b.pairs.front, b.cell_start, n)
 
     def update_density(self) -> None:
         b = self.buffers

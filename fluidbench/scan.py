@@ -12,7 +12,8 @@ import numpy as np
 
 from fluidbench.gl import LOCAL_SIZE, Kernel, context
 
-BLOCK = 4 * LOCAL_SIZE  # values one work group scans
+PER_THREAD = 16
+BLOCK = PER_THREAD * LOCAL_SIZE  # values one work group scans
 
 
 class ExclusiveScan:
@@ -20,8 +21,8 @@ class ExclusiveScan:
 
     def __init__(self, capacity: int) -> None:
         self.capacity = capacity
-        self.block = Kernel("scan")
-        self.add = Kernel("scan", {"SCAN_ADD": 1})
+        self.block = Kernel("scan", {"PER_THREAD": PER_THREAD})
+        self.add = Kernel("scan", {"PER_THREAD": PER_THREAD, "SCAN_ADD": 1})
         self.sums: list[moderngl.Buffer] = []
         n = capacity
         while True:

@@ -3,10 +3,17 @@ counting and incremental sorts, the compute-shader backend, Z-order keys."""
 
 import numpy as np
 import pytest
+from conftest import scene_dict
+from test_stages import random_scene
 
 from fluidbench.gl import PingPong
+from fluidbench.grid import GridSpec
+from fluidbench.pipeline import Simulation
 from fluidbench.scan import gpu_exclusive_scan
-from fluidbench.stages.index import cell_start_reference
+from fluidbench.scene import Scene
+from fluidbench.stages.density import density_reference
+from fluidbench.stages.force import step_reference
+from fluidbench.stages.index import cell_start_reference, gpu_cell_start
 from fluidbench.stages.sort import (
     CountingSort,
     IncrementalSort,
@@ -106,6 +113,13 @@ def test_incremental_sort_teleport_falls_back(ctx, rng):
     assert fell_back == [True, False, False, True]
 
 
+@pytest.mark.parametrize("backend", ["vertex", "compute"])
+def test_cell_start_variants(ctx, rng, backend):
+    keys = np.sort(rng.integers(0, 700, size=5000))
+    np.testing.assert_array_equal(gpu_cell_start(keys, 700, backend),
+                                  cell_start_reference(keys, 700))
+
+
 @pytest.mark.parametrize("limit", [0.0, 1.0])
 def test_incremental_sort_limit_extremes(ctx, rng, limit):
     n, n_keys = 3000, 300
@@ -123,3 +137,63 @@ def test_incremental_sort_limit_extremes(ctx, rng, limit):
 def test_make_sort_rejects_unknown_name():
     with pytest.raises(ValueError, match="unknown sort"):
         make_sort("quick")
+
+
+# --------------------------------------------------------------------------- whole pipeline
+
+PIPELINES = [(backend, sort, keys) for backend in ("vertex", "compute")
+             for sort in ("bitonic", "counting", "incremental") for keys in ("linear", "morton")]
+
+
+@pytest.mark.parametrize("backend, sort, keys", PIPELINES)
+def test_pipeline_variant_density_matches_reference(ctx, rng, backend, sort, keys):
+    scene = random_scene(rng, 3000, "cell27", 0.08, 12, backend=backend,
+                         **{"grid.sort": sort, "grid.keys": keys})
+    sim = Simulation(scene)
+    sim.prepare()
+    got = sim.state()
+    rho, p = density_reference(scene, scene.positions - scene.domain.lo)
+    np.testing.assert_allclose(got["density"], rho, rtol=1e-4, atol=1e-4 * rho.max())
+    np.testing.assert_allclose(got["pressure"], p, rtol=1e-3, atol=1e-4 * max(p.max(), 1.0))
+    spec = GridSpec.of(scene)
+    keys_now = spec.keys_of(sim.local_state()["position"])
+    assert np.all(np.diff(keys_now) >= 0), "particles are not in cell-key order"
+    np.testing.assert_array_equal(sim.buffers.cell_start.read(),
+                                  cell_start_reference(keys_now, spec.n_keys))
+
+
+@pytest.mark.parametrize("backend, sort, keys", PIPELINES)
+def test_pipeline_variant_step_matches_reference(ctx, rng, backend, sort, keys):
+    query = "corner8" if keys == "morton" else "cell27"
+    scene = random_scene(rng, 2000, query, 0.07, 14 if query == "cell27" else 7,
+                         backend=backend, **{"grid.sort": sort, "grid.keys": keys})
+    sim = Simulation(scene)
+    sim.step(1)
+    got = sim.state()
+    ref = step_reference(scene, scene.positions - scene.domain.lo, scene.velocities)
+    size = float(np.max(scene.domain.extent))
+    np.testing.assert_allclose(got["position"], ref["position"] + scene.domain.lo, rtol=0,
+                               atol=1e-5 * size)
+    vscale = max(1.0, float(np.abs(ref["velocity"]).max()))
+    np.testing.assert_allclose(got["velocity"], ref["velocity"], rtol=0, atol=1e-5 * vscale)
+    np.testing.assert_allclose(got["density"], ref["density"], rtol=1e-4)
+
+
+@pytest.mark.parametrize("sort", ["bitonic", "counting", "incremental"])
+def test_variants_follow_the_report_pipeline_for_many_steps(ctx, sort):
+    """Every sort and backend gives the report's pipeline's trajectory (same order of
+    summation: the sorts agree pair for pair), over steps where particles change cells."""
+    raw = scene_dict(**{"fluid": [{"min": [0.2, 0.3, 0.2], "max": [0.6, 0.7, 0.6],
+                                   "spacing": 0.03, "velocity": [0.5, -1.0, 0.3]}],
+                        "sph.dt": 1e-3})
+    scene = Scene.from_dict(raw)
+    reference = Simulation(scene)
+    reference.step(30)
+    want = reference.state()
+    for backend in ("vertex", "compute"):
+        sim = Simulation(Scene.from_dict({**raw, "backend": backend,
+                                          "grid": {**raw["grid"], "sort": sort}}))
+        sim.step(30)
+        got = sim.state()
+        np.testing.assert_allclose(got["position"], want["position"], rtol=0, atol=1e-5)
+        np.testing.assert_allclose(got["density"], want["density"], rtol=1e-4)

@@ -1,17 +1,35 @@
 #version 310 es
 // Stage 5 (report section 2.2, first pass): SPH density rho_i = sum_j m W_poly6(|x_i - x_j|)
 // over the query's cells, i itself included, then the Tait pressure (clamped at zero).
-#if defined VERTEX_SHADER
+// The compute twin (backend = "compute") is the same code.
+// defines: LOCAL_SIZE=256
+#if defined VERTEX_SHADER || defined COMPUTE_SHADER
 precision highp float;
 precision highp int;
 #include "common_inc.glsl"
 #include "grid_inc.glsl"
+#if defined COMPUTE_SHADER
+#include "compute_inc.glsl"
+layout(std430, binding = 0) readonly buffer Position { vec4 u_position[]; };
+layout(std430, binding = 1) readonly buffer CellStart { int u_cell_start[]; };
+layout(std430, binding = 2) writeonly buffer Density { vec2 density_pressure[]; };
+uniform int u_count;
+#else
 uniform highp sampler2D u_position;
 uniform highp isampler2D u_cell_start;
-#include "query_inc.glsl"
 out vec2 v_density_pressure;
+#endif
+#include "query_inc.glsl"
 void main() {
-    vec3 p = texelFetch(u_position, texel(gl_VertexID), 0).xyz;
+#if defined COMPUTE_SHADER
+    int i = invocation();
+    if (i >= u_count) {
+        return;
+    }
+#else
+    int i = gl_VertexID;
+#endif
+    vec3 p = AT(u_position, i).xyz;
     ivec3 lo;
     ivec3 hi;
     query_range(p, lo, hi);
@@ -24,7 +42,7 @@ void main() {
                 int end;
                 row_span(x, hi.x, y, z, begin, end, next_x);
                 for (int j = begin; j < end; ++j) {
-                    vec3 d = p - texelFetch(u_position, texel(j), 0).xyz;
+                    vec3 d = p - AT(u_position, j).xyz;
                     float q2 = dot(d, d) * (1.0 / (H * H));
                     if (q2 < 1.0) {
                         float w = 1.0 - q2;
@@ -37,6 +55,10 @@ void main() {
     float rho = MASS * POLY6_COEF * sum;
     float ratio = rho / RHO0;
     float pressure = max(EOS_B * (pow(ratio, GAMMA) - 1.0), 0.0);
+#if defined COMPUTE_SHADER
+    density_pressure[i] = vec2(rho, pressure);
+#else
     v_density_pressure = vec2(rho, pressure);
+#endif
 }
 #endif

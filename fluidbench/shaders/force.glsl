@@ -4,29 +4,53 @@
 //
 // Walls: a particle that would cross a wall is put back on it and loses its outward normal
 // velocity (times RESTITUTION), so no particle ever leaves the domain and a resting column
-// settles onto the floor instead of bouncing.
-#if defined VERTEX_SHADER
+// settles onto the floor instead of bouncing.  The compute twin (backend = "compute") is the
+// same code.
+// defines: LOCAL_SIZE=256
+#if defined VERTEX_SHADER || defined COMPUTE_SHADER
 precision highp float;
 precision highp int;
 #include "common_inc.glsl"
 #include "grid_inc.glsl"
+#if defined COMPUTE_SHADER
+#include "compute_inc.glsl"
+layout(std430, binding = 0) readonly buffer Position { vec4 u_position[]; };
+layout(std430, binding = 1) readonly buffer Velocity { vec4 u_velocity[]; };
+layout(std430, binding = 2) readonly buffer Density { vec2 u_density[]; };
+layout(std430, binding = 3) readonly buffer CellStart { int u_cell_start[]; };
+layout(std430, binding = 4) writeonly buffer NewPosition { vec4 new_position[]; };
+layout(std430, binding = 5) writeonly buffer NewVelocity { vec4 new_velocity[]; };
+#if ADAPTIVE_DT
+layout(std430, binding = 6) readonly buffer Clock { vec4 u_clock[]; };
+#endif
+uniform int u_count;
+#else
 uniform highp sampler2D u_position;
 uniform highp sampler2D u_velocity;
 uniform highp sampler2D u_density;
 uniform highp isampler2D u_cell_start;
 #if ADAPTIVE_DT
 uniform highp sampler2D u_clock;  // (dt, ...): dt = "cfl", chosen on the GPU (step_clock.glsl)
-#else
+#endif
+out vec4 v_position;
+out vec4 v_velocity;
+#endif
+#if !ADAPTIVE_DT
 uniform float u_dt;
 #endif
 #include "query_inc.glsl"
-out vec4 v_position;
-out vec4 v_velocity;
 void main() {
+#if defined COMPUTE_SHADER
+    int i = invocation();
+    if (i >= u_count) {
+        return;
+    }
+#else
     int i = gl_VertexID;
-    vec3 p = texelFetch(u_position, texel(i), 0).xyz;
-    vec3 v = texelFetch(u_velocity, texel(i), 0).xyz;
-    vec2 rp = texelFetch(u_density, texel(i), 0).xy;
+#endif
+    vec3 p = AT(u_position, i).xyz;
+    vec3 v = AT(u_velocity, i).xyz;
+    vec2 rp = AT(u_density, i).xy;
     ivec3 lo;
     ivec3 hi;
     query_range(p, lo, hi);
@@ -40,19 +64,19 @@ void main() {
                 int end;
                 row_span(x, hi.x, y, z, begin, end, next_x);
                 for (int j = begin; j < end; ++j) {
-                    vec3 d = p - texelFetch(u_position, texel(j), 0).xyz;
+                    vec3 d = p - AT(u_position, j).xyz;
                     float r2 = dot(d, d);
                     // r = 0 (i itself, or a coincident particle): the spiky gradient's
                     // direction is undefined and the viscosity term is zero for i itself.
                     if (r2 < H * H && r2 > 0.0) {
                         float r = sqrt(r2);
                         float q = 1.0 - r / H;
-                        vec2 rpj = texelFetch(u_density, texel(j), 0).xy;
+                        vec2 rpj = AT(u_density, j).xy;
                         // Mueller 2003: f = -sum m (p_i + p_j) / (2 rho_j) grad W_spiky
                         f_pressure += (MASS * (rp.y + rpj.y) / (2.0 * rpj.x)) * SPIKY_COEF
                                       * q * q * (d / r);
 #if USE_VISCOSITY
-                        vec3 vj = texelFetch(u_velocity, texel(j), 0).xyz;
+                        vec3 vj = AT(u_velocity, j).xyz;
                         f_viscosity += (MASS / rpj.x) * VISC_COEF * q * (vj - v);
 #endif
                     }
@@ -65,7 +89,7 @@ void main() {
     a += GRAVITY;
 #endif
 #if ADAPTIVE_DT
-    float dt = texelFetch(u_clock, ivec2(0), 0).x;
+    float dt = AT(u_clock, 0).x;
 #else
     float dt = u_dt;
 #endif
@@ -79,7 +103,12 @@ void main() {
             v[axis] *= -RESTITUTION;
         }
     }
+#if defined COMPUTE_SHADER
+    new_position[i] = vec4(clamped, 0.0);
+    new_velocity[i] = vec4(v, 0.0);
+#else
     v_position = vec4(clamped, 0.0);
     v_velocity = vec4(v, 0.0);
+#endif
 }
 #endif

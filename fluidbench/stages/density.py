@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from fluidbench import kernels
-from fluidbench.gl import GpuArray, Pass
+from fluidbench.gl import GpuArray, Kernel, Pass
 from fluidbench.grid import GridSpec, query_pairs
 from fluidbench.scene import Scene
 
@@ -18,6 +18,17 @@ class Density:
 
     def run(self, position: GpuArray, cell_start: GpuArray, density: GpuArray, n: int) -> None:
         self.pass_.run(n, density, {"u_position": position, "u_cell_start": cell_start})
+
+
+class DensityCompute:
+    """The same pass as a compute kernel (the compute backend), from the same shader file."""
+
+    def __init__(self, defines: dict[str, object]) -> None:
+        self.kernel = Kernel("density", defines)
+
+    def run(self, position: GpuArray, cell_start: GpuArray, density: GpuArray, n: int) -> None:
+        self.kernel.run(n, {0: position, 1: cell_start, 2: density})
+        density.sync()
 
 
 def neighbour_pairs(scene: Scene, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

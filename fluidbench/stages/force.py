@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from fluidbench import kernels
-from fluidbench.gl import GpuArray, Pass, PingPong
+from fluidbench.gl import GpuArray, Kernel, Pass, PingPong
 from fluidbench.scene import Scene
 from fluidbench.stages.density import density_reference, neighbour_pairs
 
@@ -25,6 +25,24 @@ class ForceIntegrate:
         self.pass_.run(n, [position.back, velocity.back], inputs, u_dt=dt)
         position.swap()
         velocity.swap()
+
+
+class ForceIntegrateCompute:
+    """The same pass as a compute kernel (the compute backend), from the same shader file."""
+
+    def __init__(self, defines: dict[str, object]) -> None:
+        self.kernel = Kernel("force", defines)
+
+    def run(self, position: PingPong, velocity: PingPong, density: GpuArray,
+            cell_start: GpuArray, n: int, dt: float, clock: GpuArray | None = None) -> None:
+        buffers = {0: position.front, 1: velocity.front, 2: density, 3: cell_start,
+                   4: position.back, 5: velocity.back}
+        if clock is not None:
+            buffers[6] = clock
+        self.kernel.run(n, buffers, u_dt=dt)
+        for array in (position, velocity):
+            array.swap()
+            array.front.sync()
 
 
 def acceleration_reference(scene: Scene, positions: np.ndarray, velocities: np.ndarray,

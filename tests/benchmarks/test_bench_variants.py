@@ -1,0 +1,105 @@
+"""pytest-benchmark benchmarks of the issue-5 variants beside the report's methods, measured
+side by side in one run (``pytest tests/benchmarks/test_bench_variants.py --benchmark-only``).
+
+Sorts on random keys (nothing to exploit) and on a coherent dam-break step (what the
+incremental sort is for); whole 64K dam-break steps for every sort on both backends.  Each
+round gets fresh inputs: new random keys, or the next step of the simulation.
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from fluidbench import gl
+from fluidbench.gl import PingPong
+from fluidbench.pipeline import Simulation, variant_name
+from fluidbench.scene import QueryCoverageWarning, Scene
+from fluidbench.stages.sort import make_sort, next_pow2, pairs_for
+
+SORTS = [("bitonic", "vertex"), ("bitonic", "compute"), ("counting", "vertex"),
+         ("incremental", "vertex")]
+STEPS = [(sort, backend) for backend in ("vertex", "compute")
+         for sort in ("bitonic", "counting", "incremental")]
+
+
+def dam_break(n, **values):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QueryCoverageWarning)
+        scene = Scene.load("dam-break").scaled(n).with_values(values)
+    sim = Simulation(scene)
+    if sim.surface is not None:
+        sim.surface.every = 0  # the particle step alone
+    return sim
+
+
+def finish():
+    gl.context().finish()
+
+
+@pytest.mark.parametrize("sort, backend", [s for s in SORTS if s[0] != "incremental"])
+@pytest.mark.parametrize("n", [1 << 16, 1 << 18])
+def test_sort_random_keys(benchmark, ctx, sort, backend, n):
+    cells = 32**3
+    rng = np.random.default_rng()
+    sorter = make_sort(sort, cells, backend)
+    pairs = PingPong.like(next_pow2(n), 2, "u4")
+
+    def setup():
+        pairs.front.upload(pairs_for(rng.integers(0, cells, n)))
+        finish()
+
+    def run():
+        sorter.sort(pairs, n)
+        finish()
+
+    benchmark.extra_info.update({"variant": variant_name(sort, backend), "N": n, "keys": "random"})
+    try:
+        benchmark.pedantic(run, setup=setup, rounds=5, warmup_rounds=1)
+        benchmark.extra_info["passes"] = sorter.passes
+    finally:
+        pairs.release()
+
+
+@pytest.mark.parametrize("sort, backend", SORTS)
+@pytest.mark.parametrize("n", [1 << 16, 1 << 18])
+def test_sort_coherent_dam_break_step(benchmark, ctx, sort, backend, n):
+    """The sort of one dam-break step at the scene's dt: keys computed in the order of the
+    last sort, as the pipeline hands them over."""
+    sim = dam_break(n, **{"grid.sort": sort, "backend": backend})
+    b = sim.buffers
+    sim.step(2)
+
+    def setup():
+        sim.step(1)
+        sim.cell_keys.run(b.position.front, b.pairs.front, sim.n)
+        finish()
+
+    def run():
+        sim.sorter.sort(b.pairs, sim.n, b.cell_start)
+        finish()
+
+    benchmark.extra_info.update({"variant": variant_name(sort, backend), "N": sim.n,
+                                 "keys": "coherent dam-break step"})
+    try:
+        benchmark.pedantic(run, setup=setup, rounds=5, warmup_rounds=1)
+        benchmark.extra_info["passes"] = sim.sorter.passes
+    finally:
+        sim.release()
+
+
+@pytest.mark.parametrize("sort, backend", STEPS)
+def test_dam_break_step_64k(benchmark, ctx, sort, backend):
+    sim = dam_break(1 << 16, **{"grid.sort": sort, "backend": backend})
+    sim.step(2)
+
+    def run():
+        sim.step(1)
+        finish()
+
+    benchmark.extra_info.update({"variant": variant_name(sort, backend), "N": sim.n})
+    try:
+        benchmark.pedantic(run, rounds=5, warmup_rounds=1)
+        benchmark.extra_info["stages_ms"] = sim.timings
+    finally:
+        sim.release()

@@ -123,3 +123,25 @@ def test_field_and_render_bad_input(tmp_path, capsys, args, message):
     assert exit_code(args) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and message in err, err
+
+
+def test_render_video(ctx, small_scene, tmp_path):
+    pytest.importorskip("imageio_ffmpeg")
+    video = tmp_path / "out.mp4"
+    assert main(["render", str(small_scene), "--steps", "2", "--every", "1",
+                 "--out", str(tmp_path / "frames"), "--video", str(video)]) == 0
+    import imageio.v2 as imageio
+
+    with imageio.get_reader(str(video)) as reader:
+        assert sum(1 for _ in reader) == 3
+
+
+def test_render_video_without_ffmpeg_is_one_line(small_scene, tmp_path, capsys, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # import now raises ImportError
+    assert exit_code(["render", str(small_scene), "--out", str(tmp_path / "f"),
+                      "--video", str(tmp_path / "v.mp4")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "fluidbench[video]" in err, err
+    assert not (tmp_path / "f").exists() or not any((tmp_path / "f").iterdir())

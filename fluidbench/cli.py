@@ -160,18 +160,19 @@ def _cmd_list(args: argparse.Namespace) -> int:
         print(f"  {'':<20} {args.profile} sweep: {swept or '-'}; fixed: {fixed or '-'}; "
               f"{len(exp.points(args.profile)) if settings else 0} points")
     print("parameters (--set KEY=VALUE, a comma-separated VALUE replaces a sweep axis):")
-    seen: set[str] = set()
+    seen: set[tuple[str, str]] = set()
     for family in workloads.FAMILIES.values():
         for param in family.params.values():
-            if param.name not in seen:
-                seen.add(param.name)
+            if (param.name, param.help) not in seen:
+                seen.add((param.name, param.help))
                 print(f"  {param.name:<8} {param.help}")
     print(f"scenes: {', '.join(shipped_scenes())}")
     return 0
 
 
 def _args_run(p: argparse.ArgumentParser) -> None:
-    p.add_argument("experiment", help="an experiment name (fluidbench list) or a .toml file")
+    p.add_argument("experiment", help="an experiment name (fluidbench list), peers (the tools "
+                                      "you know; needs the peers extra) or a .toml file")
     _profile_arg(p)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="change a parameter or replace a sweep axis (N=1024,4096)")

@@ -103,7 +103,9 @@ _SCENE = Param("scene", str, "shipped scene scaled to N (spacing, h and dt shrin
                choices=shipped_scenes)
 _QUERY = Param("query", str, "neighbourhood query: the report's corner8 or cell27",
                choices=lambda: ["corner8", "cell27"])
-_SIM = {"scene": _SCENE, "N": _N, "C": _C, "query": _QUERY}
+_C_SIM = Param("C", int, "space cells per axis (C^3 cells); 0 keeps the scene's own grid "
+               "scaled with N", 0, 1024)
+_SIM = {"scene": _SCENE, "N": _N, "C": _C_SIM, "query": _QUERY}
 
 FAMILIES: dict[str, Family] = {
     "sort": Family("sort", "the sort alone, on random cell keys", {"N": _N, "C": _C},
@@ -228,7 +230,9 @@ def scaled_scene(params: Mapping[str, Any], values: Mapping[str, Any] | None = N
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", QueryCoverageWarning)
         scene = Scene.load(params["scene"]).scaled(int(params["N"]))
-        changes: dict[str, Any] = {"grid.cells": int(params["C"]), "grid.query": params["query"]}
+        changes: dict[str, Any] = {"grid.query": params["query"]}
+        if params["C"]:
+            changes["grid.cells"] = int(params["C"])
         if "S" in params:
             changes["surface.samples"] = int(params["S"])
         changes.update(values or {})
@@ -238,7 +242,7 @@ def scaled_scene(params: Mapping[str, Any], values: Mapping[str, Any] | None = N
             raise InputError(f"parameters {dict(params)}: {exc}") from exc
 
 
-def query_coverage(scene: Scene, sample: int = 4096, seed: int = 0) -> float:
+def query_coverage(scene: Scene, sample: int = 1024, seed: int = 0) -> float:
     """Share of the true neighbour pairs (|x_i - x_j| < h) that the scene's query visits,
     over a fixed random sample of particles: the accuracy the report trades for speed."""
     spec = GridSpec.of(scene)
@@ -260,7 +264,9 @@ class SimulationWorkload:
     """Whole steps of a scaled scene; each repetition is the next step, so the particles have
     moved and nothing computed for the previous one can be reused for free."""
 
-    stages_run = ("sort", "index", "density", "force")
+    #: Steps between surface evaluations inside a step; 0: the steps leave the surface out
+    #: (only the particle update is measured) and :meth:`run` decides.
+    surface_every = 0
 
     def __init__(self, params: Mapping[str, Any], values: Mapping[str, Any] | None = None) -> None:
         from fluidbench.pipeline import Simulation
@@ -268,6 +274,8 @@ class SimulationWorkload:
         self.params = dict(params)
         self.scene = scaled_scene(params, values)
         self.sim = Simulation(self.scene)
+        if self.sim.surface is not None:
+            self.sim.surface.every = self.surface_every
 
     def setup(self) -> None:
         """The step itself supplies fresh positions."""
@@ -284,14 +292,87 @@ class SimulationWorkload:
         self.sim.release()
 
 
+class SurfaceWorkload(SimulationWorkload):
+    """One surface stage (``field`` or ``mesh``) of a scaled scene with a ``[surface]`` table.
+
+    A repetition first steps the simulation and rebuilds the index and densities (not timed)
+    so the field is computed for particles that have moved, as in a running simulation; a mesh
+    repetition also computes that field untimed.  Only the named stage is timed.
+    """
+
+    def __init__(self, params: Mapping[str, Any], values: Mapping[str, Any] | None,
+                 stage: str) -> None:
+        super().__init__(params, values)
+        if self.sim.surface is None:
+            raise InputError(f"scene {params['scene']}: has no [surface] table to time "
+                             f"the {stage} stage on")
+        self.surface = self.sim.surface
+        self.stage = stage
+
+    def setup(self) -> None:
+        self.sim.step(1)
+        self.sim.bin()
+        self.sim.update_density()
+        if self.stage == "mesh":
+            self._field()
+
+    def _field(self) -> None:
+        b = self.sim.buffers
+        self.surface.field_stage.run(b.position.front, b.density, b.cell_start,
+                                     self.surface.field, self.surface.grid)
+
+    def _mesh(self) -> None:
+        r, surface = self.surface.renderer, self.surface
+        r.clear()
+        surface.mesher.draw(surface.field, surface.grid, surface.iso, r.frame, r.view)
+
+    def run(self) -> dict[str, float]:
+        timer = _timer()
+        with timer.stage(self.stage):
+            self._field() if self.stage == "field" else self._mesh()
+        return timer.ms
+
+    def info(self) -> dict[str, Any]:
+        info = {"N": self.scene.n, "C": self.params["C"], "S": self.params["S"],
+                "scene": self.params["scene"], "query": self.params["query"]}
+        if self.stage == "mesh":
+            info["triangles"] = self.surface.capture().n_triangles
+        return info
+
+
+class FrameWorkload(SimulationWorkload):
+    """Whole frames: a step with the surface inside it (field, mesh, render), every stage timed
+    and the whole frame by the wall clock around it."""
+
+    surface_every = 1
+
+    def run(self) -> dict[str, float]:
+        frame = wall_ms(lambda: self.sim.step(1))
+        return {**self.sim.timings, "frame": frame}
+
+    def info(self) -> dict[str, Any]:
+        return {"N": self.scene.n, "C": self.params["C"], "S": self.params["S"],
+                "scene": self.params["scene"], "query": self.params["query"],
+                "triangles": self.sim.surface.capture().n_triangles if self.sim.surface else ""}
+
+
 def scene_variant(family: str, variant: str, values: Mapping[str, Any] | None = None) -> None:
     """Register a variant of a simulation family that is the same scene with some keys changed
-    (``{"backend": "compute"}``, ``{"grid.sort": "counting"}``)."""
-    workload = {"update": SimulationWorkload}[family]
-    register(family, variant)(lambda params: workload(params, values))
+    (``{"backend": "compute"}``, ``{"grid.sort": "counting"}``, ``{"surface.method": ...}``)."""
+    factories: dict[str, Factory] = {
+        "update": lambda params: SimulationWorkload(params, values),
+        "field": lambda params: SurfaceWorkload(params, values, "field"),
+        "mesh": lambda params: SurfaceWorkload(params, values, "mesh"),
+        "frame": lambda params: FrameWorkload(params, values),
+    }
+    register(family, variant)(factories[family])
 
 
 scene_variant("update", "vertex")
+scene_variant("field", "full")
+scene_variant("mesh", "classic", {"surface.method": "classic"})
+scene_variant("mesh", "geometry", {"surface.method": "geometry"})
+scene_variant("frame", "report")
 
 
 def wall_ms(fn: Callable[[], None]) -> float:

@@ -21,7 +21,7 @@ import numpy as np
 from fluidbench import gl
 from fluidbench.bench import results, workloads
 from fluidbench.bench.experiment import Experiment, Point
-from fluidbench.errors import DeviceError, InputError
+from fluidbench.errors import DeviceError, DivergedError, InputError
 
 
 @dataclass(frozen=True)
@@ -82,7 +82,7 @@ class SweepResult:
     path: Path
     measured: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)  # already in the CSV (--resume)
-    failed: list[str] = field(default_factory=list)  # beyond the device's limits
+    failed: list[str] = field(default_factory=list)  # beyond the device's limits, diverged
     seconds: float = 0.0
 
 
@@ -110,7 +110,8 @@ def run(experiment: Experiment, profile: str = "default", out: Path = Path("repo
             try:
                 rows = measure_point(experiment, point, profile, settings.warmup,
                                      settings.repeats, device)
-            except DeviceError as exc:
+            except (DeviceError, DivergedError) as exc:
+                # beyond this device's limits, or a scaled scene that blew up: no honest time
                 warnings.warn(f"{experiment.name} {point.key}: skipped, {exc}", stacklevel=1)
                 result.failed.append(point.key)
             else:

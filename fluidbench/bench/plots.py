@@ -79,14 +79,19 @@ def plot_frame(rows: pd.DataFrame, out: Path, name: str = "frame") -> list[Path]
     stages = [s for s in PIPELINE if s in table.columns]
     labels = [f"{r.device}\n{r.variant}, N={_num(r.N)}, S={_num(r.S)}"
               for r in table.itertuples()]
-    fig, ax = plt.subplots(figsize=(max(4.0, 1.6 * len(table) + 2), 4.2))
-    bottom = pd.Series(0.0, index=table.index)
-    for stage in stages:
-        values = table[stage].fillna(0.0)
-        ax.bar(labels, values, bottom=bottom, label=stage, width=0.6)
-        bottom += values
-    ax.set_ylabel("time per frame (ms, median of each stage)")
-    ax.set_title("Where one whole frame goes", fontsize=10)
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
-    ax.tick_params(axis="x", labelsize=7)
+    ms = table[stages].fillna(0.0)
+    # devices can differ a hundredfold: the shares on the right keep a fast device readable
+    panels = {"time per frame (ms, median of each stage)": ms,
+              "share of the frame (%)": 100.0 * ms.div(ms.sum(axis=1), axis=0)}
+    fig, axes = plt.subplots(1, 2, figsize=(max(6.0, 2.6 * len(table) + 3), 4.2))
+    for ax, (ylabel, values) in zip(axes, panels.items(), strict=True):
+        bottom = pd.Series(0.0, index=table.index)
+        for stage in stages:
+            ax.bar(labels, values[stage], bottom=bottom, label=stage, width=0.6)
+            bottom += values[stage]
+        ax.set_ylabel(ylabel)
+        ax.tick_params(axis="x", labelsize=7)
+    fig.suptitle("Where one whole frame goes", fontsize=10)
+    fig.subplots_adjust(wspace=0.4)
+    axes[1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     return _save(fig, out, name)

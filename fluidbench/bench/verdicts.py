@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from fluidbench.bench.experiment import Experiment
+from fluidbench.bench.harness import summarize
 
 HOLDS, PARTLY, FAILS, UNMEASURED = "holds", "partly", "fails", "unmeasured"
 
@@ -52,9 +53,11 @@ def summary(rows: pd.DataFrame, y: str, by: list[str]) -> pd.DataFrame:
     per_repeat = rows.groupby([*keys, "repeat"], dropna=False).agg(
         ms=("ms", "sum"), stages=("stage", "nunique")).reset_index()
     per_repeat = per_repeat[per_repeat["stages"] == len(parts)]
-    stats = per_repeat.groupby(keys, dropna=False)["ms"].agg(
-        median="median", q1=lambda s: s.quantile(0.25), q3=lambda s: s.quantile(0.75),
-        n="count").reset_index()
+    stats = per_repeat.groupby(keys, dropna=False)["ms"].agg(list).reset_index()
+    described = [summarize(samples) for samples in stats["ms"]]
+    stats = stats.drop(columns="ms").assign(
+        median=[d.median for d in described], q1=[d.q1 for d in described],
+        q3=[d.q3 for d in described], n=[d.n for d in described])
     extra = [c for c in by if c not in keys]
     first = rows.groupby(keys, dropna=False)[extra].first().reset_index() if extra else None
     out = stats if first is None else stats.merge(first, on=keys, how="left")

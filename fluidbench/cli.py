@@ -189,16 +189,23 @@ def _args_run(p: argparse.ArgumentParser) -> None:
 def _run_one(name: str, args: argparse.Namespace) -> None:
     from fluidbench.bench import experiment, harness
 
-    exp = experiment.load(name)
     overrides = experiment.parse_set(getattr(args, "set", []))
     variants = args.variants.split(",") if getattr(args, "variants", None) else None
     shard = harness.parse_shard(getattr(args, "shard", "0/1"))
-    result = harness.run(exp, args.profile, Path(args.out), overrides, variants,
-                         args.device_label, getattr(args, "resume", False), shard)
-    skipped = f", {len(result.skipped)} already there" if result.skipped else ""
-    failed = f", {len(result.failed)} beyond the device's limits" if result.failed else ""
-    print(f"{exp.name}: {len(result.measured)} points in {result.seconds:.1f} s{skipped}"
-          f"{failed} -> {result.path}")
+    resume = getattr(args, "resume", False)
+    if name == "peers":  # three sweeps (grid, step, mesh), defined in experiments/peers/
+        from fluidbench.bench.peers import experiment as peers
+
+        runs = peers.run(args.profile, Path(args.out), overrides, variants, args.device_label,
+                         resume, shard)
+    else:
+        runs = [harness.run(experiment.load(name), args.profile, Path(args.out), overrides,
+                            variants, args.device_label, resume, shard)]
+    for result in runs:
+        skipped = f", {len(result.skipped)} already there" if result.skipped else ""
+        failed = f", {len(result.failed)} skipped (see warnings)" if result.failed else ""
+        print(f"{result.path.stem}: {len(result.measured)} points in {result.seconds:.1f} s"
+              f"{skipped}{failed} -> {result.path}")
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -247,10 +254,18 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     import time
 
     from fluidbench.bench import experiment, report
+    from fluidbench.bench.peers.experiment import EXTRA_PACKAGES, extra_installed
 
     start = time.perf_counter()
     for name in experiment.names():
         _run_one(name, args)
+    missing = extra_installed()
+    if len(missing) == len(EXTRA_PACKAGES):
+        print("peers: skipped, the peers extra is not installed (pip install -e '.[peers]')")
+    else:
+        if missing:
+            print(f"peers: {', '.join(missing)} not installed; those tools get a note")
+        _run_one("peers", args)
     path = report.build(report.default_csvs(Path(args.out)), Path(args.out))
     print(f"wrote {path} ({time.perf_counter() - start:.0f} s in all)")
     return 0

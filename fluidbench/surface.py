@@ -50,7 +50,8 @@ class Surface:
         self.every = surface.every
         self.field_stage = Field(defines)
         self.field = GpuArray(self.grid.n, 4)
-        self.mesher = make_mesher(surface.method)
+        # the domain's walls bound the fluid: its surface closes along them
+        self.mesher = make_mesher(surface.method, closed=True)
         self.renderer = renderer or Renderer(scene)
 
     def due(self, step: int) -> bool:

@@ -6,6 +6,8 @@ from conftest import scene_dict
 
 from fluidbench.cli import main
 from fluidbench.ply import read_ply
+from fluidbench.stages.field import SampleGrid, from_volume
+from fluidbench.stages.mesh import marching_cubes_reference
 
 
 @pytest.fixture(scope="module")
@@ -49,10 +51,15 @@ def test_field_then_mesh_from_file_equals_mesh_of_scene(ctx, small_scene, tmp_pa
     assert main(["mesh", "--field", str(field), "--iso", "0.5", "--bounds", "1", "2", "3",
                  "3", "4", "5", "--method", "classic", "--out", str(out)]) == 0
     np.testing.assert_allclose(read_ply(out)[0], 2.0 * v + [1, 2, 3], atol=1e-5)
-    # the scene's own mesh after the same steps has the same triangle count
+    # the scene's own mesh after the same steps: the same field, closed along the walls the
+    # fluid rests on
     out = tmp_path / "scene.ply"
     assert main(["mesh", str(small_scene), "--steps", "2", "--out", str(out)]) == 0
-    assert len(read_ply(out)[2]) == len(f)
+    grid = SampleGrid.from_bounds((0, 0, 0), (1, 1, 1), 24)
+    closed = marching_cubes_reference(from_volume(values, grid.spacing), grid, 0.5, closed=True)
+    v, _, f = read_ply(out)
+    assert len(f) == closed.n_triangles and np.all(closed.edge_use() == 2)
+    np.testing.assert_allclose(v, closed.vertices, atol=1e-5)
     assert "triangles" in capsys.readouterr().out
 
 

@@ -223,8 +223,8 @@ def test_bad_inputs(ctx):
         marching_cubes_reference(field, grid, float("inf"))
     with pytest.raises(InputError, match="shape"):
         gpu_marching_cubes(field[:-1], grid, 0.0)
-    with pytest.raises(InputError, match="compact|available"):
-        make_mesher("compact")
+    with pytest.raises(InputError, match="available"):
+        make_mesher("dual")
     with pytest.raises(InputError, match="upper corner"):
         SampleGrid.from_bounds((0, 0, 0), (1, 0, 1), 4)
 
@@ -239,3 +239,24 @@ def test_ply_round_trip(ctx, rng, tmp_path):
     np.testing.assert_allclose(vertices, mesh.vertices, atol=1e-6)
     np.testing.assert_allclose(normals, mesh.normals, atol=1e-6)
     np.testing.assert_array_equal(faces, mesh.faces)
+
+
+def test_closed_form_closes_fluid_resting_on_walls(ctx, rng):
+    """A pool filling the bottom of the domain: open marching cubes leaves its sides and floor
+    out; the closed form (a scene's surface) closes them just inside the walls."""
+    s = 24
+    grid = SampleGrid.from_bounds((0, 0, 0), (1, 1, 1), s)
+    x = np.linspace(0.0, 1.0, s)
+    X, Y, Z = np.meshgrid(x, x, x, indexing="ij")
+    depth = rng.uniform(0.3, 0.5)
+    values = 1.0 / (1.0 + np.exp((Y - depth - 0.05 * np.sin(6 * X + 3 * Z)) / 0.03))
+    field = from_volume(values, grid.spacing)
+    open_mesh = marching_cubes_reference(field, grid, 0.5)
+    assert np.any(open_mesh.edge_use() == 1), "an open pool has a boundary"
+    want = marching_cubes_reference(field, grid, 0.5, closed=True)
+    assert np.all(want.edge_use() == 2)
+    h = grid.spacing[0]
+    assert abs(want.volume() - (1 - h) ** 2 * (depth - h / 2)) < 0.05 * depth
+    for form in FORMS:
+        assert_same_mesh(gpu_marching_cubes(field, grid, 0.5, form, closed=True), want,
+                         grid.spacing)

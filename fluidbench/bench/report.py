@@ -148,7 +148,7 @@ def write_table(exp: Experiment, rows: pd.DataFrame, out: Path) -> Path:
 
 @section("devices")
 def devices_section(ctx: Context) -> str:
-    rows = ctx.rows
+    rows = ctx.rows[ctx.rows["experiment"].isin(list(ctx.experiments))]
     body = []
     for device, part in rows.groupby(rows["device"].astype(str)):
         body.append([device, ", ".join(sorted(part["renderer"].astype(str).unique())),
@@ -251,8 +251,10 @@ def speed_accuracy(ctx: Context) -> str | None:
 
 @section("against_tools")
 def against_tools(ctx: Context) -> str | None:
-    """Against the tools you know (issue 7 fills this slot with its measurements)."""
-    return None
+    """Against the tools you know: the ``peers`` experiment (figure, table and the text)."""
+    from fluidbench.bench.peers import report as peers_report
+
+    return peers_report.section(ctx.rows, ctx.out)
 
 
 # --------------------------------------------------------------------------- build

@@ -27,10 +27,13 @@ COLUMNS = (
     "experiment", "variant", "device", "renderer", "N", "C", "S", "stage", "repeat", "ms",
     "clock", "commit", "timestamp", "profile", "scene", "query", "point",
     "triangles", "passes", "coverage",
+    # the peers experiment: what each tool actually computed, and why a tool did not run
+    "h", "neighbours", "area", "threads", "config", "note",
 )
 
-#: The timed stages in pipeline order, and the whole frame.
-STAGES = ("sort", "index", "density", "force", "field", "mesh", "render", "frame")
+#: The timed stages in pipeline order, and the whole frame; ``grid`` (sort + index) and ``step``
+#: (one whole particle update) are the peers experiment's units of work.
+STAGES = ("sort", "index", "density", "force", "field", "mesh", "render", "frame", "grid", "step")
 
 
 def csv_path(out: Path, experiment: str) -> Path:

@@ -1,11 +1,14 @@
 // Marching cubes over S^3 node-centred samples (report section 2.4), shared by both forms.
 // Needs: u_field (phi, grad phi) per sample, u_triangles (the 256 x 16 case table as an integer
-// texture: GLES uniform arrays are too small for it), u_samples, u_iso, u_spacing.
+// texture: GLES uniform arrays are too small for it), u_samples, u_iso, u_spacing; with u_closed
+// set, u_outside (a value below the iso value: "no fluid").
 uniform highp sampler2D u_field;
 uniform highp isampler2D u_triangles;
 uniform int u_samples;
 uniform float u_iso;
 uniform vec3 u_spacing;
+uniform bool u_closed;
+uniform float u_outside;
 
 const ivec3 MC_CORNER[8] = ivec3[8](ivec3(0, 0, 0), ivec3(1, 0, 0), ivec3(1, 1, 0), ivec3(0, 1, 0),
                                     ivec3(0, 0, 1), ivec3(1, 0, 1), ivec3(1, 1, 1), ivec3(0, 1, 1));
@@ -21,7 +24,17 @@ int node_index(ivec3 n) {
 }
 
 vec4 field_at(ivec3 n) {
-    return texelFetch(u_field, texel(node_index(n)), 0);
+    vec4 f = texelFetch(u_field, texel(node_index(n)), 0);
+    if (u_closed) {
+        // Fluid resting on a wall would leave the surface open there: samples on the domain's
+        // boundary read as empty, their gradient pointing into the domain, which closes the
+        // surface just inside the walls.
+        vec3 inward = vec3(equal(n, ivec3(0))) - vec3(equal(n, ivec3(u_samples - 1)));
+        if (inward != vec3(0.0)) {
+            f = vec4(min(f.x, u_outside), inward / u_spacing);
+        }
+    }
+    return f;
 }
 
 ivec3 cell_coords(int cell) {

@@ -9,7 +9,10 @@ Both draw straight into a framebuffer (the report's formulation: marching cubes 
 the rasteriser) and both can instead capture their triangles through transform feedback, for
 export and accuracy measurements (:meth:`MarchingCubes.capture`).  Vertices are interpolated on
 cell edges at the iso value; normals are the interpolated field gradient, negated (out of the
-fluid).  Every vertex carries the id of the grid edge it lies on (``3 * lower node + axis``): two
+fluid).  A form made with ``closed=True`` reads the samples on the grid's boundary as empty, so a
+fluid resting on the domain's walls gets a closed surface just inside them (what a scene's
+surface uses; the open form is plain marching cubes, comparable with other implementations).
+Every vertex carries the id of the grid edge it lies on (``3 * lower node + axis``): two
 cells sharing an edge compute the same vertex, so the id welds the triangle soup into an indexed
 mesh and makes "the same triangle set" an exact comparison.
 
@@ -100,6 +103,25 @@ def _empty_mesh() -> Mesh:
                 np.empty(0, dtype=np.int64))
 
 
+def outside_value(iso: float) -> float:
+    """What a closed form reads on the boundary: no fluid (phi = 0), or below a non-positive iso."""
+    return 0.0 if iso > 0.0 else iso - 1.0
+
+
+def close_at_walls(field: np.ndarray, grid: SampleGrid, iso: float) -> np.ndarray:
+    """The (S^3, 4) field as a closed form reads it: boundary samples empty (at most
+    :func:`outside_value`), with a gradient of one sample step pointing into the domain."""
+    s = grid.samples
+    out = np.array(field, dtype=np.float64)
+    idx = np.arange(grid.n)
+    nodes = np.stack([idx % s, (idx // s) % s, idx // (s * s)], axis=1)
+    inward = (nodes == 0).astype(np.float64) - (nodes == s - 1)
+    wall = np.any(inward != 0, axis=1)
+    out[wall, 0] = np.minimum(out[wall, 0], outside_value(iso))
+    out[wall, 1:] = inward[wall] / np.asarray(grid.spacing)
+    return out
+
+
 def check_iso(iso: float) -> float:
     value = float(iso)
     if not np.isfinite(value):
@@ -143,6 +165,7 @@ class MarchingCubes:
     name = ""
 
     def __init__(self) -> None:
+        self.closed = False  # see close_at_walls; set by make_mesher
         self._frame: Frame | None = None
         self.triangles = 0  # of the last capture
 
@@ -172,8 +195,12 @@ class MarchingCubes:
         _check_field(field, grid)
         field.texture.use(0)
         table_texture().use(1)
-        _set(prog, u_field=0, u_triangles=1, u_samples=grid.samples, u_iso=float(iso),
-             u_spacing=grid.spacing, **extra)
+        _set(prog, u_field=0, u_triangles=1, u_iso=float(iso), **self._grid_uniforms(grid, iso),
+             **extra)
+
+    def _grid_uniforms(self, grid: SampleGrid, iso: float) -> dict[str, object]:
+        return {"u_samples": grid.samples, "u_spacing": grid.spacing, "u_closed": self.closed,
+                "u_outside": outside_value(iso)}
 
     @staticmethod
     def _view_uniforms(view: View) -> dict[str, object]:
@@ -217,8 +244,8 @@ class ClassicMarchingCubes(MarchingCubes):
             if self.cubes is not None:
                 self.cubes.release()
             self.cubes = GpuArray(grid.cells, 1, "i4")
-        self.classify.run(grid.cells, self.cubes, {"u_field": field},
-                          u_samples=grid.samples, u_iso=float(iso))
+        self.classify.run(grid.cells, self.cubes, {"u_field": field}, u_iso=float(iso),
+                          **self._grid_uniforms(grid, iso))
 
     def _bind(self, field: GpuArray, grid: SampleGrid, iso: float, **extra: object) -> None:
         assert self.cubes is not None
@@ -313,17 +340,19 @@ METHODS: dict[str, type[MarchingCubes]] = {
 }
 
 
-def make_mesher(method: str) -> MarchingCubes:
+def make_mesher(method: str, closed: bool = False) -> MarchingCubes:
     if method not in METHODS:
         raise InputError(f"marching-cubes method {method!r} is not built; available: "
                          f"{', '.join(METHODS)}")
-    return METHODS[method]()
+    mesher = METHODS[method]()
+    mesher.closed = closed
+    return mesher
 
 
 def gpu_marching_cubes(field: np.ndarray, grid: SampleGrid, iso: float,
-                       method: str = "geometry") -> Mesh:
+                       method: str = "geometry", closed: bool = False) -> Mesh:
     """Capture one form's mesh of a NumPy (S^3, 4) field (for tests, export, benchmarks)."""
-    mesher = make_mesher(method)
+    mesher = make_mesher(method, closed)
     array = upload_field(field, grid)
     try:
         return mesher.capture(array, grid, iso)
@@ -355,11 +384,14 @@ def cube_indices(values: np.ndarray) -> np.ndarray:
     return cube
 
 
-def marching_cubes_reference(field: np.ndarray, grid: SampleGrid, iso: float) -> Mesh:
+def marching_cubes_reference(field: np.ndarray, grid: SampleGrid, iso: float,
+                             closed: bool = False) -> Mesh:
     """Float64 marching cubes of a (S^3, 4) (phi, grad phi) field with the same table."""
     iso = check_iso(iso)
     s = grid.samples
     field = np.asarray(field, dtype=np.float64)
+    if closed:
+        field = close_at_walls(field, grid, iso)
     cube = cube_indices(as_volume(field[:, 0], s) - iso).reshape(-1, order="F")
     rows = triangle_table()[cube][:, :SLOTS]
     cell, slot = np.nonzero(rows >= 0)

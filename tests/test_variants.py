@@ -4,6 +4,7 @@ counting and incremental sorts, the compute-shader backend, Z-order keys."""
 import numpy as np
 import pytest
 from conftest import scene_dict
+from test_mesh import analytic_field, assert_same_mesh
 from test_stages import random_scene
 
 from fluidbench.gl import PingPong
@@ -12,8 +13,18 @@ from fluidbench.pipeline import Simulation
 from fluidbench.scan import gpu_exclusive_scan
 from fluidbench.scene import Scene
 from fluidbench.stages.density import density_reference
+from fluidbench.stages.field import as_volume
 from fluidbench.stages.force import step_reference
 from fluidbench.stages.index import cell_start_reference, gpu_cell_start
+from fluidbench.stages.mc_tables import triangle_counts
+from fluidbench.stages.mesh import (
+    CompactMarchingCubes,
+    cube_indices,
+    make_mesher,
+    marching_cubes_reference,
+    upload_field,
+)
+from fluidbench.stages.render import Frame
 from fluidbench.stages.sort import (
     CountingSort,
     IncrementalSort,
@@ -197,3 +208,40 @@ def test_variants_follow_the_report_pipeline_for_many_steps(ctx, sort):
         got = sim.state()
         np.testing.assert_allclose(got["position"], want["position"], rtol=0, atol=1e-5)
         np.testing.assert_allclose(got["density"], want["density"], rtol=1e-4)
+
+
+# --------------------------------------------------------------------------- compact marching cubes
+
+
+def test_compact_capture_grows_past_its_capacity(ctx, rng):
+    grid, field, _ = analytic_field("noise", 14, rng)
+    want = marching_cubes_reference(field, grid, 0.0)
+    mesher = CompactMarchingCubes()
+    array = upload_field(field, grid)
+    try:
+        mesher._allocate(grid, capacity=7)  # far fewer than the noise field's triangles
+        assert_same_mesh(mesher.capture(array, grid, 0.0), want, grid.spacing)
+        assert mesher.capacity >= want.n_triangles
+        cube = cube_indices(as_volume(field[:, 0], grid.samples))
+        assert mesher.active_cells == int(np.count_nonzero(triangle_counts()[cube]))
+    finally:
+        array.release()
+        mesher.release()
+
+
+def test_compact_draw_matches_classic_image(ctx, rng):
+    grid, field, _ = analytic_field("torus", 30, rng)
+    array = upload_field(field, grid)
+    images = []
+    for method in ("classic", "compact"):
+        mesher = make_mesher(method)
+        frame = Frame((96, 72))
+        mesher.run(array, grid, 0.0, frame)
+        images.append(frame.image().astype(int))
+        frame.release()
+        mesher.release()
+    array.release()
+    background = np.all(images[0] == images[0][0, 0], axis=-1)
+    assert 0.01 < 1 - background.mean() < 0.95, "the torus should cover part of the frame"
+    differing = np.any(np.abs(images[0] - images[1]) > 2, axis=-1)
+    assert differing.mean() < 0.002  # the same triangles, drawn in another order

@@ -30,9 +30,16 @@ import moderngl
 import numpy as np
 
 from fluidbench.errors import InputError
-from fluidbench.gl import GpuArray, Pass, context, program
+from fluidbench.gl import GpuArray, Kernel, Pass, context, program
+from fluidbench.scan import ExclusiveScan
 from fluidbench.stages.field import SampleGrid, as_volume
-from fluidbench.stages.mc_tables import CORNERS, SLOTS, edge_axis_origin, triangle_table
+from fluidbench.stages.mc_tables import (
+    CORNERS,
+    MAX_TRIANGLES,
+    SLOTS,
+    edge_axis_origin,
+    triangle_table,
+)
 
 if TYPE_CHECKING:
     from fluidbench.stages.render import Frame, View
@@ -333,10 +340,114 @@ def _weld(parts: list[np.ndarray], grid: SampleGrid, form: MarchingCubes) -> Mes
     return Mesh.from_soup(soup["position"], soup["normal"], soup["edge"], grid)
 
 
-#: ``[surface] method`` -> form.  The stream-compaction form (``compact``) registers here too.
+class CompactMarchingCubes(MarchingCubes):
+    """Marching cubes with stream compaction (compute shaders, beyond the report): classify,
+    scan, compact, generate only the non-empty cells' triangles into a vertex buffer and draw
+    it with an indirect draw (mc_compact.glsl).  The triangle count never leaves the GPU in
+    :meth:`draw`; the vertex buffer holds ``capacity`` triangles (triangles beyond it are not
+    drawn, and :meth:`capture`, which reads the count back, grows it and runs again)."""
+
+    name = "compact"
+    VERTEX_FORMAT = "3f 3f 4x"  # the edge id is for capture only
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.kernels = {stage: Kernel("mc_compact", {stage: 1})
+                        for stage in ("CLASSIFY", "COMPACT", "PLAN", "GENERATE")}
+        self.program = program("mc_compact")
+        self.cells = -1
+        self.capacity = 0
+        self.buffers: dict[str, moderngl.Buffer] = {}
+        self.vao: moderngl.VertexArray | None = None
+
+    def _allocate(self, grid: SampleGrid, capacity: int | None = None) -> None:
+        self._release_buffers()
+        ctx = context()
+        cells = grid.cells
+        # a surface crosses far fewer cells than the grid has; capture grows this when not
+        self.capacity = capacity or min(MAX_TRIANGLES * cells, max(1 << 16, cells // 4))
+        self.cells = cells
+        self.scan = ExclusiveScan(cells + 1)
+        self.buffers = {"cubes": ctx.buffer(reserve=4 * cells),
+                        "occupied": ctx.buffer(reserve=4 * (cells + 1)),
+                        "triangles": ctx.buffer(reserve=4 * (cells + 1)),
+                        "active": ctx.buffer(reserve=4 * cells),
+                        "plan": ctx.buffer(reserve=4 * 9),
+                        "vertices": ctx.buffer(reserve=3 * self.capacity * VERTEX.itemsize)}
+        self.vao = ctx.vertex_array(self.program, [
+            (self.buffers["vertices"], self.VERTEX_FORMAT, "in_position", "in_normal")])
+
+    def _generate(self, field: GpuArray, grid: SampleGrid, iso: float) -> None:
+        _check_field(field, grid)
+        if self.cells != grid.cells:
+            self._allocate(grid)
+        b = self.buffers
+        bindings = {0: b["cubes"], 1: b["occupied"], 2: b["triangles"], 3: b["active"],
+                    4: b["plan"], 5: b["vertices"]}
+        field.texture.use(0)
+        table_texture().use(1)
+        uniforms = {"u_field": 0, "u_triangles": 1, "u_iso": float(iso),
+                    **self._grid_uniforms(grid, iso), "u_cells": grid.cells,
+                    "u_capacity": self.capacity}
+        k = self.kernels
+        k["CLASSIFY"].run(grid.cells, bindings, **uniforms)
+        self.scan.run(b["occupied"], grid.cells + 1)
+        self.scan.run(b["triangles"], grid.cells + 1)
+        k["COMPACT"].run(grid.cells, bindings, **uniforms)
+        k["PLAN"].run(1, bindings, **uniforms)
+        k["GENERATE"].run_indirect(b["plan"], 16, bindings, **uniforms)
+
+    def draw(self, field: GpuArray, grid: SampleGrid, iso: float, frame: Frame,
+             view: View) -> None:
+        self._generate(field, grid, iso)
+        assert self.vao is not None
+        with frame.bound():
+            _set(self.program, **self._view_uniforms(view))
+            self.vao.render_indirect(self.buffers["plan"], moderngl.TRIANGLES, count=1,
+                                     first=0)
+
+    def _plan(self) -> np.ndarray:
+        return np.frombuffer(self.buffers["plan"].read(), dtype=np.uint32)
+
+    @property
+    def active_cells(self) -> int:
+        """Non-empty cells of the last run (a read-back)."""
+        return int(self._plan()[7])
+
+    def capture(self, field: GpuArray, grid: SampleGrid, iso: float) -> Mesh:
+        iso = check_iso(iso)
+        self._generate(field, grid, iso)
+        total = int(self._plan()[8])
+        if total > self.capacity:
+            self._allocate(grid, capacity=total)
+            self._generate(field, grid, iso)
+        parts = []
+        if total:
+            raw = self.buffers["vertices"].read(size=3 * total * VERTEX.itemsize)
+            parts.append(np.frombuffer(raw, VERTEX))
+        return _weld(parts, grid, self)
+
+    def _release_buffers(self) -> None:
+        if self.vao is not None:
+            self.vao.release()
+            self.vao = None
+        for buf in self.buffers.values():
+            buf.release()
+        if self.buffers:
+            self.scan.release()
+        self.buffers = {}
+        self.cells = -1
+
+    def release(self) -> None:
+        super().release()
+        self._release_buffers()
+
+
+#: ``[surface] method`` -> form.
 METHODS: dict[str, type[MarchingCubes]] = {
     "classic": ClassicMarchingCubes,
     "geometry": GeometryMarchingCubes,
+    "compact": CompactMarchingCubes,
 }
 
 

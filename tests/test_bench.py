@@ -138,6 +138,17 @@ def test_interrupted_sweep_resumes_without_repeating_rows(synthetic, tmp_path, m
     assert len(keys) == len(set(keys)) == 6 * 3 * 2
 
 
+def test_killed_mid_write_resumes_the_torn_point(synthetic, tmp_path, ctx):
+    path = harness.run(synthetic, "quick", tmp_path, device="dev").path
+    text = path.read_bytes()
+    lines = text.splitlines(keepends=True)
+    path.write_bytes(b"".join(lines[:-2]) + lines[-2][: len(lines[-2]) // 2])  # torn last point
+    result = harness.run(synthetic, "quick", tmp_path, device="dev", resume=True)
+    assert len(result.measured) == 1 and len(result.skipped) == 5
+    keys = keys_of(path)
+    assert len(keys) == len(set(keys)) == 6 * 3 * 2
+
+
 def test_two_shards_equal_the_unsharded_sweep(synthetic, tmp_path, ctx):
     whole = harness.run(synthetic, "quick", tmp_path / "all", device="dev")
     parts = [harness.run(synthetic, "quick", tmp_path / f"s{k}", device="dev", shard=(k, 2))

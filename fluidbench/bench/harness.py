@@ -96,13 +96,15 @@ def run(experiment: Experiment, profile: str = "default", out: Path = Path("repo
     device = device or default_device()
     path = results.csv_path(out, experiment.name)
     result = SweepResult(path)
+    settings = experiment.profiles[profile]
     if resume:
-        done = results.finished_points(path, device)
+        done, torn = results.measured_points(path, device, settings.repeats,
+                                             experiment.stages)
+        _forget(path, device, torn)
         result.skipped = [p.key for p in mine if p.key in done]
         mine = [p for p in mine if p.key not in done]
     else:
         _forget(path, device, None if shard[1] == 1 else {p.key for p in mine})
-    settings = experiment.profiles[profile]
     family = experiment.family
     start = time.perf_counter()
     with _bar(experiment.name, [family.cost(p.values) for p in mine], progress) as advance:
@@ -151,8 +153,9 @@ def measure_point(experiment: Experiment, point: Point, profile: str, warmup: in
 def _forget(path: Path, device: str, keys: set[str] | None) -> None:
     """Drop this device's earlier rows: all of them (``keys`` None: a run starts afresh) or
     those of the points a shard is about to measure again.  Other devices' rows stay."""
-    if not path.exists() or path.stat().st_size == 0:
+    if not path.exists() or path.stat().st_size == 0 or keys == set():
         return
+    results.repair(path)
     frame = results.read([path])
     stale = frame["device"].astype(str) == device
     if keys is not None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import functools
+import io
 import os
 import subprocess
 from collections.abc import Iterable, Mapping, Sequence
@@ -74,13 +75,38 @@ def append(path: Path, rows: Sequence[Mapping[str, object]]) -> None:
     unknown = set().union(*rows) - set(COLUMNS)
     if unknown:
         raise ValueError(f"row has columns outside the schema: {sorted(unknown)}")
-    with path.open("a", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=COLUMNS, restval="")
-        if new:
-            writer.writeheader()
-        writer.writerows(rows)
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=COLUMNS, restval="")
+    if new:
+        writer.writeheader()
+    writer.writerows(rows)
+    with path.open("a+b") as f:
+        _drop_torn_line(f)
+        # one write of the whole point, so a killed run leaves whole points behind
+        f.write(text.getvalue().encode())
         f.flush()
         os.fsync(f.fileno())
+
+
+def repair(path: Path) -> None:
+    """Drop the torn last line a killed run may have left, before the file is read."""
+    if path.exists():
+        with path.open("r+b") as f:
+            _drop_torn_line(f)
+
+
+def _drop_torn_line(f: io.BufferedRandom) -> None:
+    """Cut a last line without its newline: the tail of a run killed mid-write."""
+    size = f.seek(0, os.SEEK_END)
+    if size == 0:
+        return
+    f.seek(size - 1)
+    if f.read(1) == b"\n":
+        return
+    f.seek(max(0, size - (1 << 20)))
+    tail = f.read()
+    f.truncate(size - len(tail) + tail.rfind(b"\n") + 1)
+    f.seek(0, os.SEEK_END)
 
 
 def read(paths: Iterable[Path | str]) -> pd.DataFrame:
@@ -104,9 +130,20 @@ def read(paths: Iterable[Path | str]) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)
 
 
-def finished_points(path: Path, device: str) -> set[str]:
-    """Sweep points of ``path`` already measured on ``device`` (what --resume skips)."""
+def measured_points(path: Path, device: str, repeats: int,
+                    stages: Sequence[str]) -> tuple[set[str], set[str]]:
+    """Sweep points of ``path`` measured on ``device``: those complete (every stage at every
+    repetition 0..repeats-1: what --resume skips) and the rest (a torn write, or another
+    profile's repetitions: measured again)."""
     if not path.exists() or path.stat().st_size == 0:
-        return set()
+        return set(), set()
+    repair(path)
     frame = read([path])
-    return set(frame.loc[frame["device"].astype(str) == device, "point"].astype(str))
+    mine = frame[frame["device"].astype(str) == device]
+    expected = {(r, s) for r in range(repeats) for s in stages}
+    complete, partial = set(), set()
+    for point, rows in mine.groupby(mine["point"].astype(str)):
+        found = list(zip(rows["repeat"].astype(int), rows["stage"].astype(str), strict=True))
+        (complete if len(found) == len(expected) and set(found) == expected
+         else partial).add(point)
+    return complete, partial

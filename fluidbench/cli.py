@@ -136,6 +136,9 @@ def _profile_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--profile", choices=("quick", "default", "full"), default="default",
                    help="sweep sizes: quick (about 2 min in all), default (20 min on a 2-core "
                         "CPU with llvmpipe), full (for GPUs)")
+    for name in ("quick", "full"):
+        p.add_argument(f"--{name}", dest="profile", action="store_const", const=name,
+                       help=f"the same as --profile {name}")
 
 
 def _args_list(p: argparse.ArgumentParser) -> None:

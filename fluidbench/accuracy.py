@@ -13,6 +13,7 @@ import math
 import warnings
 from dataclasses import dataclass
 from importlib import resources
+from typing import Any
 
 import numpy as np
 
@@ -285,3 +286,95 @@ def _local(scene: Scene, positions: np.ndarray | None) -> np.ndarray:
     if positions is None:
         return scene.positions - scene.domain.lo
     return np.asarray(positions, dtype=np.float64)
+
+
+# --------------------------------------------------------------------------- surface
+
+
+@dataclass(frozen=True)
+class SurfaceError:
+    samples: int
+    area: float  # |A_mesh - A_exact| / A_exact
+    volume: float  # |V_mesh - V_exact| / V_exact
+    hausdorff: float  # symmetric Hausdorff distance to the exact surface, over the radius
+
+
+def sphere_surface_error(samples: int, method: str = "classic", radius: float = 0.3,
+                         centre: tuple[float, float, float] = (0.5, 0.5, 0.5)) -> SurfaceError:
+    """Marching cubes on the GPU of the analytic field phi = 1 - |x - c| / R sampled S^3 over
+    the unit cube (iso 0: the sphere of radius R) against the exact sphere.
+
+    The mesh-to-sphere distance is exact at the mesh's sample points (vertices, edge midpoints,
+    centroids); the sphere-to-mesh distance is to the nearest of those points, so it reads up
+    to about a third of a triangle's size high (about 0.3 sample spacings).
+    """
+    from fluidbench.stages.field import SampleGrid, from_volume
+    from fluidbench.stages.mesh import gpu_marching_cubes
+
+    grid = SampleGrid.from_bounds((0.0, 0.0, 0.0), (1.0, 1.0, 1.0), samples)
+    c = np.asarray(centre)
+    r = np.linalg.norm(grid.local_points() - c, axis=1)
+    volume = (1.0 - r / radius).reshape((samples,) * 3, order="F")
+    mesh = gpu_marching_cubes(from_volume(volume, grid.spacing), grid, 0.0, method)
+    points = mesh_points(mesh)
+    to_sphere = np.abs(np.linalg.norm(points - c, axis=1) - radius)
+    sphere = c + radius * _fibonacci_sphere(1000)
+    from_sphere = nearest_distance(sphere, points)
+    exact_area, exact_volume = 4.0 * math.pi * radius**2, 4.0 / 3.0 * math.pi * radius**3
+    return SurfaceError(samples=samples,
+                        area=abs(mesh.area() - exact_area) / exact_area,
+                        volume=abs(abs(mesh.volume()) - exact_volume) / exact_volume,
+                        hausdorff=float(max(to_sphere.max(), from_sphere.max())) / radius)
+
+
+def mesh_distance(a: Any, b: Any) -> float:
+    """Symmetric Hausdorff distance between two meshes, over their sample points."""
+    pa, pb = mesh_points(a), mesh_points(b)
+    if len(pa) == 0 or len(pb) == 0:
+        return 0.0 if len(pa) == len(pb) else math.inf
+    return float(max(nearest_distance(pa, pb).max(), nearest_distance(pb, pa).max()))
+
+
+def simulation_surface_distance(scene: Scene, positions: np.ndarray, density: np.ndarray,
+                                samples: int, fine: int, method: str = "classic") -> float:
+    """Hausdorff distance between the mesh of a simulated state at S = ``samples`` and at
+    S = ``fine`` (the stand-in for the converged surface), in units of h."""
+    from fluidbench.stages.field import SampleGrid, gpu_field
+    from fluidbench.stages.mesh import gpu_marching_cubes
+
+    iso = scene.surface.iso if scene.surface is not None else 0.5
+    meshes = []
+    for s in (samples, fine):
+        field = gpu_field(scene, positions, density, s)
+        meshes.append(gpu_marching_cubes(field, SampleGrid.of_domain(scene.domain, s), iso,
+                                         method))
+    return mesh_distance(*meshes) / scene.sph.smoothing_length
+
+
+def mesh_points(mesh: Any) -> np.ndarray:
+    """Vertices, edge midpoints and centroids of a mesh's triangles."""
+    v = mesh.vertices[mesh.faces]
+    if len(v) == 0:
+        return np.empty((0, 3))
+    mids = 0.5 * (v + np.roll(v, -1, axis=1))
+    return np.concatenate([mesh.vertices, mids.reshape(-1, 3), v.mean(axis=1)])
+
+
+def nearest_distance(query: np.ndarray, points: np.ndarray, chunk: int = 256) -> np.ndarray:
+    """For every query point the distance to the nearest of ``points`` (brute force, chunked:
+    no k-d tree dependency in the package)."""
+    out = np.empty(len(query))
+    p2 = np.einsum("ij,ij->i", points, points)
+    for start in range(0, len(query), chunk):
+        q = query[start:start + chunk]
+        d2 = np.einsum("ij,ij->i", q, q)[:, None] - 2.0 * q @ points.T + p2[None, :]
+        out[start:start + chunk] = np.sqrt(np.maximum(d2.min(axis=1), 0.0))
+    return out
+
+
+def _fibonacci_sphere(n: int) -> np.ndarray:
+    k = np.arange(n) + 0.5
+    polar = np.arccos(1.0 - 2.0 * k / n)
+    azimuth = math.pi * (1.0 + math.sqrt(5.0)) * k
+    return np.stack([np.cos(azimuth) * np.sin(polar), np.sin(azimuth) * np.sin(polar),
+                     np.cos(polar)], axis=1)

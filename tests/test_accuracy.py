@@ -101,3 +101,31 @@ def test_surge_front_against_its_own_data_and_the_bound():
     t = np.linspace(0.0, 0.1, 11)
     bound = accuracy.surge_front(scene, t, a + 2 * math.sqrt(g * height) * t)
     assert bound.shallow_water_ratio == pytest.approx(1.0)
+
+
+def test_sphere_surface_error_converges(ctx):
+    coarse, fine = (accuracy.sphere_surface_error(s) for s in (12, 24))
+    for metric in ("area", "volume", "hausdorff"):
+        assert 0.0 < getattr(fine, metric) < getattr(coarse, metric)
+    assert fine.area < 0.02 and fine.volume < 0.03 and fine.hausdorff < 0.1
+
+
+def test_mesh_distance_of_shifted_meshes(ctx):
+    from fluidbench.stages.mesh import Mesh
+
+    tri = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    faces = np.array([[0, 1, 2]])
+    a = Mesh(tri, tri, faces, np.arange(3))
+    b = Mesh(tri + [0.0, 0.0, 0.25], tri, faces, np.arange(3))
+    assert accuracy.mesh_distance(a, a) == 0.0
+    assert accuracy.mesh_distance(a, b) == pytest.approx(0.25)
+
+
+def test_simulation_surface_distance_is_zero_at_equal_s(ctx):
+    scene = Scene.from_dict(scene_dict())
+    local = scene.positions - scene.domain.lo
+    from fluidbench.stages.density import density_reference
+
+    rho, _ = density_reference(scene, local)
+    assert accuracy.simulation_surface_distance(scene, local, rho, 20, 20) < 1e-5
+    assert 0.0 < accuracy.simulation_surface_distance(scene, local, rho, 12, 24) < 1.0

@@ -164,7 +164,16 @@ def devices_section(ctx: Context) -> str:
 def summary_section(ctx: Context) -> str:
     body = [[f"[{exp.title}](#{exp.name})", exp.section, v.device, f"**{v.verdict}**"]
             for name, exp in ctx.experiments.items() for v in ctx.verdicts.get(name, [])]
-    return "## Verdicts\n\n" + markdown_table(["figure", "section", "device", "verdict"], body)
+    rules = (f"A verdict combines the figure's checks, each decided from the medians by a rule "
+             f"in `fluidbench/bench/verdicts.py`: a trend (grows, falls) holds when the rank "
+             f"correlation of time with the swept size is at least {verdicts.TREND_RHO} and "
+             f"the time changes at least x{verdicts.TREND_RATIO} end to end, and partly holds "
+             f"when it has the right sign; a comparison holds at every point, partly at half "
+             f"of them. Every measured check holds: reproduced; none holds even partly: not "
+             f"reproduced; otherwise partly. Checks that need data not measured (a second "
+             f"device, the frame experiment) are listed and left out of the verdict.")
+    return "## Verdicts\n\n" + rules + "\n\n" + markdown_table(
+        ["figure", "section", "device", "verdict"], body)
 
 
 def figure_section(ctx: Context, exp: Experiment) -> str:

@@ -20,7 +20,7 @@ from fluidbench.errors import InputError, SceneError
 from fluidbench.gl import GpuArray, StageTimer
 from fluidbench.ply import write_ply
 from fluidbench.scene import Scene
-from fluidbench.stages.field import Field, SampleGrid, as_volume, from_volume
+from fluidbench.stages.field import SampleGrid, as_volume, from_volume, make_field
 from fluidbench.stages.mesh import METHODS, Mesh, check_iso, gpu_marching_cubes, make_mesher
 from fluidbench.stages.render import Renderer
 
@@ -42,13 +42,10 @@ class Surface:
         if surface.bounds != "domain":
             raise SceneError(f"{scene.source}: surface.bounds = {surface.bounds!r} is not built "
                              "yet; available: 'domain'")
-        if surface.reuse != 0.0:
-            raise SceneError(f"{scene.source}: surface.reuse = {surface.reuse:g} (field reuse) "
-                             "is not built yet; allowed: 0")
         self.grid = SampleGrid.of_domain(scene.domain, surface.samples)
         self.iso = surface.iso
         self.every = surface.every
-        self.field_stage = Field(defines)
+        self.field_stage = make_field(scene, defines)
         self.field = GpuArray(self.grid.n, 4)
         # the domain's walls bound the fluid: its surface closes along them
         self.mesher = make_mesher(surface.method, closed=True)
@@ -60,7 +57,7 @@ class Surface:
     def run(self, buffers: ParticleBuffers, n: int, timer: StageTimer) -> None:
         with timer.stage("field"):
             self.field_stage.run(buffers.position.front, buffers.density, buffers.cell_start,
-                                 self.field, self.grid)
+                                 self.field, self.grid, ids=buffers.ids.front)
         r = self.renderer
         with timer.stage("mesh"):
             r.clear()
@@ -87,6 +84,7 @@ class Surface:
 
     def release(self) -> None:
         self.field.release()
+        self.field_stage.release()
         self.mesher.release()
         self.renderer.release()
 

@@ -112,8 +112,7 @@ def test_surface_every_and_absent(ctx):
     bare.release()
 
 
-@pytest.mark.parametrize("key, value, message", [
-    ("surface.bounds", "fluid", "not built"), ("surface.reuse", 0.01, "not built")])
+@pytest.mark.parametrize("key, value, message", [("surface.bounds", "fluid", "not built")])
 def test_surface_variants_not_built_are_clear_errors(ctx, key, value, message):
     scene = Scene.from_dict(scene_dict(**{"surface.samples": 8, key: value}))
     with pytest.raises(SceneError, match=message):

@@ -7,13 +7,14 @@ from conftest import scene_dict
 from test_mesh import analytic_field, assert_same_mesh
 from test_stages import random_scene
 
-from fluidbench.gl import PingPong
+from fluidbench import kernels
+from fluidbench.gl import GpuArray, PingPong
 from fluidbench.grid import GridSpec
 from fluidbench.pipeline import Simulation
 from fluidbench.scan import gpu_exclusive_scan
 from fluidbench.scene import Scene
 from fluidbench.stages.density import density_reference
-from fluidbench.stages.field import as_volume
+from fluidbench.stages.field import Field, FieldCompute, FieldReuse, as_volume, field_reference
 from fluidbench.stages.force import step_reference
 from fluidbench.stages.index import cell_start_reference, gpu_cell_start
 from fluidbench.stages.mc_tables import triangle_counts
@@ -245,3 +246,106 @@ def test_compact_draw_matches_classic_image(ctx, rng):
     assert 0.01 < 1 - background.mean() < 0.95, "the torus should cover part of the frame"
     differing = np.any(np.abs(images[0] - images[1]) > 2, axis=-1)
     assert differing.mean() < 0.002  # the same triangles, drawn in another order
+
+
+# --------------------------------------------------------------------------- field reuse
+
+
+def surface_sim(rng, reuse=0.0, samples=20, backend="vertex", n_moving=None):
+    """A settled half (at rest) and a moving half: particles in two boxes, the second thrown."""
+    raw = scene_dict(**{"surface.samples": samples, "surface.reuse": reuse,
+                        "backend": backend, "sph.gravity": [0.0, 0.0, 0.0], "sph.dt": 1e-3,
+                        "fluid": [{"min": [0.05, 0.05, 0.05], "max": [0.45, 0.45, 0.45],
+                                   "spacing": 0.04},
+                                  {"min": [0.55, 0.55, 0.55], "max": [0.95, 0.95, 0.95],
+                                   "spacing": 0.04, "velocity": [-0.5, 0.2, 0.1]}]})
+    return Simulation(Scene.from_dict(raw))
+
+
+def run_surface_steps(sim, stages, steps):
+    """Step by hand so that every field stage sees the same particles, index and densities;
+    the simulation is left in the state of the last fields."""
+    b = sim.buffers
+    grid = sim.surface.grid
+    outs = [GpuArray(grid.n, 4) for _ in stages]
+    history = []
+    for k in range(steps):
+        if k:
+            sim.integrate(sim.scene.sph.dt)
+        sim.bin()
+        sim.update_density()
+        for stage, out in zip(stages, outs, strict=True):
+            stage.run(b.position.front, b.density, b.cell_start, out, grid, ids=b.ids.front)
+        history.append([out.read().copy() for out in outs])
+    for out in outs:
+        out.release()
+    return history
+
+
+def test_field_reuse_eps_zero_is_the_full_field_exactly(ctx, rng):
+    sim = surface_sim(rng)
+    defines = kernels.shader_defines(sim.scene)
+    reuse = FieldReuse(defines, 0.0, sim.spec.n_keys)
+    full = FieldCompute(defines)
+    history = run_surface_steps(sim, [reuse, full], 4)
+    for got, want in history:
+        np.testing.assert_array_equal(got, want)
+    assert 0 < reuse.updated < sim.surface.grid.n  # the resting half was not recomputed
+    state = sim.local_state()
+    ref = field_reference(sim.scene, state["position"], state["density"][:, 0],
+                          sim.surface.grid.samples)
+    np.testing.assert_allclose(history[-1][1], ref, rtol=1e-4, atol=1e-4 * np.abs(ref).max())
+    reuse.release()
+
+
+def test_field_reuse_error_is_bounded_by_eps(ctx, rng):
+    sim = surface_sim(rng)
+    defines = kernels.shader_defines(sim.scene)
+    h = sim.scene.sph.smoothing_length
+    stages = [FieldReuse(defines, eps, sim.spec.n_keys) for eps in (1e-4, 1e-3)]
+    history = run_surface_steps(sim, [*stages, FieldCompute(defines)], 6)
+    errors = [max(np.abs(step[k][:, 0] - step[-1][:, 0]).max() for step in history)
+              for k in range(len(stages))]
+    phi_scale = np.abs(history[-1][-1][:, 0]).max()
+    # a particle moved by d changes phi near it by about |grad W| d: W ~ 1/(rho h^3), so
+    # the error is below a few eps/h of the field's scale
+    change = np.abs(history[-1][-1][:, 0] - history[0][-1][:, 0]).max()
+    for eps, error in zip((1e-4, 1e-3), errors, strict=True):
+        assert error <= 10 * eps / h * phi_scale
+    assert errors[0] < 0.1 * change  # the moving half was followed, not frozen
+    assert stages[1].updated <= stages[0].updated
+    for stage in stages:
+        stage.release()
+
+
+def test_field_reuse_in_the_simulation_and_teleport(ctx, rng):
+    sim = surface_sim(rng, reuse=1e-3)
+    assert isinstance(sim.surface.field_stage, FieldReuse)
+    sim.prepare()
+    first = sim.surface.field_stage.updated
+    assert first > 0
+    sim.prepare()  # nothing moved since: nothing to recompute
+    assert sim.surface.field_stage.updated == 0
+    # every particle teleports: the whole reachable field is recomputed, the rest is zero
+    b = sim.buffers
+    pos = b.position.front.read().copy()
+    pos[:, :3] = rng.uniform(0.0, 1.0, size=(sim.n, 3))
+    b.position.front.upload(pos)
+    sim.prepare()
+    state = sim.local_state()
+    ref = field_reference(sim.scene, state["position"], state["density"][:, 0],
+                          sim.surface.grid.samples)
+    got = sim.surface.field.read()
+    np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-4 * np.abs(ref).max())
+    sim.release()
+
+
+def test_compute_backend_surface_matches_vertex(ctx, rng):
+    fields = []
+    for backend in ("vertex", "compute"):
+        sim = surface_sim(rng, backend=backend)
+        assert isinstance(sim.surface.field_stage, FieldCompute if backend == "compute" else Field)
+        sim.prepare()
+        fields.append(sim.surface.field.read().copy())
+        sim.release()
+    np.testing.assert_allclose(fields[1], fields[0], rtol=1e-5, atol=1e-6 * np.abs(fields[0]).max())

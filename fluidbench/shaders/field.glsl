@@ -2,21 +2,38 @@
 // Scalar field (report section 2.3): one invocation per node-centred sample (S^3 in all), each
 // doing the scene's neighbourhood query over the sorted particles and accumulating the colour
 // field phi(x) = sum_j (m / rho_j) W_poly6(|x - x_j|, h) and its gradient in the same pass.
-#if defined VERTEX_SHADER
+// The compute twin (beyond the report) is the same code: over every sample (the compute
+// backend's full field) or, with SAMPLE_LIST, over the samples field_reuse.glsl listed.
+// defines: LOCAL_SIZE=256 SAMPLE_LIST=1
+#if defined VERTEX_SHADER || defined COMPUTE_SHADER
 precision highp float;
 precision highp int;
 #include "common_inc.glsl"
 #include "grid_inc.glsl"
+#if defined COMPUTE_SHADER
+#include "compute_inc.glsl"
+layout(std430, binding = 0) readonly buffer Position { vec4 u_position[]; };
+layout(std430, binding = 1) readonly buffer Density { vec2 u_density[]; };
+layout(std430, binding = 2) readonly buffer CellStart { int u_cell_start[]; };
+layout(std430, binding = 3) writeonly buffer Field { vec4 field[]; };
+#if SAMPLE_LIST
+layout(std430, binding = 4) readonly buffer Samples { uint sample_list[]; };
+layout(std430, binding = 5) readonly buffer Plan { uint plan[]; };  // groups x y z, samples
+#endif
+uniform int u_count;
+#else
 uniform highp sampler2D u_position;
 uniform highp sampler2D u_density;
 uniform highp isampler2D u_cell_start;
+out vec4 v_field;
+#endif
 uniform int u_samples;
 uniform vec3 u_spacing;
 #include "query_inc.glsl"
-out vec4 v_field;
-void main() {
+
+vec4 field_at_sample(int sample_index) {
     int s = u_samples;
-    ivec3 node = ivec3(gl_VertexID % s, (gl_VertexID / s) % s, gl_VertexID / (s * s));
+    ivec3 node = ivec3(sample_index % s, (sample_index / s) % s, sample_index / (s * s));
     vec3 x = vec3(node) * u_spacing;
     ivec3 lo;
     ivec3 hi;
@@ -31,10 +48,10 @@ void main() {
                 int end;
                 row_span(xc, hi.x, y, z, begin, end, next_x);
                 for (int j = begin; j < end; ++j) {
-                    vec3 d = x - texelFetch(u_position, texel(j), 0).xyz;
+                    vec3 d = x - AT(u_position, j).xyz;
                     float q2 = dot(d, d) * (1.0 / (H * H));
                     if (q2 < 1.0) {
-                        float volume = 1.0 / texelFetch(u_density, texel(j), 0).x;
+                        float volume = 1.0 / AT(u_density, j).x;
                         float w = 1.0 - q2;
                         phi += volume * w * w * w;
                         grad += (volume * w * w) * d;
@@ -44,6 +61,26 @@ void main() {
         }
     }
     // the constants are applied once, outside the loop: fewer roundings, same as the reference
-    v_field = vec4(MASS * POLY6_COEF * phi, (-6.0 * MASS * POLY6_COEF / (H * H)) * grad);
+    return vec4(MASS * POLY6_COEF * phi, (-6.0 * MASS * POLY6_COEF / (H * H)) * grad);
+}
+
+void main() {
+#if defined COMPUTE_SHADER
+    int i = invocation();
+#if SAMPLE_LIST
+    if (uint(i) >= plan[3]) {
+        return;
+    }
+    int sample_index = int(sample_list[i]);
+#else
+    if (i >= u_count) {
+        return;
+    }
+    int sample_index = i;
+#endif
+    field[sample_index] = field_at_sample(sample_index);
+#else
+    v_field = field_at_sample(gl_VertexID);
+#endif
 }
 #endif

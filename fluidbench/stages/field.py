@@ -17,12 +17,14 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import moderngl
 import numpy as np
 
 from fluidbench import kernels
 from fluidbench.errors import InputError
-from fluidbench.gl import GpuArray, Pass
+from fluidbench.gl import GpuArray, Kernel, Pass, context
 from fluidbench.grid import GridSpec, cell_start, query_pairs
+from fluidbench.scan import ExclusiveScan
 from fluidbench.scene import Domain, Scene
 
 
@@ -56,7 +58,7 @@ class SampleGrid:
             raise InputError(f"bounds: the upper corner {hi_.tolist()} must exceed the lower "
                              f"corner {lo_.tolist()} on every axis")
         spacing = (hi_ - lo_) / (samples - 1)
-        return cls(samples, tuple(lo_.tolist()), tuple(spacing.tolist()))  # type: ignore[arg-type]
+        return cls(samples, tuple(lo_.tolist()), tuple(spacing.tolist()))
 
     @property
     def n(self) -> int:
@@ -116,13 +118,123 @@ class Field:
         self.pass_ = Pass("field", defines, ["v_field"])
 
     def run(self, position: GpuArray, density: GpuArray, cell_start: GpuArray, out: GpuArray,
-            grid: SampleGrid) -> None:
-        """``position``/``density``/``cell_start``: the sorted particles and their index."""
-        if out.n != grid.n or out.components != 4:
-            raise ValueError(f"field array must be ({grid.n}, 4), got ({out.n}, {out.components})")
+            grid: SampleGrid, ids: GpuArray | None = None) -> None:
+        """``position``/``density``/``cell_start``: the sorted particles and their index;
+        ``ids``, the particle id of each slot, is for the stages that remember particles
+        from one evaluation to the next (:class:`FieldReuse`)."""
+        _check_out(out, grid)
         self.pass_.run(grid.n, out, {"u_position": position, "u_density": density,
                                      "u_cell_start": cell_start},
                        u_samples=grid.samples, u_spacing=grid.spacing)
+
+    def release(self) -> None:
+        """A full field keeps nothing between evaluations."""
+
+
+def _check_out(out: GpuArray, grid: SampleGrid) -> None:
+    if out.n != grid.n or out.components != 4:
+        raise ValueError(f"field array must be ({grid.n}, 4), got ({out.n}, {out.components})")
+
+
+class FieldCompute:
+    """The same field as a compute kernel over the S^3 samples (the compute backend)."""
+
+    name = "full"
+
+    def __init__(self, defines: dict[str, object]) -> None:
+        self.kernel = Kernel("field", {**defines, "SAMPLE_LIST": 0})
+
+    def run(self, position: GpuArray, density: GpuArray, cell_start: GpuArray, out: GpuArray,
+            grid: SampleGrid, ids: GpuArray | None = None) -> None:
+        _check_out(out, grid)
+        self.kernel.run(grid.n, {0: position, 1: density, 2: cell_start, 3: out},
+                        u_samples=grid.samples, u_spacing=grid.spacing)
+        out.sync()
+
+    def release(self) -> None:
+        """A full field keeps nothing between evaluations."""
+
+
+class FieldReuse:
+    """Field reuse (the report's conclusion, ``[surface] reuse = eps``): only the samples a
+    particle that changed by more than ``eps`` (in length: its displacement, or h times its
+    relative density change) can reach are recomputed, over a GPU-built list with an
+    indirect dispatch; unreachable samples are zero.  eps = 0 gives the full field exactly.
+    See field_reuse.glsl.  ``updated`` (a read-back, for after the step) counts the samples
+    the last evaluation recomputed.
+    """
+
+    name = "reuse"
+
+    def __init__(self, defines: dict[str, object], eps: float, n_keys: int) -> None:
+        if not eps >= 0.0:
+            raise InputError(f"surface.reuse = {eps!r} is out of range: must be >= 0")
+        self.eps = float(eps)
+        self.n_keys = n_keys
+        self.kernels = {stage: Kernel("field_reuse", {**defines, stage: 1})
+                        for stage in ("PARTICLES", "SAMPLES", "COMPACT", "PLAN", "CLEAR")}
+        self.evaluate = Kernel("field", {**defines, "SAMPLE_LIST": 1})
+        self.fill = Kernel("fill")
+        self.shape: tuple[int, int] | None = None
+        self.buffers: dict[str, moderngl.Buffer] = {}
+
+    def _allocate(self, n: int, grid: SampleGrid, out: GpuArray) -> None:
+        self.release()
+        ctx = context()
+        self.buffers = {"list": ctx.buffer(reserve=4 * grid.n), "plan": ctx.buffer(reserve=16),
+                        "reference": ctx.buffer(reserve=16 * n),
+                        "dirty": ctx.buffer(reserve=4 * self.n_keys),
+                        "marks": ctx.buffer(reserve=4 * (grid.n + 1))}
+        self.scan = ExclusiveScan(grid.n + 1)
+        # nothing computed yet: every particle counts as changed, every sample starts at zero
+        far = int(np.float32(1e30).view(np.uint32))
+        self.fill.run(4 * n, {0: self.buffers["reference"]}, u_value=far)
+        self.fill.run(self.n_keys, {0: self.buffers["dirty"]}, u_value=0)
+        self.fill.run(4 * grid.n, {0: out}, u_value=0)
+        self.shape = (n, grid.n)
+
+    def run(self, position: GpuArray, density: GpuArray, cell_start: GpuArray, out: GpuArray,
+            grid: SampleGrid, ids: GpuArray | None = None) -> None:
+        _check_out(out, grid)
+        if ids is None:
+            raise ValueError("field reuse needs the particle id of each slot (ids)")
+        n = ids.n
+        if self.shape != (n, grid.n):
+            self._allocate(n, grid, out)
+        b = self.buffers
+        bindings = {0: position, 1: density, 2: cell_start, 3: out, 4: b["list"],
+                    5: b["plan"], 6: ids, 7: b["reference"], 8: b["dirty"], 9: b["marks"]}
+        grid_uniforms = {"u_samples": grid.samples, "u_spacing": grid.spacing}
+        k = self.kernels
+        k["PARTICLES"].run(n, bindings, u_eps=self.eps)
+        k["SAMPLES"].run(grid.n + 1, bindings, u_count=grid.n, **grid_uniforms)
+        self.scan.run(b["marks"], grid.n + 1)
+        k["COMPACT"].run(grid.n, bindings)
+        k["PLAN"].run(1, bindings, u_count=grid.n)
+        self.evaluate.run_indirect(b["plan"], 0, bindings, **grid_uniforms)
+        k["CLEAR"].run(self.n_keys, bindings)
+        out.sync()
+
+    @property
+    def updated(self) -> int:
+        plan = self.buffers.get("plan")
+        return int(np.frombuffer(plan.read(), np.uint32)[3]) if plan else 0
+
+    def release(self) -> None:
+        for buf in self.buffers.values():
+            buf.release()
+        if self.buffers:
+            self.scan.release()
+        self.buffers = {}
+        self.shape = None
+
+
+def make_field(scene: Scene, defines: dict[str, object]) -> Field | FieldCompute | FieldReuse:
+    """The field stage a scene asks for: ``reuse`` when ``[surface] reuse`` > 0, else the
+    full field of the scene's backend."""
+    if scene.surface is not None and scene.surface.reuse > 0.0:
+        return FieldReuse(defines, scene.surface.reuse, GridSpec.of(scene).n_keys)
+    return FieldCompute(defines) if scene.backend == "compute" else Field(defines)
 
 
 def gpu_field(scene: Scene, positions: np.ndarray, density: np.ndarray,

@@ -294,3 +294,16 @@ def test_reproduce_quick(tmp_path, capsys, ctx):
         assert f"`{exp.name}`" in text
     assert "test-device" in text
     assert any(word in text for word in ("reproduced", "partly", "not measured"))
+
+
+def test_csvs_concatenate_across_versions_and_reject_others(synthetic, tmp_path, ctx):
+    path = harness.run(synthetic, "quick", tmp_path, device="new").path
+    old = tmp_path / "old.csv"
+    pd.read_csv(path)[list(results.REQUIRED)].assign(device="old").to_csv(old, index=False)
+    merged = results.read([path, old])
+    assert tuple(merged.columns[:len(results.COLUMNS)]) == results.COLUMNS
+    assert (merged["device"] == "old").sum() == (merged["device"] == "new").sum() == 36
+    bad = tmp_path / "bad.csv"
+    bad.write_text("a,b\n1,2\n")
+    with pytest.raises(InputError, match="missing columns"):
+        results.read([bad])

@@ -133,6 +133,8 @@ def write_table(exp: Experiment, rows: pd.DataFrame, out: Path) -> Path:
              *(r[c] for c in extra)] for _, r in table.iterrows()]
     text = [f"# {exp.title} (`{exp.name}`)", "",
             f"Report section {exp.section}. Claim: {exp.claim}", "",
+            f"Workload `{exp.workload}`: {exp.family.help}; stages timed: "
+            f"{', '.join(exp.stages)}.", "",
             f"Profile: {_profile_notes(exp, rows)}. Sizes are capped by each profile: `default` "
             "must finish every experiment within 20 minutes on a 2-core CPU with llvmpipe; "
             "`full` is for GPUs. N is the particle count measured (a scaled scene only "
@@ -181,6 +183,7 @@ def figure_section(ctx: Context, exp: Experiment) -> str:
     lines = [f'<a id="{exp.name}"></a>', f"## {exp.section} {exp.title} (`{exp.name}`)", "",
              f"> {exp.claim}", "",
              f"![{exp.name}](figures/{exp.name}.png)", "",
+             f"Measured: {exp.family.help} (workload `{exp.workload}`). "
              f"Table: [tables/{exp.name}.md](tables/{exp.name}.md). "
              f"Profile: {_profile_notes(exp, rows)}.", ""]
     for verdict in ctx.verdicts.get(exp.name, []):

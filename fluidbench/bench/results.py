@@ -32,6 +32,9 @@ COLUMNS = (
     "h", "neighbours", "area", "threads", "config", "note",
 )
 
+#: The columns every results CSV has, whatever version wrote it.
+REQUIRED = COLUMNS[:COLUMNS.index("point") + 1]
+
 #: The timed stages in pipeline order, and the whole frame; ``grid`` (sort + index) and ``step``
 #: (one whole particle update) are the peers experiment's units of work.
 STAGES = ("sort", "index", "density", "force", "field", "mesh", "render", "frame", "grid", "step")
@@ -121,10 +124,12 @@ def read(paths: Iterable[Path | str]) -> pd.DataFrame:
                                              "point": str})
         except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
             raise InputError(f"{path}: not a results CSV ({exc})") from exc
-        missing = [c for c in COLUMNS if c not in frame.columns]
+        missing = [c for c in REQUIRED if c not in frame.columns]
         if missing:
             raise InputError(f"{path}: not a results CSV (missing columns {', '.join(missing)})")
-        frames.append(frame)
+        # a CSV from an older version lacks later optional columns: they read as empty
+        frames.append(frame.reindex(columns=[*COLUMNS, *(c for c in frame.columns
+                                                         if c not in COLUMNS)]))
     if not frames:
         return pd.DataFrame(columns=list(COLUMNS))
     return pd.concat(frames, ignore_index=True)

@@ -108,22 +108,29 @@ _C_SIM = Param("C", int, "space cells per axis (C^3 cells); 0 keeps the scene's 
 _SIM = {"scene": _SCENE, "N": _N, "C": _C_SIM, "query": _QUERY}
 
 FAMILIES: dict[str, Family] = {
-    "sort": Family("sort", "the sort alone, on random cell keys", {"N": _N, "C": _C},
+    "sort": Family("sort", "the sort network alone on N (cell key, slot) pairs, keys drawn at "
+                   "random from C^3 cells anew every repetition", {"N": _N, "C": _C},
                    ("sort",), lambda p: _sort_cost(p["N"]), "bitonic"),
-    "index": Family("index", "sort then cell-start binary search, on random cell keys",
+    "index": Family("index", "the sort, then the cell-start index (C^3 binary searches), of N "
+                    "random cell keys drawn anew every repetition",
                     {"N": _N, "C": _C}, ("sort", "index"),
                     lambda p: _sort_cost(p["N"]) + p["C"] ** 3 * math.log2(p["N"]),
                     "binary-search"),
-    "update": Family("update", "whole simulation steps of a scaled scene", dict(_SIM),
+    "update": Family("update", "simulation steps of a shipped scene scaled to N particles "
+                     "(h, spacing and dt shrink together), each repetition the next step",
+                     dict(_SIM),
                      ("sort", "index", "density", "force"),
                      lambda p: _sort_cost(p["N"]) + 50 * p["N"], "vertex"),
-    "field": Family("field", "the scalar field over S^3 samples of a stepped scene",
+    "field": Family("field", "the S^3-sample scalar field of a scaled scene, "
+                    "recomputed after a step every repetition",
                     {**_SIM, "S": _S}, ("field",),
                     lambda p: _sort_cost(p["N"]) + 30 * p["S"] ** 3, "full"),
-    "mesh": Family("mesh", "marching cubes of the field of a stepped scene",
+    "mesh": Family("mesh", "marching cubes, drawn through the rasteriser, "
+                   "of the field of a scaled scene, a new field every repetition",
                    {**_SIM, "S": _S}, ("mesh",),
                    lambda p: _sort_cost(p["N"]) + 40 * p["S"] ** 3, "classic"),
-    "frame": Family("frame", "one whole frame: step, field, mesh, render",
+    "frame": Family("frame", "whole frames of a scaled scene: step, field, "
+                    "mesh and render, each stage and the whole frame timed",
                     {**_SIM, "S": _S}, ("sort", "index", "density", "force", "field", "mesh",
                                         "render", "frame"),
                     lambda p: 2 * _sort_cost(p["N"]) + 100 * p["S"] ** 3, "report"),

@@ -8,7 +8,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 PROFILE ?= default
 
-.PHONY: setup test bench reproduce-figures quick-figures lint clean
+.PHONY: setup test bench reproduce-figures quick-figures peers lint clean
 
 setup: $(STAMP) glslang
 
@@ -37,6 +37,12 @@ reproduce-figures: setup
 
 quick-figures: setup
 	$(BIN)/fluidbench reproduce --profile quick --out out/quick
+
+# The peers experiment against SPlisHSPlasH, Taichi, VTK, scikit-image, PyMCubes, NumPy/scipy.
+peers: setup
+	$(BIN)/python -m pip install --quiet -e '.[peers]'
+	$(BIN)/fluidbench run peers --profile $(PROFILE)
+	$(BIN)/fluidbench report
 
 lint: setup
 	$(BIN)/ruff check fluidbench tests experiments

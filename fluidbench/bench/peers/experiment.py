@@ -177,18 +177,17 @@ def run(profile: str = "default", out: Path = Path("reports"),
     if unknown:
         raise InputError(f"--variants {unknown[0]}: not a peers tool (tools: "
                          f"{', '.join(TOOLS)})")
+    known = {k for exp in definitions.values() for k in exp.family.params}
+    foreign = [k for k in overrides or {} if k not in known]
+    if foreign:
+        raise InputError(f"--set {foreign[0]}: not a parameter of experiment peers "
+                         f"(its parameters: {', '.join(sorted(known))})")
     done = []
     for work, exp in definitions.items():
         mine = [v for v in variants or () if TOOLS[v].work == work]
         if variants and not mine:
             continue
-        params = exp.family.params
-        own = {k: v for k, v in (overrides or {}).items() if k in params}
-        foreign = [k for k in (overrides or {}) if not any(
-            k in e.family.params for e in definitions.values())]
-        if foreign:
-            raise InputError(f"--set {foreign[0]}: not a parameter of experiment peers "
-                             "(its parameters: N, S)")
+        own = {k: v for k, v in (overrides or {}).items() if k in exp.family.params}
         done.append(harness.run(exp, profile, out, own, mine or None, device, resume, shard,
                                 progress))
     return done

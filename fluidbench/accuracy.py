@@ -8,6 +8,7 @@ are plain functions of scenes and arrays so that experiments and tests share the
 
 from __future__ import annotations
 
+import copy
 import csv
 import math
 import warnings
@@ -37,6 +38,21 @@ def quiet_with_values(scene: Scene, values: dict[str, object]) -> Scene:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", QueryCoverageWarning)
         return scene.with_values(values)
+
+
+def scene_at(scene: Scene, position: np.ndarray, velocity: np.ndarray) -> Scene:
+    """The scene with its particles at a simulated state (domain coordinates) instead of its
+    fluid boxes, so the metrics below can start from an evolved, disordered state."""
+    lo, hi = scene.domain.lo, scene.domain.lo + scene.domain.extent
+    raw = copy.deepcopy(dict(scene.raw))
+    raw.pop("fluid", None)
+    # float32 positions on a wall may round a hair outside it
+    raw["particles"] = [{"position": np.clip(position, lo, hi).tolist(),
+                         "velocity": np.asarray(velocity, dtype=np.float64).tolist(),
+                         "spacing": scene.spacing}]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QueryCoverageWarning)
+        return Scene.from_dict(raw, scene.source)
 
 
 @dataclass(frozen=True)
@@ -147,7 +163,7 @@ def time_step_divergence(scene: Scene, time: float, refine: int = 8) -> TimeStep
 
     dt = scene.sph.dt
     steps = max(1, round(time / dt))
-    fine = scene.with_values({"sph.dt": dt / refine})
+    fine = quiet_with_values(scene, {"sph.dt": dt / refine})
     finals = []
     for variant, k in ((scene, steps), (fine, steps * refine)):
         sim = Simulation(variant)

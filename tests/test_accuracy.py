@@ -129,3 +129,29 @@ def test_simulation_surface_distance_is_zero_at_equal_s(ctx):
     rho, _ = density_reference(scene, local)
     assert accuracy.simulation_surface_distance(scene, local, rho, 20, 20) < 1e-5
     assert 0.0 < accuracy.simulation_surface_distance(scene, local, rho, 12, 24) < 1.0
+
+
+def test_pareto_front_and_budget_choice():
+    import pandas as pd
+
+    from fluidbench.bench import speed_accuracy as sa
+
+    table = pd.DataFrame({"frame_ms": [1.0, 2.0, 3.0, 4.0], "recall": [0.5, 0.9, 0.8, 1.0],
+                          "density_error": [0.1, 0.01, 0.02, 0.0]})
+    assert list(sa.pareto(table, "recall").index) == [0, 1, 3]  # 2 is slower and worse than 1
+    assert list(sa.pareto(table, "density_error").index) == [0, 1, 3]
+    assert sa.fastest_within(table, {"recall": 0.85, "density_error": 0.05}).name == 1
+    assert sa.fastest_within(table, {"recall": 1.01}) is None
+
+
+def test_speed_accuracy_point_measures_every_metric(ctx):
+    from fluidbench.bench import speed_accuracy as sa
+    from fluidbench.pipeline import Simulation
+
+    scene = Scene.load("dam-break").scaled(300).with_values({"surface.samples": 12})
+    sim = Simulation(scene)
+    sim.step(3)
+    errors = sa.errors(scene, sim.state())
+    sim.release()
+    assert set(errors) == set(sa.METRICS)
+    assert 0.0 < errors["recall"] <= 1.0 and all(np.isfinite(list(errors.values())))

@@ -257,8 +257,10 @@ def could_have_had(ctx: Context) -> str | None:
 
 @section("speed_accuracy")
 def speed_accuracy(ctx: Context) -> str | None:
-    """Speed against accuracy (issue 6 fills this slot with its measurements)."""
-    return None
+    """Speed against accuracy: the ``speed_accuracy`` experiment (figure, fronts, advice)."""
+    from fluidbench.bench import speed_accuracy as measured
+
+    return measured.section(ctx)
 
 
 @section("against_tools")

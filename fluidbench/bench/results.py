@@ -30,6 +30,8 @@ COLUMNS = (
     "triangles", "passes", "coverage",
     # the peers experiment: what each tool actually computed, and why a tool did not run
     "h", "neighbours", "area", "threads", "config", "note",
+    # speed_accuracy and scene_cost: the setting's dt, its errors, the GPU memory it allocated
+    "dt", "recall", "density_error", "force_error", "dt_error", "surface_error", "memory",
 )
 
 #: The columns every results CSV has, whatever version wrote it.

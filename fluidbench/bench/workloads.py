@@ -390,3 +390,7 @@ def wall_ms(fn: Callable[[], None]) -> float:
     fn()
     ctx.finish()
     return (time.perf_counter() - start) * 1e3
+
+
+# experiments defined beside their analysis register their families here
+from fluidbench.bench import speed_accuracy  # noqa: E402, F401

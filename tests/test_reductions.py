@@ -47,3 +47,22 @@ def test_memory_report_counts_the_allocation(ctx):
     assert large.memory()["particles"] > 8 * small.memory()["particles"]
     small.release()
     large.release()
+
+
+def test_scene_cost_variants(ctx):
+    from fluidbench.bench import scene_cost, workloads
+
+    params = {"scene": "dam-break", "N": 600, "C": 0, "query": "corner8", "S": 12}
+    measured = {}
+    for variant in scene_cost.VARIANTS:
+        workload = workloads.make("scene_cost", variant, params)
+        try:
+            assert workload.run()["frame"] > 0
+            measured[variant] = (workload.info()["memory"], workload.sim)
+            if variant == "physics":
+                assert workload.sim.surface is None
+            else:
+                assert workload.sim.surface.every == workload.period
+        finally:
+            workload.close()
+    assert measured["physics"][0] < measured["everything"][0] == measured["inviscid"][0]

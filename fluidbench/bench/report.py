@@ -113,7 +113,8 @@ def experiment_table(exp: Experiment, rows: pd.DataFrame) -> pd.DataFrame:
             part = summary(rows, stage, [])[["device", "variant", "point", "median"]]
             table = table.merge(part.rename(columns={"median": f"{stage} ms"}),
                                 on=["device", "variant", "point"], how="left")
-    extras = rows.groupby(["device", "variant", "point"])[["coverage", "passes", "triangles"]] \
+    measured = ["coverage", "passes", "triangles", "memory"]
+    extras = rows.groupby(["device", "variant", "point"])[measured] \
         .first().dropna(axis=1, how="all").reset_index()
     table = table.merge(extras, on=["device", "variant", "point"], how="left")
     return table.sort_values(["device", "variant", *spec.series, spec.x]).reset_index(drop=True)
@@ -125,7 +126,7 @@ def write_table(exp: Experiment, rows: pd.DataFrame, out: Path) -> Path:
     sizes = [c for c in dict.fromkeys([spec.x, *spec.series, "N", "C", "S"])
              if c in table and table[c].notna().any()]
     stage_cols = [c for c in table.columns if c.endswith(" ms")]
-    extra = [c for c in ("coverage", "passes", "triangles") if c in table]
+    extra = [c for c in ("coverage", "passes", "triangles", "memory") if c in table]
     header = ["device", "variant", *sizes, f"{spec.y} median ms", "IQR ms", "n", *stage_cols,
               *extra]
     body = [[r["device"], r["variant"], *(r[c] for c in sizes), _ms(r["median"]),

@@ -393,4 +393,4 @@ def wall_ms(fn: Callable[[], None]) -> float:
 
 
 # experiments defined beside their analysis register their families here
-from fluidbench.bench import speed_accuracy  # noqa: E402, F401
+from fluidbench.bench import scene_cost, speed_accuracy  # noqa: E402, F401

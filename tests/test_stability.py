@@ -315,3 +315,18 @@ def test_random_scenes_stay_in_domain_positive_and_sorted(scene):
     keys = sim.buffers.pairs.front.read()[: scene.n, 0]
     assert np.all(np.diff(keys.astype(np.int64)) >= 0)
     sim.release()
+
+
+def test_cli_reports_divergence_in_one_line(tmp_path, capsys):
+    from fluidbench.cli import main
+
+    scene = tmp_path / "fast.toml"
+    scene.write_text(
+        "[domain]\nmin = [0.0, 0.0, 0.0]\nmax = [1.0, 1.0, 1.0]\n"
+        "[sph]\nsmoothing_length = 0.1\ndt = 0.05\n[grid]\ncells = 10\nquery = \"cell27\"\n"
+        "[[fluid]]\nmin = [0.2, 0.0, 0.2]\nmax = [0.6, 0.4, 0.6]\nspacing = 0.05\n")
+    assert main(["simulate", str(scene), "--steps", "32", "--out",
+                 str(tmp_path / "state.npz")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "diverged at step 1: max speed" in err[0]
+    assert not (tmp_path / "state.npz").exists()

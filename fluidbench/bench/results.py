@@ -32,6 +32,9 @@ COLUMNS = (
     "h", "neighbours", "area", "threads", "config", "note",
     # speed_accuracy and scene_cost: the setting's dt, its errors, the GPU memory it allocated
     "dt", "recall", "density_error", "force_error", "dt_error", "surface_error", "memory",
+    # the variants beyond the report: pairs whose key changed (incremental sort), field reuse's
+    # tolerance, samples recomputed, max |delta phi| and mesh distance against the full field
+    "moved", "eps", "updated", "dphi", "mesh_distance",
 )
 
 #: The columns every results CSV has, whatever version wrote it.

@@ -73,6 +73,14 @@ class Param:
                     self.maximum is not None and value > self.maximum):
                 raise InputError(f"{where} = {value} is out of range: must be in "
                                  f"{self.minimum}..{self.maximum}")
+        elif self.kind is float:
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise InputError(f"{where} must be a number, got {value!r}")
+            value = float(value)
+            if (self.minimum is not None and value < self.minimum) or (
+                    self.maximum is not None and value > self.maximum):
+                raise InputError(f"{where} = {value} is out of range: must be in "
+                                 f"{self.minimum}..{self.maximum}")
         elif self.kind is str:
             value = str(value)
             if self.choices is not None and value not in self.choices():
@@ -326,7 +334,7 @@ class SurfaceWorkload(SimulationWorkload):
     def _field(self) -> None:
         b = self.sim.buffers
         self.surface.field_stage.run(b.position.front, b.density, b.cell_start,
-                                     self.surface.field, self.surface.grid)
+                                     self.surface.field, self.surface.grid, ids=b.ids.front)
 
     def _mesh(self) -> None:
         r, surface = self.surface.renderer, self.surface
@@ -392,5 +400,7 @@ def wall_ms(fn: Callable[[], None]) -> float:
     return (time.perf_counter() - start) * 1e3
 
 
-# experiments defined beside their analysis register their families here
+# experiments defined beside their analysis, and the variants beyond the report (issue 5),
+# register their families and variants here
 from fluidbench.bench import scene_cost, speed_accuracy  # noqa: E402, F401
+from fluidbench.bench import variants as _variants  # noqa: E402, F401

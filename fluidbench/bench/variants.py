@@ -1,0 +1,179 @@
+"""The variants beyond the report (issue 5) in the harness, and their two experiments' workloads.
+
+Registered under the CSV's variant names: sorts ``bitonic`` (the report's), ``counting``,
+``incremental`` with a ``-compute`` suffix for the compute-shader backend; marching cubes
+``compact``; field ``full`` and ``reuse``; whole frames ``best`` (compute backend, counting
+sort, compacted marching cubes) and ``best-reuse`` (the same with field reuse).
+
+Two workload families are new: ``coherent_sort`` (the sort stage of the steps of a running
+simulation as the per-step displacement grows with dt: what an incremental sort exploits) and
+``field_reuse`` (the field with reuse at a tolerance eps, its error against the full field).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from fluidbench import kernels
+from fluidbench.bench.workloads import (
+    _S,
+    _SIM,
+    FAMILIES,
+    Family,
+    FrameWorkload,
+    Param,
+    SimulationWorkload,
+    SortWorkload,
+    SurfaceWorkload,
+    Workload,
+    _sort_cost,
+    register,
+    scaled_scene,
+    scene_variant,
+)
+from fluidbench.gl import GpuArray
+from fluidbench.pipeline import variant_name
+from fluidbench.stages.field import FieldCompute, FieldReuse
+from fluidbench.stages.mesh import make_mesher
+from fluidbench.stages.sort import make_sort
+
+#: Field reuse's tolerance in the frame and field families, as a fraction of h (the scaled
+#: scenes' h shrinks with N); the ``field_reuse`` experiment sweeps it.
+REUSE_EPS_PER_H = 0.01
+
+_SORT_VARIANTS = [("bitonic", "compute"), ("counting", "vertex"), ("counting", "compute"),
+                  ("incremental", "vertex"), ("incremental", "compute")]
+
+FAMILIES["coherent_sort"] = Family(
+    "coherent_sort", "the sort stage (keys, sort, reorder) of the steps of a running simulation",
+    {**_SIM, "dt_scale": Param("dt_scale", float, "time step as a multiple of the scene's dt",
+                               0, 1000),
+     "warm_steps": Param("warm_steps", int, "steps run (untimed) before the measured ones",
+                         0, 100000)},
+    ("sort",), lambda p: _sort_cost(p["N"]) * (1 + p["warm_steps"]), "bitonic")
+
+FAMILIES["field_reuse"] = Family(
+    "field_reuse", "the field with reuse at tolerance eps, and its error against the full field",
+    {**_SIM, "S": _S, "eps_h": Param("eps_h", float, "reuse tolerance as a fraction of h",
+                                     0, 1)},
+    ("field",), lambda p: _sort_cost(p["N"]) + 60 * p["S"] ** 3, "full")
+
+
+# --------------------------------------------------------------------------- sorts
+
+
+def _random_sort(sort: str, backend: str) -> None:
+    def factory(params: Mapping[str, Any]) -> Workload:
+        return SortWorkload(params, make_sort(sort, int(params["C"]) ** 3, backend))
+
+    register("sort", variant_name(sort, backend))(factory)
+
+
+class CoherentSortWorkload(SimulationWorkload):
+    """Steps of a scaled scene at ``dt`` times its time step; only the sort stage is recorded.
+    Each repetition is the next step: its keys come in the order of the last sort."""
+
+    def __init__(self, params: Mapping[str, Any], sort: str, backend: str) -> None:
+        dt = scaled_scene(params).sph.dt * float(params["dt_scale"])
+        super().__init__(params, {"grid.sort": sort, "backend": backend, "sph.dt": dt})
+        self.sim.step(int(params["warm_steps"]))
+
+    def run(self) -> dict[str, float]:
+        self.sim.step(1)
+        return {"sort": self.sim.timings["sort"]}
+
+    def info(self) -> dict[str, Any]:
+        sorter = self.sim.sorter
+        return {**super().info(), "dt": self.scene.sph.dt, "passes": sorter.passes,
+                "moved": getattr(sorter, "moved", "")}
+
+
+def _coherent_sort(sort: str, backend: str) -> None:
+    def factory(params: Mapping[str, Any]) -> Workload:
+        return CoherentSortWorkload(params, sort, backend)
+
+    register("coherent_sort", variant_name(sort, backend))(factory)
+
+
+# --------------------------------------------------------------------------- field reuse
+
+
+def mesh_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Symmetric Hausdorff distance between two meshes' vertex sets (0 when both empty)."""
+    if len(a) == 0 or len(b) == 0:
+        return 0.0 if len(a) == len(b) else float("inf")
+    return float(max(cKDTree(b).query(a)[0].max(), cKDTree(a).query(b)[0].max()))
+
+
+class FieldReuseWorkload(SurfaceWorkload):
+    """The field of a stepped scene with reuse at eps * h (``reuse``) or in full (``full``).
+    After each timed evaluation the full field of the same state is computed untimed; the
+    largest |delta phi| over the repetitions and the last meshes' distance are recorded."""
+
+    def __init__(self, params: Mapping[str, Any], reuse: bool) -> None:
+        super().__init__(params, None, "field")
+        defines = kernels.shader_defines(self.scene)
+        eps = float(params["eps_h"]) * self.scene.sph.smoothing_length
+        if reuse:
+            self.surface.field_stage = FieldReuse(defines, eps, self.sim.spec.n_keys)
+        self.full = FieldCompute(defines)
+        self.full_field = GpuArray(self.surface.grid.n, 4)
+        self.dphi = 0.0
+        self.eps = eps
+
+    def run(self) -> dict[str, float]:
+        timings = super().run()
+        b = self.sim.buffers
+        self.full.run(b.position.front, b.density, b.cell_start, self.full_field,
+                      self.surface.grid)
+        delta = self.surface.field.read()[:, 0] - self.full_field.read()[:, 0]
+        self.dphi = max(self.dphi, float(np.abs(delta).max()))
+        return timings
+
+    def info(self) -> dict[str, Any]:
+        surface = self.surface
+        mesher = make_mesher("compact", closed=True)
+        try:
+            got = mesher.capture(surface.field, surface.grid, surface.iso)
+            want = mesher.capture(self.full_field, surface.grid, surface.iso)
+        finally:
+            mesher.release()
+        stage = surface.field_stage
+        reused = isinstance(stage, FieldReuse)
+        return {**super().info(), "eps": self.eps if reused else "", "dphi": self.dphi,
+                "updated": stage.updated if reused else surface.grid.n,
+                "mesh_distance": mesh_distance(got.vertices, want.vertices)}
+
+    def close(self) -> None:
+        self.full_field.release()
+        super().close()
+
+
+def _reuse_values(params: Mapping[str, Any]) -> dict[str, Any]:
+    h = scaled_scene(params).sph.smoothing_length
+    return {"surface.reuse": REUSE_EPS_PER_H * h}
+
+
+# --------------------------------------------------------------------------- registration
+
+for _sort, _backend in [("bitonic", "vertex"), *_SORT_VARIANTS]:
+    _coherent_sort(_sort, _backend)
+# random keys every repetition leave an incremental sort nothing to reuse: not registered
+for _sort, _backend in [("bitonic", "compute"), ("counting", "vertex"), ("counting", "compute")]:
+    _random_sort(_sort, _backend)
+for _sort, _backend in _SORT_VARIANTS:
+    scene_variant("update", variant_name(_sort, _backend),
+                  {"grid.sort": _sort, "backend": _backend})
+scene_variant("field", "full-compute", {"backend": "compute"})
+register("field", "reuse")(lambda params: SurfaceWorkload(params, _reuse_values(params), "field"))
+scene_variant("mesh", "compact", {"surface.method": "compact"})
+_BEST = {"backend": "compute", "grid.sort": "counting", "surface.method": "compact"}
+scene_variant("frame", "best", _BEST)
+register("frame", "best-reuse")(lambda params: FrameWorkload(params, {**_BEST,
+                                                                      **_reuse_values(params)}))
+register("field_reuse", "full")(lambda params: FieldReuseWorkload(params, reuse=False))
+register("field_reuse", "reuse")(lambda params: FieldReuseWorkload(params, reuse=True))

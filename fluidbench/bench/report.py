@@ -28,7 +28,8 @@ from fluidbench.bench.verdicts import Verdict, summary
 #: The report's own methods, per workload family; the first is the reference every other
 #: variant is compared with.
 REPORT_VARIANTS = {"sort": ("bitonic",), "index": ("binary-search",), "update": ("vertex",),
-                   "field": ("full",), "mesh": ("classic", "geometry"), "frame": ("report",)}
+                   "field": ("full",), "mesh": ("classic", "geometry"), "frame": ("report",),
+                   "coherent_sort": ("bitonic",), "field_reuse": ("full",)}
 
 STATUS_MARK = {verdicts.HOLDS: "holds", verdicts.PARTLY: "partly holds",
                verdicts.FAILS: "does not hold", verdicts.UNMEASURED: "not measured"}

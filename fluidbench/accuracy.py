@@ -376,16 +376,13 @@ def mesh_points(mesh: Any) -> np.ndarray:
     return np.concatenate([mesh.vertices, mids.reshape(-1, 3), v.mean(axis=1)])
 
 
-def nearest_distance(query: np.ndarray, points: np.ndarray, chunk: int = 256) -> np.ndarray:
-    """For every query point the distance to the nearest of ``points`` (brute force, chunked:
-    no k-d tree dependency in the package)."""
-    out = np.empty(len(query))
-    p2 = np.einsum("ij,ij->i", points, points)
-    for start in range(0, len(query), chunk):
-        q = query[start:start + chunk]
-        d2 = np.einsum("ij,ij->i", q, q)[:, None] - 2.0 * q @ points.T + p2[None, :]
-        out[start:start + chunk] = np.sqrt(np.maximum(d2.min(axis=1), 0.0))
-    return out
+def nearest_distance(query: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """For every query point the distance to the nearest of ``points`` (a k-d tree: meshes at
+    S = 128 have ~10^5 sample points, beyond a brute-force distance matrix)."""
+    from scipy.spatial import cKDTree
+
+    distance, _ = cKDTree(points).query(query)
+    return np.asarray(distance, dtype=np.float64)
 
 
 def _fibonacci_sphere(n: int) -> np.ndarray:

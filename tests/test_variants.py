@@ -285,7 +285,7 @@ def run_surface_steps(sim, stages, steps):
 def test_field_reuse_eps_zero_is_the_full_field_exactly(ctx, rng):
     sim = surface_sim(rng)
     defines = kernels.shader_defines(sim.scene)
-    reuse = FieldReuse(defines, 0.0, sim.spec.n_keys)
+    reuse = FieldReuse(defines, 0.0, sim.spec)
     full = FieldCompute(defines)
     history = run_surface_steps(sim, [reuse, full], 4)
     for got, want in history:
@@ -302,7 +302,7 @@ def test_field_reuse_error_is_bounded_by_eps(ctx, rng):
     sim = surface_sim(rng)
     defines = kernels.shader_defines(sim.scene)
     h = sim.scene.sph.smoothing_length
-    stages = [FieldReuse(defines, eps, sim.spec.n_keys) for eps in (1e-4, 1e-3)]
+    stages = [FieldReuse(defines, eps, sim.spec) for eps in (1e-4, 1e-3)]
     history = run_surface_steps(sim, [*stages, FieldCompute(defines)], 6)
     errors = [max(np.abs(step[k][:, 0] - step[-1][:, 0]).max() for step in history)
               for k in range(len(stages))]

@@ -119,7 +119,7 @@ class FieldReuseWorkload(SurfaceWorkload):
         defines = kernels.shader_defines(self.scene)
         eps = float(params["eps_h"]) * self.scene.sph.smoothing_length
         if reuse:
-            self.surface.field_stage = FieldReuse(defines, eps, self.sim.spec.n_keys)
+            self.surface.field_stage = FieldReuse(defines, eps, self.sim.spec)
         self.full = FieldCompute(defines)
         self.full_field = GpuArray(self.surface.grid.n, 4)
         self.dphi = 0.0

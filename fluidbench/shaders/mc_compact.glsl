@@ -52,6 +52,9 @@ void main() {
         active_cells[occupied[i]] = uint(i);
     }
 #elif defined PLAN
+    if (i > 0) {
+        return;  // one invocation plans; the rest of its work group must not
+    }
     uint n_active = occupied[u_cells];
     uint n_triangles = min(triangles[u_cells], uint(u_capacity));
     plan[0] = 3u * n_triangles;

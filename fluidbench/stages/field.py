@@ -24,7 +24,6 @@ from fluidbench import kernels
 from fluidbench.errors import InputError
 from fluidbench.gl import GpuArray, Kernel, Pass, context
 from fluidbench.grid import GridSpec, cell_start, query_pairs
-from fluidbench.scan import ExclusiveScan
 from fluidbench.scene import Domain, Scene
 
 
@@ -158,21 +157,22 @@ class FieldCompute:
 class FieldReuse:
     """Field reuse (the report's conclusion, ``[surface] reuse = eps``): only the samples a
     particle that changed by more than ``eps`` (in length: its displacement, or h times its
-    relative density change) can reach are recomputed, over a GPU-built list with an
-    indirect dispatch; unreachable samples are zero.  eps = 0 gives the full field exactly.
-    See field_reuse.glsl.  ``updated`` (a read-back, for after the step) counts the samples
-    the last evaluation recomputed.
+    relative density change) can reach are recomputed, over GPU-built lists of changed cells
+    and their samples with indirect dispatches, so the cost follows the change (see
+    field_reuse.glsl).  Unreachable samples stay zero.  eps = 0 gives the full field exactly.
+    ``updated`` (a read-back, for after the step) counts the samples the last run recomputed.
     """
 
     name = "reuse"
+    STAGES = ("PARTICLES", "PLAN_MARK", "MARK", "PLAN_FIELD", "CLEAR")
 
-    def __init__(self, defines: dict[str, object], eps: float, n_keys: int) -> None:
+    def __init__(self, defines: dict[str, object], eps: float, spec: GridSpec) -> None:
         if not eps >= 0.0:
             raise InputError(f"surface.reuse = {eps!r} is out of range: must be >= 0")
         self.eps = float(eps)
-        self.n_keys = n_keys
+        self.spec = spec
         self.kernels = {stage: Kernel("field_reuse", {**defines, stage: 1})
-                        for stage in ("PARTICLES", "SAMPLES", "COMPACT", "PLAN", "CLEAR")}
+                        for stage in self.STAGES}
         self.evaluate = Kernel("field", {**defines, "SAMPLE_LIST": 1})
         self.fill = Kernel("fill")
         self.shape: tuple[int, int] | None = None
@@ -181,16 +181,22 @@ class FieldReuse:
     def _allocate(self, n: int, grid: SampleGrid, out: GpuArray) -> None:
         self.release()
         ctx = context()
-        self.buffers = {"list": ctx.buffer(reserve=4 * grid.n), "plan": ctx.buffer(reserve=16),
+        keys = self.spec.n_keys
+        self.buffers = {"list": ctx.buffer(reserve=4 * grid.n), "plan": ctx.buffer(reserve=52),
                         "reference": ctx.buffer(reserve=16 * n),
-                        "dirty": ctx.buffer(reserve=4 * self.n_keys),
-                        "marks": ctx.buffer(reserve=4 * (grid.n + 1))}
-        self.scan = ExclusiveScan(grid.n + 1)
+                        "cell_marked": ctx.buffer(reserve=4 * keys),
+                        "sample_marked": ctx.buffer(reserve=4 * grid.n),
+                        "cells": ctx.buffer(reserve=4 * keys)}
         # nothing computed yet: every particle counts as changed, every sample starts at zero
         far = int(np.float32(1e30).view(np.uint32))
-        self.fill.run(4 * n, {0: self.buffers["reference"]}, u_value=far)
-        self.fill.run(self.n_keys, {0: self.buffers["dirty"]}, u_value=0)
+        b = self.buffers
+        self.fill.run(4 * n, {0: b["reference"]}, u_value=far)
+        for name, count in (("plan", 13), ("cell_marked", keys), ("sample_marked", grid.n)):
+            self.fill.run(count, {0: b[name]}, u_value=0)
         self.fill.run(4 * grid.n, {0: out}, u_value=0)
+        # samples per axis within one cell (and the 1 % margin) of a cell, either side
+        reach = 3.02 * np.asarray(self.spec.cell_size) / np.asarray(grid.spacing)
+        self.box = tuple(int(v) for v in np.minimum(np.floor(reach) + 2, grid.samples))
         self.shape = (n, grid.n)
 
     def run(self, position: GpuArray, density: GpuArray, cell_start: GpuArray, out: GpuArray,
@@ -203,16 +209,17 @@ class FieldReuse:
             self._allocate(n, grid, out)
         b = self.buffers
         bindings = {0: position, 1: density, 2: cell_start, 3: out, 4: b["list"],
-                    5: b["plan"], 6: ids, 7: b["reference"], 8: b["dirty"], 9: b["marks"]}
-        grid_uniforms = {"u_samples": grid.samples, "u_spacing": grid.spacing}
+                    5: b["plan"], 6: ids, 7: b["reference"], 8: b["cell_marked"],
+                    9: b["sample_marked"], 10: b["cells"]}
+        uniforms = {"u_samples": grid.samples, "u_spacing": grid.spacing, "u_eps": self.eps,
+                    "u_box": self.box}
         k = self.kernels
-        k["PARTICLES"].run(n, bindings, u_eps=self.eps)
-        k["SAMPLES"].run(grid.n + 1, bindings, u_count=grid.n, **grid_uniforms)
-        self.scan.run(b["marks"], grid.n + 1)
-        k["COMPACT"].run(grid.n, bindings)
-        k["PLAN"].run(1, bindings, u_count=grid.n)
-        self.evaluate.run_indirect(b["plan"], 0, bindings, **grid_uniforms)
-        k["CLEAR"].run(self.n_keys, bindings)
+        k["PARTICLES"].run(n, bindings, **uniforms)
+        k["PLAN_MARK"].run(1, bindings, **uniforms)
+        k["MARK"].run_indirect(b["plan"], 32, bindings, **uniforms)
+        k["PLAN_FIELD"].run(1, bindings)
+        self.evaluate.run_indirect(b["plan"], 0, bindings, **uniforms)
+        k["CLEAR"].run_indirect(b["plan"], 16, bindings)
         out.sync()
 
     @property
@@ -223,8 +230,6 @@ class FieldReuse:
     def release(self) -> None:
         for buf in self.buffers.values():
             buf.release()
-        if self.buffers:
-            self.scan.release()
         self.buffers = {}
         self.shape = None
 
@@ -233,7 +238,7 @@ def make_field(scene: Scene, defines: dict[str, object]) -> Field | FieldCompute
     """The field stage a scene asks for: ``reuse`` when ``[surface] reuse`` > 0, else the
     full field of the scene's backend."""
     if scene.surface is not None and scene.surface.reuse > 0.0:
-        return FieldReuse(defines, scene.surface.reuse, GridSpec.of(scene).n_keys)
+        return FieldReuse(defines, scene.surface.reuse, GridSpec.of(scene))
     return FieldCompute(defines) if scene.backend == "compute" else Field(defines)
 
 

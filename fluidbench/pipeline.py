@@ -246,6 +246,7 @@ class Simulation:
 
     def release(self) -> None:
         self.buffers.release()
+        self.sorter.release()
         self.control.release()
         if self.surface is not None:
             self.surface.release()

@@ -84,6 +84,9 @@ class BitonicSort:
                 step -= levels
             stage += 1
 
+    def release(self) -> None:
+        """Its passes hold no buffers."""
+
 
 class BitonicNetwork:
     """The bitonic network as compute kernels, in place on a storage buffer of ``capacity``
@@ -150,6 +153,9 @@ class BitonicSortCompute:
         self.passes = self.network.run(pairs.front, size)
         pairs.front.sync()
 
+    def release(self) -> None:
+        """The network's kernels hold no buffers."""
+
 
 class CountingSort:
     """Counting sort (atomic count per cell, exclusive scan, scatter, stable re-rank): the
@@ -187,6 +193,13 @@ class CountingSort:
         self.passes = 5 + self.scan.dispatches(self.n_keys + 1)
         pairs.front.sync()
 
+    def release(self) -> None:
+        self.own_start.release()
+        self.scan.release()
+        if self.rank is not None:
+            self.rank.release()
+            self.rank = None
+
 
 class IncrementalSort:
     """The report's proposed incremental sort, exact (see incremental_sort.glsl): only the
@@ -206,9 +219,11 @@ class IncrementalSort:
         self.limit = limit
         self.kernels = {stage: Kernel("incremental_sort", {stage: 1})
                         for stage in ("MARK", "PLAN", "SPLIT", "MERGE")}
-        self.size = 0
+        self.n = self.size = 0
+        self.owned: list[moderngl.Buffer] = []
 
     def _allocate(self, n: int) -> None:
+        self.release()
         ctx = context()
         size = next_pow2(n)
         self.n, self.size = n, size
@@ -225,9 +240,19 @@ class IncrementalSort:
         self.kept_pairs = ctx.buffer(reserve=n * 8)
         self.plan = ctx.buffer(reserve=(4 + 3 * max(1, self.n_passes)) * 4)
         self.scan = ExclusiveScan(n + 1)
+        self.owned = [self.schedule, self.previous_key, self.flags, self.moved_pairs,
+                      self.kept_pairs, self.plan]
+
+    def release(self) -> None:
+        for buf in self.owned:
+            buf.release()
+        if self.owned:
+            self.scan.release()
+        self.owned = []
+        self.n = self.size = 0
 
     def sort(self, pairs: PingPong, n: int, cell_start: GpuArray | None = None) -> None:
-        if n != getattr(self, "n", None):
+        if n != self.n:
             self._allocate(n)
         buffers = {0: pairs.front, 1: self.previous_key, 2: self.flags, 3: self.moved_pairs,
                    4: self.kept_pairs, 5: pairs.back, 6: self.plan, 7: self.schedule}
@@ -279,6 +304,8 @@ class Sort(Protocol):
     def passes(self) -> int: ...
 
     def sort(self, pairs: PingPong, n: int, cell_start: GpuArray | None = None) -> None: ...
+
+    def release(self) -> None: ...
 
 
 def make_sort(name: str, n_keys: int = 0, backend: str = "vertex", **options: float) -> Sort:

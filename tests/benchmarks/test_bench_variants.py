@@ -2,8 +2,9 @@
 side by side in one run (``pytest tests/benchmarks/test_bench_variants.py --benchmark-only``).
 
 Sorts on random keys (nothing to exploit) and on a coherent dam-break step (what the
-incremental sort is for); whole 64K dam-break steps for every sort on both backends.  Each
-round gets fresh inputs: new random keys, or the next step of the simulation.
+incremental sort is for); whole 64K dam-break steps for every sort on both backends; the three
+marching-cubes forms; the field in full and with reuse.  Each round gets fresh inputs: new
+random keys, or the next step of the simulation.
 """
 
 import warnings
@@ -11,10 +12,13 @@ import warnings
 import numpy as np
 import pytest
 
-from fluidbench import gl
+from fluidbench import gl, kernels
 from fluidbench.gl import PingPong
 from fluidbench.pipeline import Simulation, variant_name
 from fluidbench.scene import QueryCoverageWarning, Scene
+from fluidbench.stages.field import FieldReuse, SampleGrid
+from fluidbench.stages.mesh import make_mesher, upload_field
+from fluidbench.stages.render import Frame
 from fluidbench.stages.sort import make_sort, next_pow2, pairs_for
 
 SORTS = [("bitonic", "vertex"), ("bitonic", "compute"), ("counting", "vertex"),
@@ -101,5 +105,67 @@ def test_dam_break_step_64k(benchmark, ctx, sort, backend):
     try:
         benchmark.pedantic(run, rounds=5, warmup_rounds=1)
         benchmark.extra_info["stages_ms"] = sim.timings
+    finally:
+        sim.release()
+
+
+@pytest.mark.parametrize("method", ["classic", "geometry", "compact"])
+@pytest.mark.parametrize("samples", [64, 128])
+def test_marching_cubes_forms(benchmark, ctx, method, samples):
+    """Each form draws the same sphere-and-noise field into the same frame."""
+    grid = SampleGrid.from_bounds((0, 0, 0), (1, 1, 1), samples)
+    points = grid.local_points()
+    rng = np.random.default_rng(1)
+    values = 0.35 - np.linalg.norm(points - 0.5, axis=1) + 0.02 * rng.standard_normal(grid.n)
+    field = np.zeros((grid.n, 4))
+    field[:, 0] = values
+    array = upload_field(field, grid)
+    mesher = make_mesher(method)
+    frame = Frame((640, 480))
+
+    def run():
+        mesher.run(array, grid, 0.0, frame)
+        finish()
+
+    benchmark.extra_info.update({"variant": method, "S": samples})
+    try:
+        benchmark.pedantic(run, rounds=5, warmup_rounds=1)
+        benchmark.extra_info["triangles"] = mesher.capture(array, grid, 0.0).n_triangles
+    finally:
+        frame.release()
+        mesher.release()
+        array.release()
+
+
+@pytest.mark.parametrize("eps_h", [None, 0.0, 0.01])
+def test_field_reuse_drop(benchmark, ctx, eps_h):
+    """The field of the 64K drop (a pool at rest) at S = 64, in full or with reuse at eps_h * h;
+    each round is the field of the next step."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QueryCoverageWarning)
+        scene = Scene.load("drop").scaled(1 << 16).with_values({"surface.samples": 64})
+    sim = Simulation(scene)
+    sim.surface.every = 0
+    surface, b = sim.surface, sim.buffers
+    stage = surface.field_stage if eps_h is None else FieldReuse(
+        kernels.shader_defines(scene), eps_h * scene.sph.smoothing_length, sim.spec)
+
+    def setup():
+        sim.step(1)
+        sim.bin()
+        sim.update_density()
+        finish()
+
+    def run():
+        stage.run(b.position.front, b.density, b.cell_start, surface.field, surface.grid,
+                  ids=b.ids.front)
+        finish()
+
+    benchmark.extra_info.update({"variant": "full" if eps_h is None else "reuse",
+                                 "eps_h": eps_h, "N": sim.n, "S": 64})
+    try:
+        benchmark.pedantic(run, setup=setup, rounds=5, warmup_rounds=1)
+        if isinstance(stage, FieldReuse):
+            benchmark.extra_info["updated"] = stage.updated
     finally:
         sim.release()

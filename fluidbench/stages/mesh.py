@@ -342,10 +342,11 @@ def _weld(parts: list[np.ndarray], grid: SampleGrid, form: MarchingCubes) -> Mes
 
 class CompactMarchingCubes(MarchingCubes):
     """Marching cubes with stream compaction (compute shaders, beyond the report): classify,
-    scan, compact, generate only the non-empty cells' triangles into a vertex buffer and draw
-    it with an indirect draw (mc_compact.glsl).  The triangle count never leaves the GPU in
-    :meth:`draw`; the vertex buffer holds ``capacity`` triangles (triangles beyond it are not
-    drawn, and :meth:`capture`, which reads the count back, grows it and runs again)."""
+    scan, compact, generate only the triangles of the rows of cells that have any, into a
+    vertex buffer drawn with an indirect draw (mc_compact.glsl; rows along x, as Flying
+    Edges).  The triangle count never leaves the GPU in :meth:`draw`; the vertex buffer holds
+    ``capacity`` triangles (triangles beyond it are not drawn, and :meth:`capture`, which reads
+    the count back, grows it and runs again)."""
 
     name = "compact"
     VERTEX_FORMAT = "3f 3f 4x"  # the edge id is for capture only
@@ -367,11 +368,13 @@ class CompactMarchingCubes(MarchingCubes):
         # a surface crosses far fewer cells than the grid has; capture grows this when not
         self.capacity = capacity or min(MAX_TRIANGLES * cells, max(1 << 16, cells // 4))
         self.cells = cells
-        self.scan = ExclusiveScan(cells + 1)
-        self.buffers = {"cubes": ctx.buffer(reserve=4 * cells),
-                        "occupied": ctx.buffer(reserve=4 * (cells + 1)),
-                        "triangles": ctx.buffer(reserve=4 * (cells + 1)),
-                        "active": ctx.buffer(reserve=4 * cells),
+        rows = (grid.samples - 1) ** 2
+        self.scan = ExclusiveScan(rows + 1)
+        words_per_row = (grid.samples + 2) // 4  # (S - 1) cells, four a word
+        self.buffers = {"cubes": ctx.buffer(reserve=4 * rows * words_per_row),
+                        "occupied": ctx.buffer(reserve=4 * (rows + 1)),
+                        "triangles": ctx.buffer(reserve=4 * (rows + 1)),
+                        "active": ctx.buffer(reserve=4 * rows),
                         "plan": ctx.buffer(reserve=4 * 9),
                         "vertices": ctx.buffer(reserve=3 * self.capacity * VERTEX.itemsize)}
         self.vao = ctx.vertex_array(self.program, [
@@ -382,18 +385,19 @@ class CompactMarchingCubes(MarchingCubes):
         if self.cells != grid.cells:
             self._allocate(grid)
         b = self.buffers
-        bindings = {0: b["cubes"], 1: b["occupied"], 2: b["triangles"], 3: b["active"],
-                    4: b["plan"], 5: b["vertices"]}
+        bindings = {0: field, 1: b["occupied"], 2: b["triangles"], 3: b["active"],
+                    4: b["plan"], 5: b["vertices"], 6: b["cubes"]}
+        rows = (grid.samples - 1) ** 2
         field.texture.use(0)
         table_texture().use(1)
         uniforms = {"u_field": 0, "u_triangles": 1, "u_iso": float(iso),
-                    **self._grid_uniforms(grid, iso), "u_cells": grid.cells,
+                    **self._grid_uniforms(grid, iso), "u_rows": rows,
                     "u_capacity": self.capacity}
         k = self.kernels
-        k["CLASSIFY"].run(grid.cells, bindings, **uniforms)
-        self.scan.run(b["occupied"], grid.cells + 1)
-        self.scan.run(b["triangles"], grid.cells + 1)
-        k["COMPACT"].run(grid.cells, bindings, **uniforms)
+        k["CLASSIFY"].run(rows, bindings, **uniforms)
+        self.scan.run(b["occupied"], rows + 1)
+        self.scan.run(b["triangles"], rows + 1)
+        k["COMPACT"].run(rows, bindings, **uniforms)
         k["PLAN"].run(1, bindings, **uniforms)
         k["GENERATE"].run_indirect(b["plan"], 16, bindings, **uniforms)
 
@@ -410,8 +414,8 @@ class CompactMarchingCubes(MarchingCubes):
         return np.frombuffer(self.buffers["plan"].read(), dtype=np.uint32)
 
     @property
-    def active_cells(self) -> int:
-        """Non-empty cells of the last run (a read-back)."""
+    def active_rows(self) -> int:
+        """Rows of cells with triangles in the last run (a read-back)."""
         return int(self._plan()[7])
 
     def capture(self, field: GpuArray, grid: SampleGrid, iso: float) -> Mesh:

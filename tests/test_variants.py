@@ -350,3 +350,19 @@ def test_compute_backend_surface_matches_vertex(ctx, rng):
         fields.append(sim.surface.field.read().copy())
         sim.release()
     np.testing.assert_allclose(fields[1], fields[0], rtol=1e-5, atol=1e-6 * np.abs(fields[0]).max())
+
+
+def test_compute_backend_with_adaptive_dt_follows_the_vertex_backend(ctx):
+    """dt = "cfl": the compute force pass reads the GPU-chosen dt from the step clock."""
+    raw = scene_dict(**{"sph.dt": "cfl", "fluid": [{"min": [0.2, 0.3, 0.2],
+                                                    "max": [0.6, 0.7, 0.6], "spacing": 0.04,
+                                                    "velocity": [0.5, -1.0, 0.3]}]})
+    states, times = [], []
+    for backend in ("vertex", "compute"):
+        sim = Simulation(Scene.from_dict({**raw, "backend": backend}))
+        sim.step(20)
+        states.append(sim.state())
+        times.append(sim.time)
+        sim.release()
+    assert times[0] > 0 and abs(times[1] - times[0]) <= 1e-6 * times[0]
+    np.testing.assert_allclose(states[1]["position"], states[0]["position"], rtol=0, atol=1e-5)

@@ -48,7 +48,8 @@ def writable(path: str) -> Path:
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise InputError(f"--out {path}: cannot create folder {out.parent} ({exc.strerror})") from exc
+        raise InputError(f"--out {path}: cannot create folder {out.parent} "
+                         f"({exc.strerror})") from exc
     if out.is_dir():
         raise InputError(f"--out {path}: is a folder, expected a file path")
     target = out if out.exists() else out.parent
@@ -102,7 +103,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                 sim.step(k)
                 done += k
                 bar.update(k)
-    state = sim.state()
+    # STATE.npz is float32 throughout (the API's positions are float64 for far-away domains)
+    state = {key: value.astype(np.float32) for key, value in sim.state().items()}
     np.savez(out, **state)
     _print_timings(sim.timings, gl.renderer(), sim.timer.clock)
     print(f"wrote {out} ({scene.n} particles, {sim.steps} steps, t = {sim.time:.4g} s)")

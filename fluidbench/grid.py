@@ -40,7 +40,8 @@ class GridSpec:
     def key(self, cell: np.ndarray) -> np.ndarray:
         cell = np.asarray(cell, dtype=np.int64)
         if self.keys == "morton":
-            return _spread(cell[..., 0]) | (_spread(cell[..., 1]) << 1) | (_spread(cell[..., 2]) << 2)
+            x, y, z = (_spread(cell[..., axis]) for axis in range(3))
+            return x | (y << 1) | (z << 2)
         cx, cy, _ = self.cells
         return cell[..., 0] + cx * (cell[..., 1] + cy * cell[..., 2])
 

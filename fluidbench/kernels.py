@@ -77,6 +77,49 @@ def tait_pressure(density: np.ndarray, rest_density: float, speed_of_sound: floa
     return np.maximum(tait_b(rest_density, speed_of_sound) * (ratio**GAMMA - 1.0), 0.0)
 
 
+# --------------------------------------------------------------------------- walls
+#
+# A planar wall as a half-space of fluid at rest density mirrored beyond it (pressure mirroring,
+# Akinci et al. 2012, integrated analytically).  For a particle at distance d = q h:
+#   density:  rho_w(d) = rho0 int_{s>d} A(s) ds, A(s) = 2 pi int_s^h W_poly6(r) r dr
+#             = rho0 (315/256) (128/315 - F(q)),  F(q) = q - 4q^3/3 + 6q^5/5 - 4q^7/7 + q^9/9
+#             (rho_w(0) = rho0 / 2: the missing half of the neighbourhood)
+#   pressure: |sum_wall m grad W_spiky| = rho0 (30 / h) ((1-q)^4 / 4 - (1-q)^5 / 5)
+# and the wall pushes with a = (p_i / rho_i^2) |grad| n, n the wall's inward normal.
+
+
+def wall_density(d: np.ndarray, h: float, rest_density: float) -> np.ndarray:
+    q = np.clip(np.asarray(d, dtype=np.float64) / h, 0.0, 1.0)
+    f = q - 4 * q**3 / 3 + 6 * q**5 / 5 - 4 * q**7 / 7 + q**9 / 9
+    return rest_density * (315.0 / 256.0) * (128.0 / 315.0 - f)
+
+
+def wall_gradient(d: np.ndarray, h: float, rest_density: float) -> np.ndarray:
+    s = 1.0 - np.clip(np.asarray(d, dtype=np.float64) / h, 0.0, 1.0)
+    return (rest_density / h) * 30.0 * (s**4 / 4.0 - s**5 / 5.0)
+
+
+def _outside_share(p: np.ndarray, extent: np.ndarray, h: float) -> np.ndarray:
+    return wall_density(p, h, 1.0) + wall_density(extent - p, h, 1.0)
+
+
+def walls_density(p: np.ndarray, extent: np.ndarray, h: float, rest_density: float) -> np.ndarray:
+    """The walls' share of the density at domain-local positions p (N, 3).  Where walls meet,
+    the kernel's share inside the box is the product over axes of what each axis's walls leave
+    (exact for a separable kernel: an edge is 3/4 outside, a corner 7/8)."""
+    inside = 1.0 - _outside_share(p, extent, h)
+    return rest_density * (1.0 - inside.prod(axis=-1))
+
+
+def walls_gradient(p: np.ndarray, extent: np.ndarray, h: float, rest_density: float) -> np.ndarray:
+    """Sum over the walls of |grad rho_wall| times each wall's inward normal, (N, 3), each
+    wall's push scaled by the share of its half-space beyond no other wall."""
+    inside = 1.0 - _outside_share(p, extent, h)
+    others = np.stack([inside[..., 1] * inside[..., 2], inside[..., 0] * inside[..., 2],
+                       inside[..., 0] * inside[..., 1]], axis=-1)
+    return (wall_gradient(p, h, rest_density) - wall_gradient(extent - p, h, rest_density)) * others
+
+
 # --------------------------------------------------------------------------- time step
 #
 # Explicit weakly compressible SPH is stable while sound crosses less than a fraction lambda of
@@ -142,6 +185,8 @@ def shader_defines(scene: Scene) -> dict[str, object]:
         "QUERY_CELL27": int(grid.query == "cell27"),
         "KEY_MORTON": int(grid.keys == "morton"),
         "USE_VISCOSITY": int(sph.viscosity != 0.0),
+        "ARTIFICIAL_VISCOSITY": sph.artificial_viscosity,
+        "USE_ARTIFICIAL_VISCOSITY": int(sph.artificial_viscosity != 0.0),
         "USE_GRAVITY": int(any(g != 0.0 for g in sph.gravity)),
         "RESTITUTION": sph.wall_restitution,
         "ADAPTIVE_DT": int(sph.adaptive_dt),

@@ -144,6 +144,7 @@ class SPH:
     rest_density: float
     speed_of_sound: float
     viscosity: float
+    artificial_viscosity: float
     gravity: tuple[float, float, float]
     dt: float  # the fixed step, or with adaptive_dt the CFL step of the initial state
     wall_restitution: float
@@ -305,6 +306,7 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
         rest_density=s.number("rest_density", 1000.0, gt=0.0),
         speed_of_sound=s.number("speed_of_sound", 20.0, gt=0.0),
         viscosity=s.number("viscosity", 0.0, ge=0.0),
+        artificial_viscosity=s.number("artificial_viscosity", 0.1, ge=0.0, le=10.0),
         gravity=s.vec3("gravity", [0.0, -9.81, 0.0]),
         dt=1.0 if dt_raw == "cfl" else s.number("dt", gt=0.0),
         wall_restitution=s.number("wall_restitution", 0.0, ge=0.0, le=1.0),

@@ -259,22 +259,13 @@ def check_long_run(scene, steps):
     assert peak - e0 < 0.05 * scale, f"energy grew by {(peak - e0) / scale:.1%} of E0"
 
 
-# Known defect, found by these tests: the resting column gains energy from t ~ 0.1 s on, at
-# dt = 2e-4 and dt = 1e-4 alike (so not the integrator), up to ~3 E0 by 10,000 steps, with
-# particles thrown to the ceiling (or, without the mirrored walls, speeds past the CFL limit
-# and a DivergedError near step 3,600).  Mueller's pressure force (spiky gradient) is not the
-# gradient of the poly6 summation density's energy, so nothing conserves energy; strict, so
-# the marker must go once the model is fixed.
-ENERGY_DEFECT = pytest.mark.xfail(strict=True, raises=(AssertionError, DivergedError),
-                                  reason="column gains energy (see comment above)")
-
-
-@ENERGY_DEFECT
+# These tests found an energy defect: with Mueller's kernels alone (spiky pressure gradient,
+# poly6 summation density: not variational) the resting column gained energy from t ~ 0.1 s on,
+# up to ~3 E0 by 10,000 steps.  Monaghan's artificial viscosity (force.glsl) removes it.
 def test_long_run_small_column():
     check_long_run(small_column(), 10_000)
 
 
-@ENERGY_DEFECT
 @pytest.mark.slow
 def test_long_run_column():
     check_long_run(Scene.load("column"), 10_000)

@@ -158,3 +158,22 @@ def test_state_is_in_particle_id_order(ctx, rng):
     sim.step(2)
     moved = sim.state()["position"]
     assert np.abs(moved - scene.positions).max() < 0.01  # ids did not get shuffled
+
+
+def test_column_500_steps_stays_finite_inside_and_slows_down(ctx):
+    scene = Scene.load("column")
+    sim = Simulation(scene)
+    lo, hi = scene.domain.lo, scene.domain.lo + scene.domain.extent
+    peaks = []
+    for _ in range(5):
+        block = []
+        for _ in range(10):
+            sim.step(10)
+            st = sim.state()
+            assert all(np.all(np.isfinite(v)) for v in st.values())
+            assert np.all(st["position"] >= lo) and np.all(st["position"] <= hi)
+            block.append(float(np.linalg.norm(st["velocity"], axis=1).max()))
+        peaks.append(max(block))
+    assert sim.steps == 500
+    # the start-up transient (lattice over-density, gravity) is the fastest the column moves
+    assert peaks[-1] < peaks[0], peaks

@@ -6,6 +6,7 @@
 // this is the textbook one-step pass; fusing steps divides the number of passes (each a full
 // transform-feedback round trip) while the network, and so the result, stays the same.
 // Pairs order by (key, slot), which makes the result deterministic when keys are equal.
+// defines: LEVELS=2
 // The compare-exchanges are spelled out: llvmpipe keeps a dynamically indexed local array in
 // memory, which costs more than the passes saved.
 #if defined VERTEX_SHADER

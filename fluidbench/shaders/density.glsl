@@ -1,7 +1,7 @@
 #version 310 es
 // Stage 5 (report section 2.2, first pass): SPH density rho_i = sum_j m W_poly6(|x_i - x_j|)
-// over the query's cells, i itself included, then the Tait pressure (clamped at zero).
-// The compute twin (backend = "compute") is the same code.
+// over the query's cells, i itself included, plus the walls' share (walls_inc.glsl), then the
+// Tait pressure (clamped at zero).  The compute twin (backend = "compute") is the same code.
 // defines: LOCAL_SIZE=256
 #if defined VERTEX_SHADER || defined COMPUTE_SHADER
 precision highp float;
@@ -20,6 +20,7 @@ uniform highp isampler2D u_cell_start;
 out vec2 v_density_pressure;
 #endif
 #include "query_inc.glsl"
+#include "walls_inc.glsl"
 void main() {
 #if defined COMPUTE_SHADER
     int i = invocation();
@@ -52,7 +53,7 @@ void main() {
             }
         }
     }
-    float rho = MASS * POLY6_COEF * sum;
+    float rho = MASS * POLY6_COEF * sum + walls_density(p);
     float ratio = rho / RHO0;
     float pressure = max(EOS_B * (pow(ratio, GAMMA) - 1.0), 0.0);
 #if defined COMPUTE_SHADER

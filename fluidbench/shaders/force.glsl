@@ -1,11 +1,14 @@
 #version 310 es
 // Stage 6 (report section 2.2, second pass): pressure (spiky gradient), viscosity (viscosity
-// Laplacian) and gravity, then semi-implicit Euler and the solid walls.
+// Laplacian), Monaghan's artificial viscosity and gravity, then semi-implicit Euler and the
+// solid walls.  The artificial term is there because the Mueller kernels are not variational
+// (poly6 density, spiky pressure gradient): a weakly compressible fluid gains energy from them
+// that the physical viscosity alone does not remove (measured: a resting pool heats up).
 //
-// Walls: a particle that would cross a wall is put back on it and loses its outward normal
-// velocity (times RESTITUTION), so no particle ever leaves the domain and a resting column
-// settles onto the floor instead of bouncing.  The compute twin (backend = "compute") is the
-// same code.
+// Walls: their mirrored fluid pushes with the particle's own pressure (walls_inc.glsl); a
+// particle that would still cross a wall is put back on it and loses its outward normal
+// velocity (times RESTITUTION), so no particle ever leaves the domain.  The compute twin
+// (backend = "compute") is the same code.
 // defines: LOCAL_SIZE=256
 #if defined VERTEX_SHADER || defined COMPUTE_SHADER
 precision highp float;
@@ -39,6 +42,7 @@ out vec4 v_velocity;
 uniform float u_dt;
 #endif
 #include "query_inc.glsl"
+#include "walls_inc.glsl"
 void main() {
 #if defined COMPUTE_SHADER
     int i = invocation();
@@ -56,6 +60,7 @@ void main() {
     query_range(p, lo, hi);
     vec3 f_pressure = vec3(0.0);
     vec3 f_viscosity = vec3(0.0);
+    vec3 a_artificial = vec3(0.0);
     for (int z = lo.z; z <= hi.z; ++z) {
         for (int y = lo.y; y <= hi.y; ++y) {
             int next_x;
@@ -75,16 +80,30 @@ void main() {
                         // Mueller 2003: f = -sum m (p_i + p_j) / (2 rho_j) grad W_spiky
                         f_pressure += (MASS * (rp.y + rpj.y) / (2.0 * rpj.x)) * SPIKY_COEF
                                       * q * q * (d / r);
-#if USE_VISCOSITY
+#if USE_VISCOSITY || USE_ARTIFICIAL_VISCOSITY
                         vec3 vj = AT(u_velocity, j).xyz;
+#endif
+#if USE_VISCOSITY
                         f_viscosity += (MASS / rpj.x) * VISC_COEF * q * (vj - v);
+#endif
+#if USE_ARTIFICIAL_VISCOSITY
+                        // Monaghan 1992: Pi = -alpha c mu / rho_mean for approaching pairs
+                        float vr = dot(v - vj, d);
+                        if (vr < 0.0) {
+                            float mu = H * vr / (r2 + 0.01 * H * H);
+                            float pi_ij = -ARTIFICIAL_VISCOSITY * SOUND_SPEED * mu
+                                          / (0.5 * (rp.x + rpj.x));
+                            a_artificial += (MASS * pi_ij * SPIKY_COEF * q * q) * (d / r);
+                        }
 #endif
                     }
                 }
             }
         }
     }
-    vec3 a = (f_pressure + VISCOSITY * f_viscosity) / rp.x;
+    // mirrored wall fluid: p_j = p_i, rho_j = rho_i in the symmetric pressure term
+    f_pressure += (rp.y / rp.x) * walls_gradient(p);
+    vec3 a = (f_pressure + VISCOSITY * f_viscosity) / rp.x + a_artificial;
 #if USE_GRAVITY
     a += GRAVITY;
 #endif

@@ -40,11 +40,14 @@ def neighbour_pairs(scene: Scene, positions: np.ndarray) -> tuple[np.ndarray, np
 
 
 def density_reference(scene: Scene, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Float64 density and pressure at domain-local positions, over the scene's query."""
+    """Float64 density (fluid over the scene's query, plus the walls) and pressure at
+    domain-local positions."""
     positions = np.asarray(positions, dtype=np.float64)
     i, j = neighbour_pairs(scene, positions)
     r = np.linalg.norm(positions[i] - positions[j], axis=1)
-    rho = np.bincount(i, weights=scene.particle_mass * kernels.poly6(r, scene.sph.smoothing_length),
-                      minlength=len(positions))
     sph = scene.sph
+    h = sph.smoothing_length
+    weights = scene.particle_mass * kernels.poly6(r, h)
+    rho = np.bincount(i, weights=weights, minlength=len(positions))
+    rho += kernels.walls_density(positions, scene.domain.extent, h, sph.rest_density)
     return rho, kernels.tait_pressure(rho, sph.rest_density, sph.speed_of_sound)

@@ -47,7 +47,8 @@ class ForceIntegrateCompute:
 
 def acceleration_reference(scene: Scene, positions: np.ndarray, velocities: np.ndarray,
                            rho: np.ndarray, pressure: np.ndarray) -> np.ndarray:
-    """Mueller 2003 pressure and viscosity accelerations plus gravity, in float64."""
+    """Mueller 2003 pressure and viscosity accelerations, Monaghan's artificial viscosity, the
+    walls' push and gravity, in float64."""
     h, sph = scene.sph.smoothing_length, scene.sph
     i, j = neighbour_pairs(scene, positions)
     d = positions[i] - positions[j]
@@ -57,9 +58,18 @@ def acceleration_reference(scene: Scene, positions: np.ndarray, velocities: np.n
     r = np.linalg.norm(d, axis=1)
     lap = np.where(r > 0, kernels.viscosity_laplacian(r, h), 0.0)
     fv = sph.viscosity * (m / rho[j] * lap)[:, None] * (velocities[j] - velocities[i])
+    # Monaghan 1992 artificial viscosity, on approaching pairs only (an acceleration already)
+    vr = np.einsum("ij,ij->i", velocities[i] - velocities[j], d)
+    mu = h * vr / (r**2 + 0.01 * h**2)
+    pi_ij = np.where(vr < 0.0, -sph.artificial_viscosity * sph.speed_of_sound * mu
+                     / (0.5 * (rho[i] + rho[j])), 0.0)
+    accel = np.zeros_like(positions)
+    np.add.at(accel, i, -(m * pi_ij)[:, None] * kernels.spiky_gradient(d, h))
     force = np.zeros_like(positions)
     np.add.at(force, i, fp + fv)
-    return force / rho[:, None] + np.asarray(sph.gravity)
+    walls = kernels.walls_gradient(positions, scene.domain.extent, h, sph.rest_density)
+    force += (pressure / rho)[:, None] * walls
+    return force / rho[:, None] + accel + np.asarray(sph.gravity)
 
 
 def step_reference(scene: Scene, positions: np.ndarray, velocities: np.ndarray,

@@ -1,0 +1,79 @@
+"""The CLI: results written, and bad input gets one line on stderr and exit 2."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from fluidbench.cli import main
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "fluidbench.cli", *args], capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_simulate_writes_state(tmp_path, capsys):
+    out = tmp_path / "state.npz"
+    assert main(["simulate", "column", "--steps", "3", "--out", str(out)]) == 0
+    state = np.load(out)
+    n = state["position"].shape[0]
+    assert state["position"].shape == (n, 3) and state["velocity"].shape == (n, 3)
+    assert state["density"].shape == (n,) and state["pressure"].shape == (n,)
+    assert all(state[k].dtype == np.float32 for k in state.files)
+    printed = capsys.readouterr().out
+    for stage in ("sort", "index", "density", "force"):
+        assert stage in printed
+
+
+def test_simulate_zero_steps_gives_initial_density(tmp_path):
+    from fluidbench.scene import Scene
+    from fluidbench.stages.density import density_reference
+
+    out = tmp_path / "s.npz"
+    assert main(["simulate", "column", "--steps", "0", "--out", str(out)]) == 0
+    scene = Scene.load("column")
+    state = np.load(out)
+    np.testing.assert_allclose(state["position"], scene.positions, atol=1e-6)
+    rho, _ = density_reference(scene, scene.positions - scene.domain.lo)
+    np.testing.assert_allclose(state["density"], rho, rtol=1e-4)
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["simulate", "no-such-scene", "--out", "x.npz"], ["no-such-scene", "cannot read"]),
+        (["simulate", "column", "--steps", "-3", "--out", "x.npz"], ["--steps", ">= 0"]),
+        (["simulate", "column", "--steps", "ten", "--out", "x.npz"], ["--steps"]),
+        (["simulate", "column", "--out", "/proc/nope/x.npz"], ["--out"]),
+        (["frobnicate"], ["invalid choice"]),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(tmp_path, args, words):
+    result = subprocess.run([sys.executable, "-m", "fluidbench.cli", *args], capture_output=True,
+                            text=True, timeout=120, cwd=tmp_path)
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert "Traceback" not in result.stderr
+    for word in words:
+        assert word in lines[0]
+
+
+def test_bad_scene_key_via_cli(tmp_path):
+    scene = tmp_path / "bad.toml"
+    scene.write_text('[sph]\nsmoothing_length = -0.1\ndt = 1e-4\n[[fluid]]\n'
+                     'min = [0,0,0]\nmax = [0.5,0.5,0.5]\nspacing = 0.1\n')
+    result = run_cli("simulate", str(scene), "--out", str(tmp_path / "s.npz"))
+    assert result.returncode == 2
+    assert "sph.smoothing_length" in result.stderr and "> 0" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "s.npz").exists()
+
+
+def test_device_report(capsys):
+    assert main(["device"]) == 0
+    out = capsys.readouterr().out
+    assert "renderer" in out and "GLES 3.2 minimums" in out
+    assert "GL_MAX_TRANSFORM_FEEDBACK_SEPARATE_ATTRIBS" in out

@@ -31,26 +31,13 @@ void main() {
     int i = gl_VertexID;
 #endif
     vec3 p = AT(u_position, i).xyz;
-    ivec3 lo;
-    ivec3 hi;
-    query_range(p, lo, hi);
     float sum = 0.0;
-    for (int z = lo.z; z <= hi.z; ++z) {
-        for (int y = lo.y; y <= hi.y; ++y) {
-            int next_x;
-            for (int x = lo.x; x <= hi.x; x = next_x) {
-                int begin;
-                int end;
-                row_span(x, hi.x, y, z, begin, end, next_x);
-                for (int j = begin; j < end; ++j) {
-                    vec3 d = p - AT(u_position, j).xyz;
-                    float q2 = dot(d, d) * (1.0 / (H * H));
-                    if (q2 < 1.0) {
-                        float w = 1.0 - q2;
-                        sum += w * w * w;
-                    }
-                }
-            }
+    FOR_EACH_CANDIDATE(p, j) {
+        vec3 d = p - AT(u_position, j).xyz;
+        float q2 = dot(d, d) * (1.0 / (H * H));
+        if (q2 < 1.0) {
+            float w = 1.0 - q2;
+            sum += w * w * w;
         }
     }
     float rho = MASS * POLY6_COEF * sum + walls_density(p);

@@ -35,29 +35,16 @@ vec4 field_at_sample(int sample_index) {
     int s = u_samples;
     ivec3 node = ivec3(sample_index % s, (sample_index / s) % s, sample_index / (s * s));
     vec3 x = vec3(node) * u_spacing;
-    ivec3 lo;
-    ivec3 hi;
-    query_range(x, lo, hi);
     float phi = 0.0;
     vec3 grad = vec3(0.0);
-    for (int z = lo.z; z <= hi.z; ++z) {
-        for (int y = lo.y; y <= hi.y; ++y) {
-            int next_x;
-            for (int xc = lo.x; xc <= hi.x; xc = next_x) {
-                int begin;
-                int end;
-                row_span(xc, hi.x, y, z, begin, end, next_x);
-                for (int j = begin; j < end; ++j) {
-                    vec3 d = x - AT(u_position, j).xyz;
-                    float q2 = dot(d, d) * (1.0 / (H * H));
-                    if (q2 < 1.0) {
-                        float volume = 1.0 / AT(u_density, j).x;
-                        float w = 1.0 - q2;
-                        phi += volume * w * w * w;
-                        grad += (volume * w * w) * d;
-                    }
-                }
-            }
+    FOR_EACH_CANDIDATE(x, j) {
+        vec3 d = x - AT(u_position, j).xyz;
+        float q2 = dot(d, d) * (1.0 / (H * H));
+        if (q2 < 1.0) {
+            float volume = 1.0 / AT(u_density, j).x;
+            float w = 1.0 - q2;
+            phi += volume * w * w * w;
+            grad += (volume * w * w) * d;
         }
     }
     // the constants are applied once, outside the loop: fewer roundings, same as the reference

@@ -55,50 +55,37 @@ void main() {
     vec3 p = AT(u_position, i).xyz;
     vec3 v = AT(u_velocity, i).xyz;
     vec2 rp = AT(u_density, i).xy;
-    ivec3 lo;
-    ivec3 hi;
-    query_range(p, lo, hi);
     vec3 f_pressure = vec3(0.0);
     vec3 f_viscosity = vec3(0.0);
     vec3 a_artificial = vec3(0.0);
-    for (int z = lo.z; z <= hi.z; ++z) {
-        for (int y = lo.y; y <= hi.y; ++y) {
-            int next_x;
-            for (int x = lo.x; x <= hi.x; x = next_x) {
-                int begin;
-                int end;
-                row_span(x, hi.x, y, z, begin, end, next_x);
-                for (int j = begin; j < end; ++j) {
-                    vec3 d = p - AT(u_position, j).xyz;
-                    float r2 = dot(d, d);
-                    // r = 0 (i itself, or a coincident particle): the spiky gradient's
-                    // direction is undefined and the viscosity term is zero for i itself.
-                    if (r2 < H * H && r2 > 0.0) {
-                        float r = sqrt(r2);
-                        float q = 1.0 - r / H;
-                        vec2 rpj = AT(u_density, j).xy;
-                        // Mueller 2003: f = -sum m (p_i + p_j) / (2 rho_j) grad W_spiky
-                        f_pressure += (MASS * (rp.y + rpj.y) / (2.0 * rpj.x)) * SPIKY_COEF
-                                      * q * q * (d / r);
+    FOR_EACH_CANDIDATE(p, j) {
+        vec3 d = p - AT(u_position, j).xyz;
+        float r2 = dot(d, d);
+        // r = 0 (i itself, or a coincident particle): the spiky gradient's
+        // direction is undefined and the viscosity term is zero for i itself.
+        if (r2 < H * H && r2 > 0.0) {
+            float r = sqrt(r2);
+            float q = 1.0 - r / H;
+            vec2 rpj = AT(u_density, j).xy;
+            // Mueller 2003: f = -sum m (p_i + p_j) / (2 rho_j) grad W_spiky
+            f_pressure += (MASS * (rp.y + rpj.y) / (2.0 * rpj.x)) * SPIKY_COEF
+                          * q * q * (d / r);
 #if USE_VISCOSITY || USE_ARTIFICIAL_VISCOSITY
-                        vec3 vj = AT(u_velocity, j).xyz;
+            vec3 vj = AT(u_velocity, j).xyz;
 #endif
 #if USE_VISCOSITY
-                        f_viscosity += (MASS / rpj.x) * VISC_COEF * q * (vj - v);
+            f_viscosity += (MASS / rpj.x) * VISC_COEF * q * (vj - v);
 #endif
 #if USE_ARTIFICIAL_VISCOSITY
-                        // Monaghan 1992: Pi = -alpha c mu / rho_mean for approaching pairs
-                        float vr = dot(v - vj, d);
-                        if (vr < 0.0) {
-                            float mu = H * vr / (r2 + 0.01 * H * H);
-                            float pi_ij = -ARTIFICIAL_VISCOSITY * SOUND_SPEED * mu
-                                          / (0.5 * (rp.x + rpj.x));
-                            a_artificial += (MASS * pi_ij * SPIKY_COEF * q * q) * (d / r);
-                        }
-#endif
-                    }
-                }
+            // Monaghan 1992: Pi = -alpha c mu / rho_mean for approaching pairs
+            float vr = dot(v - vj, d);
+            if (vr < 0.0) {
+                float mu = H * vr / (r2 + 0.01 * H * H);
+                float pi_ij = -ARTIFICIAL_VISCOSITY * SOUND_SPEED * mu
+                              / (0.5 * (rp.x + rpj.x));
+                a_artificial += (MASS * pi_ij * SPIKY_COEF * q * q) * (d / r);
             }
+#endif
         }
     }
     // mirrored wall fluid: p_j = p_i, rho_j = rho_i in the symmetric pressure term

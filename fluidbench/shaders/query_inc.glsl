@@ -23,17 +23,23 @@ int cell_start_of(int key) {
 #endif
 }
 
-// The sorted-particle span of the cells (x .. x_end, y, z).  With linear keys the cells of a
-// row are contiguous, so one span covers the whole row; Z-order keys give one cell a span.
-void row_span(int x, int x_end, int y, int z, out int begin, out int end, out int next_x) {
+// The sorted-particle span of the cells (x .. x_end, y, z): returns its first index and sets
+// its end and the next x to visit.  With linear keys the cells of a row are contiguous, so one
+// span covers the whole row; Z-order keys give one cell a span.
+int span_begin(int x, int x_end, int y, int z, out int end, out int next_x) {
 #if KEY_MORTON
     int key = cell_key(ivec3(x, y, z));
-    begin = cell_start_of(key);
     end = cell_start_of(key + 1);
     next_x = x + 1;
+    return cell_start_of(key);
 #else
-    begin = cell_start_of(cell_key(ivec3(x, y, z)));
     end = cell_start_of(cell_key(ivec3(x_end, y, z)) + 1);
     next_x = x_end + 1;
+    return cell_start_of(cell_key(ivec3(x, y, z)));
 #endif
 }
+
+// FOR_EACH_CANDIDATE(p, j) { ... } runs its body for every sorted index j in the cells the
+// query returns for point p.  A macro because GLSL has no closures; one line because GLSL ES
+// has no line continuation; its own variables start with q_.
+#define FOR_EACH_CANDIDATE(P, J) ivec3 q_lo; ivec3 q_hi; query_range(P, q_lo, q_hi); for (int q_z = q_lo.z; q_z <= q_hi.z; ++q_z) for (int q_y = q_lo.y; q_y <= q_hi.y; ++q_y) for (int q_x = q_lo.x, q_next = 0, q_end = 0; q_x <= q_hi.x; q_x = q_next) for (int J = span_begin(q_x, q_hi.x, q_y, q_z, q_end, q_next); J < q_end; ++J)

@@ -136,12 +136,29 @@ def test_pareto_front_and_budget_choice():
 
     from fluidbench.bench import speed_accuracy as sa
 
-    table = pd.DataFrame({"frame_ms": [1.0, 2.0, 3.0, 4.0], "recall": [0.5, 0.9, 0.8, 1.0],
+    table = pd.DataFrame({"cost": [1.0, 2.0, 3.0, 4.0], "recall": [0.5, 0.9, 0.8, 1.0],
                           "density_error": [0.1, 0.01, 0.02, 0.0]})
     assert list(sa.pareto(table, "recall").index) == [0, 1, 3]  # 2 is slower and worse than 1
     assert list(sa.pareto(table, "density_error").index) == [0, 1, 3]
     assert sa.fastest_within(table, {"recall": 0.85, "density_error": 0.05}).name == 1
     assert sa.fastest_within(table, {"recall": 1.01}) is None
+
+
+def test_speed_is_cost_per_simulated_second():
+    import pandas as pd
+
+    from fluidbench.bench import speed_accuracy as sa
+
+    # the same frame time at three times the dt is three times cheaper per simulated second
+    rows = []
+    for point, dt in (("a", 1e-4), ("b", 3e-4)):
+        for repeat in range(3):
+            rows.append({"device": "d", "variant": "report", "point": point, "repeat": repeat,
+                         "stage": "frame", "ms": 10.0, "N": 8, "C": 0, "S": 16,
+                         "query": "cell27", "dt": dt, "recall": 1.0})
+    table = sa.points(pd.DataFrame(rows)).set_index("point")
+    assert table.loc["a", "cost"] == pytest.approx(100.0)
+    assert table.loc["b", "cost"] == pytest.approx(100.0 / 3)
 
 
 def test_speed_accuracy_point_measures_every_metric(ctx):

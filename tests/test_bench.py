@@ -307,3 +307,14 @@ def test_csvs_concatenate_across_versions_and_reject_others(synthetic, tmp_path,
     bad.write_text("a,b\n1,2\n")
     with pytest.raises(InputError, match="missing columns"):
         results.read([bad])
+
+
+def test_faster_against_a_baseline_that_does_not_take_the_swept_parameter(synthetic):
+    # the full field has no eps: its median over its points is the baseline at every eps
+    reuse = rows_for(synthetic, {16: 2.0, 32: 3.0, 64: 20.0}, "fake")
+    full = rows_for(synthetic, {16: 10.0, 32: 10.0, 64: 10.0}, "other").assign(N=np.nan)
+    both = pd.concat([reuse, full])
+    spec = {"variant": "fake", "than": "other", "x": "N", "y": "sort"}
+    check = verdicts.faster(synthetic, both, both, spec)
+    assert check.status == verdicts.PARTLY, check.detail  # faster at 2 of 3 eps
+    assert "N=64" in check.detail

@@ -99,15 +99,19 @@ def points(rows: pd.DataFrame) -> pd.DataFrame:
 
     keep = ["N", "C", "S", "query", "dt", *METRICS]
     table = summary(rows, "frame", [c for c in keep if c in rows.columns])
-    return table.rename(columns={"median": "frame_ms"})
+    table = table.rename(columns={"median": "frame_ms"})
+    # a larger dt buys speed per simulated second, not per frame: the speed axis is the
+    # compute time one simulated second costs (frames per second of simulation = 1 / dt)
+    table["cost"] = table["frame_ms"] / 1000.0 / table["dt"]
+    return table
 
 
 def pareto(table: pd.DataFrame, metric: str) -> pd.DataFrame:
-    """The points no other point beats on both frame time and this metric."""
+    """The points no other point beats on both cost (per simulated second) and this metric."""
     lower_is_better = METRICS[metric][1]
-    data = table.dropna(subset=[metric, "frame_ms"])
+    data = table.dropna(subset=[metric, "cost"])
     error = data[metric] if lower_is_better else -data[metric]
-    order = np.lexsort((error.to_numpy(), data["frame_ms"].to_numpy()))
+    order = np.lexsort((error.to_numpy(), data["cost"].to_numpy()))
     front, best = [], math.inf
     for index in order:
         if error.iloc[index] < best:
@@ -124,7 +128,7 @@ def fastest_within(table: pd.DataFrame, budget: Mapping[str, float]) -> pd.Serie
         lower_is_better = METRICS[metric][1]
         ok &= table[metric] <= limit if lower_is_better else table[metric] >= limit
     chosen = table[ok]
-    return None if chosen.empty else chosen.loc[chosen["frame_ms"].idxmin()]
+    return None if chosen.empty else chosen.loc[chosen["cost"].idxmin()]
 
 
 def plot(table: pd.DataFrame, out: Path) -> list[Path]:
@@ -135,11 +139,11 @@ def plot(table: pd.DataFrame, out: Path) -> list[Path]:
                                    squeeze=False)
     for ax, metric in zip(axes[0], metrics, strict=True):
         for query, group in table.groupby("query"):
-            ax.scatter(group["frame_ms"], group[metric], s=14, label=str(query), alpha=0.7)
-        front = pareto(table, metric).sort_values("frame_ms")
-        ax.step(front["frame_ms"], front[metric], where="post", color="k", lw=1,
+            ax.scatter(group["cost"], group[metric], s=14, label=str(query), alpha=0.7)
+        front = pareto(table, metric).sort_values("cost")
+        ax.step(front["cost"], front[metric], where="post", color="k", lw=1,
                 label="Pareto front")
-        ax.set_xlabel("frame time (ms, median)")
+        ax.set_xlabel("compute s per simulated s (median frame / dt)")
         ax.set_title(METRICS[metric][0], fontsize=9)
         if METRICS[metric][1] and (table[metric] > 0).all():
             ax.set_yscale("log")
@@ -149,7 +153,7 @@ def plot(table: pd.DataFrame, out: Path) -> list[Path]:
 
 
 def _setting(row: pd.Series) -> str:
-    return (f"{row['variant']}, query {row['query']}, C = {row['C']}, S = {row['S']}, "
+    return (f"{row['variant']}, query {row['query']}, C = {row['C']:g}, S = {row['S']:g}, "
             f"dt = {row['dt']:.3g} s")
 
 
@@ -165,16 +169,18 @@ def section(ctx: Any) -> str | None:
     parts = ["## Speed against accuracy",
              f"![speed against accuracy](figures/{NAME}.png)",
              "Each point is one setting of the dam-break scene (C = 0: the scene's own grid); "
-             "time is the median whole frame, errors are measured once on the state the "
-             "repetitions left (see fluidbench/bench/speed_accuracy.py for each metric)."]
+             "its cost is the compute time one simulated second takes (the median whole "
+             "frame divided by dt, so a larger dt is cheaper although its frames are not), "
+             "errors are measured once on the state the repetitions left (see "
+             "fluidbench/bench/speed_accuracy.py for each metric)."]
     for metric in METRICS:
         if metric not in table.columns or table[metric].isna().all():
             continue
-        front = pareto(table, metric).sort_values("frame_ms")
-        body = [[r.device, _setting(r), f"{r.frame_ms:.2f}", f"{r[metric]:.4g}"]
+        front = pareto(table, metric).sort_values("cost")
+        body = [[r.device, _setting(r), f"{r.frame_ms:.2f}", f"{r.cost:.3g}", f"{r[metric]:.4g}"]
                 for _, r in front.iterrows()]
         parts.append(f"**Pareto front, {METRICS[metric][0]}**\n\n" + report.markdown_table(
-            ["device", "setting", "frame ms", metric], body))
+            ["device", "setting", "frame ms", "s per simulated s", metric], body))
     advice = []
     for device, mine in table.groupby("device"):
         for name, budget in BUDGETS.items():
@@ -182,7 +188,8 @@ def section(ctx: Any) -> str | None:
             limits = ", ".join(f"{k} {'>=' if not METRICS[k][1] else '<='} {v:g}"
                                for k, v in budget.items())
             advice.append(f"- {device}, {name} budget ({limits}): " + (
-                f"{_setting(best)} ({best['frame_ms']:.2f} ms a frame)" if best is not None
+                f"{_setting(best)} ({best['frame_ms']:.2f} ms a frame, {best['cost']:.3g} s per "
+                f"simulated s)" if best is not None
                 else "no measured setting meets it"))
     parts.append("**Which setting to pick for an error budget**\n\n" + "\n".join(advice))
     return "\n\n".join(parts)

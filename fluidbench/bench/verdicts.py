@@ -88,6 +88,8 @@ def _lines(table: pd.DataFrame, series: list[str]) -> list[tuple[str, pd.DataFra
 def _num(value: Any) -> str:
     if isinstance(value, float) and value.is_integer():
         return str(int(value))
+    if isinstance(value, float):
+        return f"{value:.3g}"
     return str(value)
 
 
@@ -251,6 +253,14 @@ def _pair(exp: Experiment, rows: pd.DataFrame, spec: Mapping[str, Any]) -> tuple
     a, b = spec["variant"], spec["than"]
     x, y = spec.get("x", exp.figure.x), spec.get("y", exp.figure.y)
     table = summary(rows[rows["variant"].isin([a, b])], y, [x])
+    baseline = table[table["variant"] == b]
+    if len(baseline) and baseline[x].isna().all():
+        # the baseline does not take the swept parameter (the full field has no eps): its
+        # median over all its points stands against the variant at every x
+        table = table[table["variant"] == a]
+        wide = table.pivot_table(index=x, columns="variant", values="median")
+        wide[b] = float(np.median(baseline["median"].to_numpy(float)))
+        return a, b, x, y, wide.dropna()
     wide = table.pivot_table(index=x, columns="variant", values="median")
     return a, b, x, y, wide.dropna()
 

@@ -77,7 +77,7 @@ def plot_frame(rows: pd.DataFrame, out: Path, name: str = "frame") -> list[Path]
     """The per-stage breakdown of one whole frame as a stacked bar per device (and frame)."""
     table = frame_breakdown(rows)
     stages = [s for s in PIPELINE if s in table.columns]
-    labels = [f"{r.device}\n{r.variant}, N={_num(r.N)}, S={_num(r.S)}"
+    labels = [f"{r.device}\n{r.variant}\nN={_num(r.N)}, S={_num(r.S)}"
               for r in table.itertuples()]
     ms = table[stages].fillna(0.0)
     # devices can differ a hundredfold: the shares on the right keep a fast device readable

@@ -85,7 +85,8 @@ def tait_pressure(density: np.ndarray, rest_density: float, speed_of_sound: floa
 #             = rho0 (315/256) (128/315 - F(q)),  F(q) = q - 4q^3/3 + 6q^5/5 - 4q^7/7 + q^9/9
 #             (rho_w(0) = rho0 / 2: the missing half of the neighbourhood)
 #   pressure: |sum_wall m grad W_spiky| = rho0 (30 / h) ((1-q)^4 / 4 - (1-q)^5 / 5)
-# and the wall pushes with a = (p_i / rho_i^2) |grad| n, n the wall's inward normal.
+# and the wall pushes with a = 2 (p_i / rho_i^2) |grad| n (the symmetric pressure term with
+# p_j = p_i, rho_j = rho_i), n the wall's inward normal.
 
 
 def wall_density(d: np.ndarray, h: float, rest_density: float) -> np.ndarray:
@@ -158,6 +159,15 @@ def stable_dt(sph: SPH, max_speed: float) -> float:
 # --------------------------------------------------------------------------- GLSL
 
 
+def _float32_at_most(values: np.ndarray) -> np.ndarray:
+    """The largest float32 values not above ``values``: the walls clamp positions to EXTENT in
+    float32, and a wall rounded up would put a particle outside the float64 domain."""
+    out = np.asarray(values, dtype=np.float32)
+    high = out.astype(np.float64) > values
+    out[high] = np.nextafter(out[high], np.float32(0))
+    return out.astype(np.float64)
+
+
 def shader_defines(scene: Scene) -> dict[str, object]:
     """The scene's physics as GLSL ``#define``s.
 
@@ -179,7 +189,7 @@ def shader_defines(scene: Scene) -> dict[str, object]:
         "GAMMA": GAMMA,
         "VISCOSITY": sph.viscosity,
         "GRAVITY": "vec3({:.9e}, {:.9e}, {:.9e})".format(*sph.gravity),
-        "EXTENT": "vec3({:.9e}, {:.9e}, {:.9e})".format(*extent),
+        "EXTENT": "vec3({:.9e}, {:.9e}, {:.9e})".format(*_float32_at_most(extent)),
         "CELL_SIZE": "vec3({:.9e}, {:.9e}, {:.9e})".format(*cell),
         "CELLS": "ivec3({}, {}, {})".format(*grid.cells),
         "QUERY_CELL27": int(grid.query == "cell27"),

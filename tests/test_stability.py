@@ -232,6 +232,22 @@ def mechanical_energy(scene, state):
     return float(np.sum(0.5 * m * np.sum(v * v, axis=1)) - np.sum(m * state["position"] @ g))
 
 
+def internal_energy(scene, density):
+    """Sum of m e(rho), e = int_rho0^rho p / rho^2 for the Tait pressure (zero below rho0,
+    where the pressure is clamped): the compression a lattice starts with, and the walls'."""
+    sph = scene.sph
+    rho0, gamma = sph.rest_density, kernels.GAMMA
+    b = kernels.tait_b(rho0, sph.speed_of_sound)
+    rho = np.maximum(np.asarray(density, dtype=np.float64), rho0)
+    e = b * ((rho ** (gamma - 1) - rho0 ** (gamma - 1)) / (rho0**gamma * (gamma - 1))
+             + 1.0 / rho - 1.0 / rho0)
+    return float(scene.particle_mass * e.sum())
+
+
+def total_energy(scene, state):
+    return mechanical_energy(scene, state) + internal_energy(scene, state["density"])
+
+
 def small_column():
     """The shipped column at its resolution (h, spacing, c, dt) but 0.1 x 0.2 x 0.1 of water
     (250 particles): 10,000 steps take ~10 s on llvmpipe instead of ~160 s."""
@@ -242,7 +258,8 @@ def small_column():
 
 def check_long_run(scene, steps):
     sim = Simulation(scene)
-    e0 = mechanical_energy(scene, sim.state())
+    sim.prepare()
+    e0 = total_energy(scene, sim.state())
     # energy above the floor at rest: what the column could release by falling flat
     scale = e0 - mechanical_energy(scene, {"velocity": np.zeros((1, 3)),
                                            "position": np.full((scene.n, 3), 0.0)})
@@ -251,11 +268,11 @@ def check_long_run(scene, steps):
         sim.step(1000)
         state = sim.state()
         assert_sane(scene, state)
-        peak = max(peak, mechanical_energy(scene, state))
+        peak = max(peak, total_energy(scene, state))
     assert sim.steps == steps and len(state["position"]) == scene.n
     sim.release()
-    # the column may only lose energy (viscosity, inelastic walls) or trade it with the
-    # compression of the weakly compressible fluid, a few percent at c = 20 m/s
+    # kinetic + potential + the Tait compression energy may only fall (viscosity, inelastic
+    # walls); the density read with a state is that of the step before, so a little slack
     assert peak - e0 < 0.05 * scale, f"energy grew by {(peak - e0) / scale:.1%} of E0"
 
 

@@ -67,8 +67,12 @@ void main() {
             float r = sqrt(r2);
             float q = 1.0 - r / H;
             vec2 rpj = AT(u_density, j).xy;
-            // Mueller 2003: f = -sum m (p_i + p_j) / (2 rho_j) grad W_spiky
-            f_pressure += (MASS * (rp.y + rpj.y) / (2.0 * rpj.x)) * SPIKY_COEF
+            // the symmetric form a = -sum m (p_i / rho_i^2 + p_j / rho_j^2) grad W_spiky
+            // (Monaghan 1992), times rho_i here.  Mueller's (p_i + p_j) / (2 rho_j) is
+            // as symmetric but estimates half the pressure gradient in the fluid's interior,
+            // so a column must build twice rho0 g depth to stand (measured: 2.2x).
+            f_pressure += (MASS * rp.x * (rp.y / (rp.x * rp.x) + rpj.y / (rpj.x * rpj.x)))
+                          * SPIKY_COEF
                           * q * q * (d / r);
 #if USE_VISCOSITY || USE_ARTIFICIAL_VISCOSITY
             vec3 vj = AT(u_velocity, j).xyz;
@@ -89,7 +93,7 @@ void main() {
         }
     }
     // mirrored wall fluid: p_j = p_i, rho_j = rho_i in the symmetric pressure term
-    f_pressure += (rp.y / rp.x) * walls_gradient(p);
+    f_pressure += (2.0 * rp.y / rp.x) * walls_gradient(p);
     vec3 a = (f_pressure + VISCOSITY * f_viscosity) / rp.x + a_artificial;
 #if USE_GRAVITY
     a += GRAVITY;

@@ -47,14 +47,15 @@ class ForceIntegrateCompute:
 
 def acceleration_reference(scene: Scene, positions: np.ndarray, velocities: np.ndarray,
                            rho: np.ndarray, pressure: np.ndarray) -> np.ndarray:
-    """Mueller 2003 pressure and viscosity accelerations, Monaghan's artificial viscosity, the
-    walls' push and gravity, in float64."""
+    """Pressure (symmetric form, spiky gradient) and Mueller 2003 viscosity accelerations,
+    Monaghan's artificial viscosity, the walls' push and gravity, in float64."""
     h, sph = scene.sph.smoothing_length, scene.sph
     i, j = neighbour_pairs(scene, positions)
     d = positions[i] - positions[j]
     m = scene.particle_mass
-    # f_p = -sum m (p_i + p_j) / (2 rho_j) grad W_spiky ; zero at r = 0
-    fp = -(m * (pressure[i] + pressure[j]) / (2.0 * rho[j]))[:, None] * kernels.spiky_gradient(d, h)
+    # f_p = -rho_i sum m (p_i / rho_i^2 + p_j / rho_j^2) grad W_spiky ; zero at r = 0
+    coef = m * rho[i] * (pressure[i] / rho[i] ** 2 + pressure[j] / rho[j] ** 2)
+    fp = -coef[:, None] * kernels.spiky_gradient(d, h)
     r = np.linalg.norm(d, axis=1)
     lap = np.where(r > 0, kernels.viscosity_laplacian(r, h), 0.0)
     fv = sph.viscosity * (m / rho[j] * lap)[:, None] * (velocities[j] - velocities[i])
@@ -68,7 +69,7 @@ def acceleration_reference(scene: Scene, positions: np.ndarray, velocities: np.n
     force = np.zeros_like(positions)
     np.add.at(force, i, fp + fv)
     walls = kernels.walls_gradient(positions, scene.domain.extent, h, sph.rest_density)
-    force += (pressure / rho)[:, None] * walls
+    force += (2.0 * pressure / rho)[:, None] * walls
     return force / rho[:, None] + accel + np.asarray(sph.gravity)
 
 

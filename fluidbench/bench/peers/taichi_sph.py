@@ -1,7 +1,8 @@
 """A Taichi SPH step written for the comparison: fluidbench's physics, a Taichi user's code.
 
 The same scene constants, the same kernels (poly6 density, spiky pressure gradient, viscosity
-Laplacian, Tait pressure clamped at zero), the same symmetric pressure force, the same walls
+Laplacian, Tait pressure clamped at zero), the same symmetric pressure force and artificial
+viscosity, the same walls
 (their analytic share of the density and its push, :func:`fluidbench.kernels.walls_density`),
 semi-implicit Euler and wall clamp as fluidbench's float64 reference
 (:func:`fluidbench.stages.force.step_reference`), which a test checks it against.  The neighbour
@@ -40,10 +41,15 @@ def _build(ti: Any, scene: Any) -> dict[str, Any]:
     rho0, eos_b, gamma = float(sph.rest_density), kernels.tait_b(sph.rest_density,
                                                                  sph.speed_of_sound), kernels.GAMMA
     viscosity, restitution = float(sph.viscosity), float(sph.wall_restitution)
+    alpha, sound = float(sph.artificial_viscosity), float(sph.speed_of_sound)
     dt = float(sph.dt)
 
     x = ti.Vector.field(3, ti.f32, n)
     v = ti.Vector.field(3, ti.f32, n)
+    # the force pass writes the new state apart: it reads its neighbours' x and v, which a
+    # particle updated in place would already have moved (a race, and with one thread a bias)
+    x_new = ti.Vector.field(3, ti.f32, n)
+    v_new = ti.Vector.field(3, ti.f32, n)
     rho = ti.field(ti.f32, n)
     pressure = ti.field(ti.f32, n)
     cell_of = ti.field(ti.i32, n)
@@ -121,6 +127,7 @@ def _build(ti: Any, scene: Any) -> dict[str, Any]:
             c = cell_coord(x[i])
             f_pressure = ti.Vector([0.0, 0.0, 0.0])
             f_viscosity = ti.Vector([0.0, 0.0, 0.0])
+            a_artificial = ti.Vector([0.0, 0.0, 0.0])
             for dz, dy, dx in ti.ndrange((-1, 2), (-1, 2), (-1, 2)):
                 nb = c + ti.Vector([dx, dy, dz])
                 if all(nb >= 0) and nb[0] < cells[0] and nb[1] < cells[1] and nb[2] < cells[2]:
@@ -132,27 +139,39 @@ def _build(ti: Any, scene: Any) -> dict[str, Any]:
                         if r2 < h * h and r2 > 0.0:
                             r = ti.sqrt(r2)
                             q = 1.0 - r / h
-                            f_pressure += (mass * (pressure[i] + pressure[j]) / (2.0 * rho[j])
+                            f_pressure += (mass * rho[i] * (pressure[i] / rho[i] ** 2
+                                                            + pressure[j] / rho[j] ** 2)
                                            * spiky * q * q / r) * d
                             f_viscosity += (mass / rho[j] * visc * q) * (v[j] - v[i])
+                            vr = (v[i] - v[j]).dot(d)
+                            if vr < 0.0:
+                                mu = h * vr / (r2 + 0.01 * h * h)
+                                pi_ij = -alpha * sound * mu / (0.5 * (rho[i] + rho[j]))
+                                a_artificial += (mass * pi_ij * spiky * q * q / r) * d
             inside = inside_share(x[i])
             others = ti.Vector([inside[1] * inside[2], inside[0] * inside[2],
                                 inside[0] * inside[1]])
             walls = ti.Vector([(wall_push(x[i][a]) - wall_push(extent[a] - x[i][a])) * others[a]
                                for a in ti.static(range(3))])
-            f_pressure += (pressure[i] / rho[i]) * walls
-            a = (f_pressure + viscosity * f_viscosity) / rho[i] + gravity
+            f_pressure += (2.0 * pressure[i] / rho[i]) * walls
+            a = (f_pressure + viscosity * f_viscosity) / rho[i] + a_artificial + gravity
             vel = v[i] + dt * a
             p = x[i] + dt * vel
             for axis in ti.static(range(3)):
                 if (p[axis] < 0.0 and vel[axis] < 0.0) or (p[axis] > extent[axis]
                                                            and vel[axis] > 0.0):
                     vel[axis] *= -restitution
-            x[i] = ti.min(ti.max(p, 0.0), extent)
-            v[i] = vel
+            x_new[i] = ti.min(ti.max(p, 0.0), extent)
+            v_new[i] = vel
+
+    @ti.kernel
+    def commit():
+        for i in x:
+            x[i] = x_new[i]
+            v[i] = v_new[i]
 
     return {"x": x, "v": v, "start": start, "build_grid": build_grid, "density": density,
-            "force_integrate": force_integrate}
+            "force_integrate": force_integrate, "commit": commit}
 
 
 class TaichiStep:
@@ -184,6 +203,7 @@ class TaichiStep:
         k["build_grid"]()
         k["density"]()
         k["force_integrate"]()
+        k["commit"]()
         ti.sync()
         return {"step": (time.perf_counter() - start) * 1e3}
 

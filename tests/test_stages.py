@@ -104,7 +104,12 @@ def test_density_of_lattice_particle_is_near_rest_density(ctx):
 
 @pytest.mark.parametrize("query", ["cell27", "corner8"])
 def test_one_step_matches_reference(ctx, rng, query):
-    scene = random_scene(rng, 2000, query, 0.07, 14 if query == "cell27" else 7)
+    assert_step_matches_reference(random_scene(rng, 2000, query, 0.07,
+                                                14 if query == "cell27" else 7))
+
+
+def assert_step_matches_reference(scene):
+    """One GPU step against the float64 step: positions within 1e-5 of the domain size."""
     sim = Simulation(scene)
     sim.step(1)
     got = sim.state()

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from conftest import scene_dict
 from test_mesh import analytic_field, assert_same_mesh
-from test_stages import random_scene
+from test_stages import assert_step_matches_reference, random_scene
 
 from fluidbench import kernels
 from fluidbench.gl import GpuArray, PingPong
@@ -15,7 +15,6 @@ from fluidbench.scan import gpu_exclusive_scan
 from fluidbench.scene import Scene
 from fluidbench.stages.density import density_reference
 from fluidbench.stages.field import Field, FieldCompute, FieldReuse, as_volume, field_reference
-from fluidbench.stages.force import step_reference
 from fluidbench.stages.index import cell_start_reference, gpu_cell_start
 from fluidbench.stages.mc_tables import triangle_counts
 from fluidbench.stages.mesh import (
@@ -177,18 +176,9 @@ def test_pipeline_variant_density_matches_reference(ctx, rng, backend, sort, key
 @pytest.mark.parametrize("backend, sort, keys", PIPELINES)
 def test_pipeline_variant_step_matches_reference(ctx, rng, backend, sort, keys):
     query = "corner8" if keys == "morton" else "cell27"
-    scene = random_scene(rng, 2000, query, 0.07, 14 if query == "cell27" else 7,
-                         backend=backend, **{"grid.sort": sort, "grid.keys": keys})
-    sim = Simulation(scene)
-    sim.step(1)
-    got = sim.state()
-    ref = step_reference(scene, scene.positions - scene.domain.lo, scene.velocities)
-    size = float(np.max(scene.domain.extent))
-    np.testing.assert_allclose(got["position"], ref["position"] + scene.domain.lo, rtol=0,
-                               atol=1e-5 * size)
-    vscale = max(1.0, float(np.abs(ref["velocity"]).max()))
-    np.testing.assert_allclose(got["velocity"], ref["velocity"], rtol=0, atol=1e-5 * vscale)
-    np.testing.assert_allclose(got["density"], ref["density"], rtol=1e-4)
+    assert_step_matches_reference(random_scene(
+        rng, 2000, query, 0.07, 14 if query == "cell27" else 7, backend=backend,
+        **{"grid.sort": sort, "grid.keys": keys}))
 
 
 @pytest.mark.parametrize("sort", ["bitonic", "counting", "incremental"])

@@ -85,13 +85,18 @@ def random_scene(rng, n, query, h, cells, **extra):
 @pytest.mark.parametrize("query, h, cells", [("cell27", 0.08, 12), ("corner8", 0.06, 8)])
 def test_density_matches_reference(ctx, rng, query, h, cells):
     # cell27 with cell >= h, corner8 with cell >= 2h: the query sees the whole support
-    scene = random_scene(rng, 3000, query, h, cells)
+    assert_density_matches_reference(random_scene(rng, 3000, query, h, cells))
+
+
+def assert_density_matches_reference(scene):
+    """Initial density and pressure on the GPU against float64; returns the simulation."""
     sim = Simulation(scene)
     sim.prepare()
     got = sim.state()
     rho, p = density_reference(scene, scene.positions - scene.domain.lo)
     np.testing.assert_allclose(got["density"], rho, rtol=1e-4, atol=1e-4 * rho.max())
     np.testing.assert_allclose(got["pressure"], p, rtol=1e-3, atol=1e-4 * max(p.max(), 1.0))
+    return sim
 
 
 def test_density_of_lattice_particle_is_near_rest_density(ctx):

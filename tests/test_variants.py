@@ -5,7 +5,11 @@ import numpy as np
 import pytest
 from conftest import scene_dict
 from test_mesh import analytic_field, assert_same_mesh
-from test_stages import assert_step_matches_reference, random_scene
+from test_stages import (
+    assert_density_matches_reference,
+    assert_step_matches_reference,
+    random_scene,
+)
 
 from fluidbench import kernels
 from fluidbench.gl import GpuArray, PingPong
@@ -13,7 +17,6 @@ from fluidbench.grid import GridSpec
 from fluidbench.pipeline import Simulation
 from fluidbench.scan import gpu_exclusive_scan
 from fluidbench.scene import Scene
-from fluidbench.stages.density import density_reference
 from fluidbench.stages.field import Field, FieldCompute, FieldReuse, as_volume, field_reference
 from fluidbench.stages.index import cell_start_reference, gpu_cell_start
 from fluidbench.stages.mc_tables import triangle_counts
@@ -160,12 +163,7 @@ PIPELINES = [(backend, sort, keys) for backend in ("vertex", "compute")
 def test_pipeline_variant_density_matches_reference(ctx, rng, backend, sort, keys):
     scene = random_scene(rng, 3000, "cell27", 0.08, 12, backend=backend,
                          **{"grid.sort": sort, "grid.keys": keys})
-    sim = Simulation(scene)
-    sim.prepare()
-    got = sim.state()
-    rho, p = density_reference(scene, scene.positions - scene.domain.lo)
-    np.testing.assert_allclose(got["density"], rho, rtol=1e-4, atol=1e-4 * rho.max())
-    np.testing.assert_allclose(got["pressure"], p, rtol=1e-3, atol=1e-4 * max(p.max(), 1.0))
+    sim = assert_density_matches_reference(scene)
     spec = GridSpec.of(scene)
     keys_now = spec.keys_of(sim.local_state()["position"])
     assert np.all(np.diff(keys_now) >= 0), "particles are not in cell-key order"

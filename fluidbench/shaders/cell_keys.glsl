@@ -18,14 +18,7 @@ uniform highp sampler2D u_position;
 flat out uvec2 v_pair;
 #endif
 void main() {
-#if defined COMPUTE_SHADER
-    int i = invocation();
-    if (i >= u_size) {
-        return;
-    }
-#else
-    int i = gl_VertexID;
-#endif
+    ELEMENT_INDEX(i, u_size);
     uvec2 pair = uvec2(0xffffffffu, uint(i));
     if (i < u_count) {
         vec3 p = AT(u_position, i).xyz;

@@ -12,3 +12,12 @@ ivec2 texel(int i) {
 #else
 #define AT(array, i) texelFetch(array, texel(i), 0)
 #endif
+
+// ELEMENT_INDEX(i, count) declares the element an invocation works on: gl_VertexID in a
+// vertex pass (it draws exactly count points), the global invocation in a compute twin, which
+// returns when it lies past count (the last work group overhangs).
+#if defined COMPUTE_SHADER
+#define ELEMENT_INDEX(I, COUNT) int I = invocation(); if (I >= COUNT) { return; }
+#else
+#define ELEMENT_INDEX(I, COUNT) int I = gl_VertexID;
+#endif

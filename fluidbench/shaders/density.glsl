@@ -22,14 +22,7 @@ out vec2 v_density_pressure;
 #include "query_inc.glsl"
 #include "walls_inc.glsl"
 void main() {
-#if defined COMPUTE_SHADER
-    int i = invocation();
-    if (i >= u_count) {
-        return;
-    }
-#else
-    int i = gl_VertexID;
-#endif
+    ELEMENT_INDEX(i, u_count);
     vec3 p = AT(u_position, i).xyz;
     float sum = 0.0;
     FOR_EACH_CANDIDATE(p, j) {

@@ -44,14 +44,7 @@ uniform float u_dt;
 #include "query_inc.glsl"
 #include "walls_inc.glsl"
 void main() {
-#if defined COMPUTE_SHADER
-    int i = invocation();
-    if (i >= u_count) {
-        return;
-    }
-#else
-    int i = gl_VertexID;
-#endif
+    ELEMENT_INDEX(i, u_count);
     vec3 p = AT(u_position, i).xyz;
     vec3 v = AT(u_velocity, i).xyz;
     vec2 rp = AT(u_density, i).xy;

@@ -212,8 +212,7 @@ def test_compact_capture_grows_past_its_capacity(ctx, rng):
         assert_same_mesh(mesher.capture(array, grid, 0.0), want, grid.spacing)
         assert mesher.capacity >= want.n_triangles
         cube = cube_indices(as_volume(field[:, 0], grid.samples))
-        rows_with_triangles = np.any(triangle_counts()[cube] > 0, axis=0)  # over x
-        assert mesher.active_rows == int(np.count_nonzero(rows_with_triangles))
+        assert mesher.active_cells == int(np.count_nonzero(triangle_counts()[cube] > 0))
     finally:
         array.release()
         mesher.release()

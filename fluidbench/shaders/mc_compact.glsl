@@ -1,13 +1,21 @@
 #version 310 es
 // Marching cubes with stream compaction (the CUDA marchingCubes sample's classify, scan,
-// compact, generate), by rows of cells along x as Flying Edges walks them: CLASSIFY walks its
-// row of S - 1 cells, reusing each cell's x + 1 face as the next cell's x face, and counts the
-// row's triangles; two exclusive scans (scan.glsl) over the (S - 1)^2 rows number the rows that
-// have triangles and give each its first triangle; COMPACT lists those rows; PLAN, one
-// invocation, writes the GENERATE dispatch size and the indirect draw's vertex count from the
-// scans' totals; GENERATE walks only the listed rows and writes their triangles' vertices, in
-// cell order, into a vertex buffer that the draw (the vertex and fragment stages below) reads
-// with glDrawArraysIndirect.  Nothing is read back: the counts stay on the GPU.
+// compact, generate), on bits as Flying Edges classifies:
+//   INSIDE   one bit a node (phi > iso), 32 nodes along x a word: the one pass that reads phi,
+//            so the field's 16-byte samples are read once, not once for every cell touching them
+//   COUNT    one invocation a row of S - 1 cells along x: eight words (the four node rows the
+//            cells touch, each also shifted by one node) give, with a few bit operations, the
+//            cells whose corners differ; only those look their triangle count up
+//   scan     an exclusive scan (scan.glsl) of the rows' counts gives each row its first triangle
+//   LIST     the rows again: every triangle gets an entry (cell, cube index, triangle of the case)
+//            at its place in cell order
+//   PLAN     one invocation writes the GENERATE dispatch size and the indirect draw's vertex
+//            count from the scan's total
+//   GENERATE one invocation a triangle: the same work in every SIMD lane (llvmpipe runs a work
+//            group as 8-wide vectors, and divergent lanes cost as much as busy ones), three
+//            edge vertices into a vertex buffer that the draw (the vertex and fragment stages
+//            below) reads with glDrawArraysIndirect.
+// Nothing is read back: the counts stay on the GPU.
 // defines: LOCAL_SIZE=256 GENERATE=1
 #if defined COMPUTE_SHADER
 precision highp float;
@@ -15,154 +23,234 @@ precision highp int;
 #include "common_inc.glsl"
 #include "compute_inc.glsl"
 #include "mc_inc.glsl"
-layout(std430, binding = 0) readonly buffer Field { vec4 field_data[]; };  // the texture's buffer
-layout(std430, binding = 1) buffer Occupied { uint occupied[]; };  // by row, then its scan
+// bit k % 32 of word k / 32 is node k inside (k = x + S (y + S z), node_index's order)
+layout(std430, binding = 1) buffer Inside { uint inside[]; };
 layout(std430, binding = 2) buffer Triangles { uint triangles[]; };  // by row, then its scan
-layout(std430, binding = 3) buffer Active { uint active_rows[]; };
+// a triangle's cell (x | y << 10 | z << 20: S <= 1024) and its cube index | triangle of the
+// case << 8: no division left for GENERATE
+layout(std430, binding = 3) buffer Entries { uvec2 entries[]; };
 // the indirect draw's command (vertices, instances, first, base instance), the GENERATE
-// dispatch's work groups (x, y, z), the rows with triangles, the triangles
+// dispatch's work groups (x, y, z), the cells with triangles, the triangles
 layout(std430, binding = 4) buffer Plan { uint plan[]; };
 layout(std430, binding = 5) buffer Vertices { float vertices[]; };  // 7 floats a vertex
-// cube indices, four cells a word, WORDS_PER_ROW words a row: GENERATE reads them back
-// instead of the field
-layout(std430, binding = 6) buffer Cubes { uint cubes[]; };
 uniform int u_count;
 uniform int u_rows;      // (S - 1)^2 rows of S - 1 cells along x
 uniform int u_capacity;  // triangles the vertex buffer holds
-#define WORDS_PER_ROW ((u_samples + 2) / 4)
+#define WORDS ((u_samples + 31) / 32)
+
+// 32 inside bits of node row (y, z) from node x = 32 w on (bits past x = S - 1 are another
+// row's); with u_closed, field_at's boundary samples, which read min(phi, u_outside) < u_iso
+uint row_bits(int y, int z, int w) {
+    if (u_closed && (y == 0 || z == 0 || y == u_samples - 1 || z == u_samples - 1)) {
+        return 0u;
+    }
+    int bit = u_samples * (y + u_samples * z) + 32 * w;
+    int shift = bit & 31;
+    uint word = inside[bit >> 5];
+    if (shift != 0) {
+        word = (word >> shift) | (inside[(bit >> 5) + 1] << (32 - shift));
+    }
+    if (u_closed) {
+        int last = u_samples - 1 - 32 * w;  // node x = S - 1's bit in this word
+        word &= (w == 0 ? ~1u : ~0u) & (last < 32 ? ~(1u << last) : ~0u);
+    }
+    return word;
+}
+
+// Walks the cells of a cell row (y, z) 32 at a time: corner[c], bit j, is corner c
+// (mc_inc.glsl's MC_CORNER) of cell x = 32 w + j.  The four node rows the cells touch are
+// read once each, a word ahead, so the x + 1 corners come from the word after.
+struct RowWalk {
+    int y;
+    int z;
+    uint next[4];  // node rows (y, z), (y + 1, z), (y, z + 1), (y + 1, z + 1) from 32 w
+};
+
+RowWalk row_walk(int y, int z) {
+    RowWalk walk;
+    walk.y = y;
+    walk.z = z;
+    walk.next[0] = row_bits(y, z, 0);
+    walk.next[1] = row_bits(y + 1, z, 0);
+    walk.next[2] = row_bits(y, z + 1, 0);
+    walk.next[3] = row_bits(y + 1, z + 1, 0);
+    return walk;
+}
+
+void row_step(inout RowWalk walk, int w, out uint corner[8]) {
+    uint here[4] = walk.next;
+    if (w + 1 < WORDS) {
+        walk.next[0] = row_bits(walk.y, walk.z, w + 1);
+        walk.next[1] = row_bits(walk.y + 1, walk.z, w + 1);
+        walk.next[2] = row_bits(walk.y, walk.z + 1, w + 1);
+        walk.next[3] = row_bits(walk.y + 1, walk.z + 1, w + 1);
+    }
+    uint upper[4];
+    for (int r = 0; r < 4; ++r) {
+        upper[r] = (here[r] >> 1) | (walk.next[r] << 31);
+    }
+    corner[0] = here[0];
+    corner[1] = upper[0];
+    corner[2] = upper[1];
+    corner[3] = here[1];
+    corner[4] = here[2];
+    corner[5] = upper[2];
+    corner[6] = upper[3];
+    corner[7] = here[3];
+}
+
+// the cells of word w whose corners are neither all inside nor all outside: the cells with
+// triangles (every other case of the table has at least one)
+uint crossed_cells(uint corner[8], int w) {
+    uint all_in = corner[0];
+    uint any_in = corner[0];
+    for (int c = 1; c < 8; ++c) {
+        all_in &= corner[c];
+        any_in |= corner[c];
+    }
+    int cells = u_samples - 1 - 32 * w;  // of this word's 32
+    uint valid = cells >= 32 ? 0xffffffffu : (1u << cells) - 1u;
+    return any_in & ~all_in & valid;
+}
+
+int cube_of(uint corner[8], int j) {
+    int cube = 0;
+    for (int c = 0; c < 8; ++c) {
+        cube |= int((corner[c] >> j) & 1u) << c;
+    }
+    return cube;
+}
 
 int triangle_count(int cube) {
-    int count = 0;
-    if (cube != 0 && cube != 255) {
-        for (int slot = 0; slot < 15 && triangle_edge(cube, slot) >= 0; slot += 3) {
-            ++count;
-        }
-    }
-    return count;
+    return case_table[16 * cube + 15];
 }
 
-// whether node n is inside, as field_at(n).x > u_iso decides it (mc_inc.glsl), from the
-// field's storage buffer: one float, not a texel of four
-int inside(ivec3 n) {
-    float phi = field_data[node_index(n)].x;
-    if (u_closed && (any(equal(n, ivec3(0))) || any(equal(n, ivec3(u_samples - 1))))) {
-        phi = min(phi, u_outside);
-    }
-    return phi > u_iso ? 1 : 0;
-}
-
-// the four corners of the cell face at x, as cube-index bits of the cell starting at x
-int face_bits(int x, int y, int z, bool as_upper) {
-    int b0 = inside(ivec3(x, y, z));
-    int b1 = inside(ivec3(x, y + 1, z));
-    int b2 = inside(ivec3(x, y, z + 1));
-    int b3 = inside(ivec3(x, y + 1, z + 1));
-    // corners 0, 3, 4, 7 lie on a cell's lower x face, 1, 2, 5, 6 on its upper one
-    return as_upper ? (b0 << 1) | (b1 << 2) | (b2 << 5) | (b3 << 6)
-                    : b0 | (b1 << 3) | (b2 << 4) | (b3 << 7);
-}
-
-int lower_from_upper(int upper) {
-    return ((upper >> 1) & 1) | (((upper >> 2) & 1) << 3) | (((upper >> 5) & 1) << 4)
-           | (((upper >> 6) & 1) << 7);
-}
-
-void emit(ivec3 cell, int cube, int first) {
-    for (int slot = 0; slot < 15; ++slot) {
-        int e = triangle_edge(cube, slot);
-        if (e < 0 || first + slot / 3 >= u_capacity) {
-            break;
-        }
-        vec3 position;
-        vec3 normal;
-        int edge_id;
-        edge_vertex(cell, e, position, normal, edge_id);
-        int base = 7 * (3 * first + slot);
-        vertices[base] = position.x;
-        vertices[base + 1] = position.y;
-        vertices[base + 2] = position.z;
-        vertices[base + 3] = normal.x;
-        vertices[base + 4] = normal.y;
-        vertices[base + 5] = normal.z;
-        vertices[base + 6] = intBitsToFloat(edge_id);
-    }
+void emit(ivec3 cell, int cube, int slot, int first) {
+    int e = triangle_edge(cube, slot);
+    vec3 position;
+    vec3 normal;
+    int edge_id;
+    edge_vertex(cell, e, position, normal, edge_id);
+    int base = 7 * (3 * first + slot % 3);
+    vertices[base] = position.x;
+    vertices[base + 1] = position.y;
+    vertices[base + 2] = position.z;
+    vertices[base + 3] = normal.x;
+    vertices[base + 4] = normal.y;
+    vertices[base + 5] = normal.z;
+    vertices[base + 6] = intBitsToFloat(edge_id);
 }
 
 void main() {
     int i = invocation();
     int cells_x = u_samples - 1;
-#if defined CLASSIFY
+#if defined INSIDE
+    if (i >= u_count) {
+        return;
+    }
+    if (i == 0) {
+        plan[7] = 0u;  // COUNT adds the cells with triangles
+    }
+    // textureGather reads phi of a 2 x 2 block of texels at once: 32 texels of two texture
+    // rows (TEX_WIDTH nodes apart), two words
+    int words_x = TEX_WIDTH / 32;
+    int x0 = 32 * (i % words_x);
+    int row = 2 * (i / words_x);
+    vec2 scale = 1.0 / vec2(textureSize(u_field, 0));
+    uint lower = 0u;
+    uint upper = 0u;
+    for (int j = 0; j < 32; j += 2) {
+        // at the corner between texels (x0 + j, row) and (x0 + j + 1, row + 1); components
+        // x, y, z, w: (0, 1), (1, 1), (1, 0), (0, 0) from there
+        vec4 phi = textureGather(u_field, vec2(x0 + j + 1, row + 1) * scale, 0);
+        uvec4 bits = uvec4(greaterThan(phi, vec4(u_iso)));
+        lower |= (bits.w | (bits.z << 1)) << j;
+        upper |= (bits.x | (bits.y << 1)) << j;
+    }
+    inside[row * words_x + x0 / 32] = lower;
+    inside[(row + 1) * words_x + x0 / 32] = upper;
+#elif defined COUNT
     if (i >= u_count) {
         return;
     }
     int y = i % cells_x;
     int z = i / cells_x;
-    int lower = face_bits(0, y, z, false);
     uint count = 0u;
-    uint word = 0u;
-    for (int x = 0; x < cells_x; ++x) {
-        int upper = face_bits(x + 1, y, z, true);
-        int cube = lower | upper;
-        count += uint(triangle_count(cube));
-        word |= uint(cube) << (8 * (x & 3));
-        if ((x & 3) == 3 || x == cells_x - 1) {
-            cubes[i * WORDS_PER_ROW + (x >> 2)] = word;
-            word = 0u;
+    uint cells = 0u;
+    RowWalk walk = row_walk(y, z);
+    for (int w = 0; w < WORDS; ++w) {
+        uint corner[8];
+        row_step(walk, w, corner);
+        uint crossed = crossed_cells(corner, w);
+        cells += uint(bitCount(crossed));
+        while (crossed != 0u) {
+            int j = findLSB(crossed);
+            crossed &= crossed - 1u;
+            count += uint(triangle_count(cube_of(corner, j)));
         }
-        lower = lower_from_upper(upper);
     }
-    occupied[i] = count > 0u ? 1u : 0u;
     triangles[i] = count;
+    if (cells > 0u) {
+        atomicAdd(plan[7], cells);
+    }
     if (i == 0) {
-        occupied[u_rows] = 0u;
         triangles[u_rows] = 0u;
     }
-#elif defined COMPACT
+#elif defined LIST
     if (i >= u_count) {
         return;
     }
-    if (occupied[i + 1] != occupied[i]) {
-        active_rows[occupied[i]] = uint(i);
+    int first = int(triangles[i]);
+    if (int(triangles[i + 1]) == first) {
+        return;
+    }
+    int y = i % cells_x;
+    int z = i / cells_x;
+    uint row_cell = uint(y << 10 | z << 20);
+    RowWalk walk = row_walk(y, z);
+    for (int w = 0; w < WORDS; ++w) {
+        uint corner[8];
+        row_step(walk, w, corner);
+        uint crossed = crossed_cells(corner, w);
+        while (crossed != 0u) {
+            int j = findLSB(crossed);
+            crossed &= crossed - 1u;
+            int cube = cube_of(corner, j);
+            int count = triangle_count(cube);
+            for (int t = 0; t < count && first + t < u_capacity; ++t) {
+                entries[first + t] = uvec2(row_cell | uint(32 * w + j), uint(cube | (t << 8)));
+            }
+            first += count;
+        }
     }
 #elif defined PLAN
     if (i > 0) {
         return;  // one invocation plans; the rest of its work group must not
     }
-    uint n_active = occupied[u_rows];
     uint n_triangles = min(triangles[u_rows], uint(u_capacity));
+    uint groups = (n_triangles + uint(LOCAL_SIZE) - 1u) / uint(LOCAL_SIZE);
+    uint groups_x = min(groups, 65535u);  // a dispatch's GLES 3.1 limit along x
     plan[0] = 3u * n_triangles;
     plan[1] = 1u;
     plan[2] = 0u;
     plan[3] = 0u;
-    plan[4] = (n_active + uint(LOCAL_SIZE) - 1u) / uint(LOCAL_SIZE);
-    plan[5] = 1u;
+    plan[4] = groups_x;
+    plan[5] = groups_x == 0u ? 1u : (groups + groups_x - 1u) / groups_x;
     plan[6] = 1u;
-    plan[7] = n_active;
     plan[8] = triangles[u_rows];
 #elif defined GENERATE
-    if (uint(i) >= plan[7]) {
+    if (uint(i) >= min(plan[8], uint(u_capacity))) {
         return;
     }
-    int row = int(active_rows[i]);
-    int y = row % cells_x;
-    int z = row / cells_x;
-    int first = int(triangles[row]);
-    for (int w = 0; w < WORDS_PER_ROW; ++w) {
-        uint word = cubes[row * WORDS_PER_ROW + w];
-        if (word == 0u || word == 0xffffffffu) {
-            continue;  // four cells wholly outside or inside
-        }
-        for (int k = 0; k < 4 && 4 * w + k < cells_x; ++k) {
-            int cube = int((word >> (8 * k)) & 255u);
-            int count = triangle_count(cube);
-            if (count > 0) {
-                emit(ivec3(4 * w + k, y, z), cube, first);
-                first += count;
-            }
-        }
+    uvec2 entry = entries[i];
+    ivec3 cell = ivec3(entry.xxx >> uvec3(0, 10, 20)) & 1023;
+    int cube = int(entry.y & 255u);
+    int slot = 3 * int(entry.y >> 8);
+    for (int v = 0; v < 3; ++v) {
+        emit(cell, cube, slot + v, i);
     }
 #else
-#error "define CLASSIFY, COMPACT, PLAN or GENERATE"
+#error "define INSIDE, COUNT, LIST, PLAN or GENERATE"
 #endif
 }
 #elif defined VERTEX_SHADER

@@ -1,9 +1,18 @@
-// Marching cubes over S^3 node-centred samples (report section 2.4), shared by both forms.
+// Marching cubes over S^3 node-centred samples (report section 2.4), shared by every form.
 // Needs: u_field (phi, grad phi) per sample, u_triangles (the 256 x 16 case table as an integer
 // texture: GLES uniform arrays are too small for it), u_samples, u_iso, u_spacing; with u_closed
-// set, u_outside (a value below the iso value: "no fluid").
+// set, u_outside (a value below the iso value: "no fluid").  A compute shader reads the case
+// table from a storage buffer instead (binding 7; the 16th int of a case is its triangle
+// count): on llvmpipe a buffer load of one int costs less than a texel fetch.  The field stays
+// a texture there too: a texel fetch reads a vec4 sample in one gather, a buffer load in four.
 uniform highp sampler2D u_field;
+#if defined COMPUTE_SHADER
+layout(std430, binding = 7) readonly buffer Cases { int case_table[]; };
+#define TRIANGLE_EDGE(cube, slot) case_table[16 * (cube) + (slot)]
+#else
 uniform highp isampler2D u_triangles;
+#define TRIANGLE_EDGE(cube, slot) texelFetch(u_triangles, ivec2(slot, cube), 0).r
+#endif
 uniform int u_samples;
 uniform float u_iso;
 uniform vec3 u_spacing;
@@ -54,7 +63,7 @@ int cube_index(ivec3 cell) {
 }
 
 int triangle_edge(int cube, int slot) {
-    return texelFetch(u_triangles, ivec2(slot, cube), 0).r;
+    return TRIANGLE_EDGE(cube, slot);
 }
 
 // The vertex on edge e of a cell, interpolated at the iso value.  It is always computed from

@@ -22,6 +22,7 @@ is the float64 NumPy version with the same table.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import cache
 from typing import TYPE_CHECKING
@@ -30,7 +31,7 @@ import moderngl
 import numpy as np
 
 from fluidbench.errors import InputError
-from fluidbench.gl import GpuArray, Kernel, Pass, context, program
+from fluidbench.gl import TEX_WIDTH, GpuArray, Kernel, Pass, context, program
 from fluidbench.scan import ExclusiveScan
 from fluidbench.stages.field import SampleGrid, as_volume
 from fluidbench.stages.mc_tables import (
@@ -38,6 +39,7 @@ from fluidbench.stages.mc_tables import (
     MAX_TRIANGLES,
     SLOTS,
     edge_axis_origin,
+    triangle_counts,
     triangle_table,
 )
 
@@ -151,6 +153,19 @@ def _table_texture(ctx_id: int) -> moderngl.Texture:
 def table_texture() -> moderngl.Texture:
     """The case table as a 16 x 256 integer texture (one per context)."""
     return _table_texture(id(context()))
+
+
+@cache
+def _case_buffer(ctx_id: int) -> moderngl.Buffer:
+    table = triangle_table().copy()
+    table[:, SLOTS] = triangle_counts()
+    return context().buffer(np.ascontiguousarray(table, dtype="<i4").tobytes())
+
+
+def case_buffer() -> moderngl.Buffer:
+    """The case table as a storage buffer for compute shaders: 16 ints a case, the 16th its
+    triangle count (one per context)."""
+    return _case_buffer(id(context()))
 
 
 def _set(prog: moderngl.Program, **uniforms: object) -> None:
@@ -340,21 +355,30 @@ def _weld(parts: list[np.ndarray], grid: SampleGrid, form: MarchingCubes) -> Mes
     return Mesh.from_soup(soup["position"], soup["normal"], soup["edge"], grid)
 
 
+def _inside_words(grid: SampleGrid) -> int:
+    """Words of inside bits INSIDE writes: 32 nodes a word, over whole pairs of the field
+    texture's rows (a gather reads two)."""
+    rows = -(-grid.n // TEX_WIDTH)
+    return (rows + rows % 2) * (TEX_WIDTH // 32)
+
+
 class CompactMarchingCubes(MarchingCubes):
-    """Marching cubes with stream compaction (compute shaders, beyond the report): classify,
-    scan, compact, generate only the triangles of the rows of cells that have any, into a
-    vertex buffer drawn with an indirect draw (mc_compact.glsl; rows along x, as Flying
-    Edges).  The triangle count never leaves the GPU in :meth:`draw`; the vertex buffer holds
-    ``capacity`` triangles (triangles beyond it are not drawn, and :meth:`capture`, which reads
-    the count back, grows it and runs again)."""
+    """Marching cubes with stream compaction (compute shaders, beyond the report): an inside
+    bit per node, triangle counts by rows of cells along x (as Flying Edges walks them), a
+    scan, one entry per triangle, and one invocation per triangle writing its vertices into a
+    vertex buffer drawn with an indirect draw (mc_compact.glsl).  :meth:`generate` is the
+    extraction alone, into that GPU buffer; :meth:`draw` adds the draw.  The triangle count
+    never leaves the GPU in either; the buffers hold ``capacity`` triangles (triangles beyond
+    it are not drawn, and :meth:`capture`, which reads the count back, grows it and runs
+    again)."""
 
     name = "compact"
     VERTEX_FORMAT = "3f 3f 4x"  # the edge id is for capture only
+    PASSES = ("INSIDE", "COUNT", "LIST", "PLAN", "GENERATE")
 
     def __init__(self) -> None:
         super().__init__()
-        self.kernels = {stage: Kernel("mc_compact", {stage: 1})
-                        for stage in ("CLASSIFY", "COMPACT", "PLAN", "GENERATE")}
+        self.kernels = {stage: Kernel("mc_compact", {stage: 1}) for stage in self.PASSES}
         self.program = program("mc_compact")
         self.cells = -1
         self.capacity = 0
@@ -368,42 +392,55 @@ class CompactMarchingCubes(MarchingCubes):
         # a surface crosses far fewer cells than the grid has; capture grows this when not
         self.capacity = capacity or min(MAX_TRIANGLES * cells, max(1 << 16, cells // 4))
         self.cells = cells
-        rows = (grid.samples - 1) ** 2
+        s = grid.samples
+        rows = (s - 1) ** 2
         self.scan = ExclusiveScan(rows + 1)
-        words_per_row = (grid.samples + 2) // 4  # (S - 1) cells, four a word
-        self.buffers = {"cubes": ctx.buffer(reserve=4 * rows * words_per_row),
-                        "occupied": ctx.buffer(reserve=4 * (rows + 1)),
+        self.buffers = {"inside": ctx.buffer(reserve=4 * (_inside_words(grid) + 2)),
                         "triangles": ctx.buffer(reserve=4 * (rows + 1)),
-                        "active": ctx.buffer(reserve=4 * rows),
+                        "entries": ctx.buffer(reserve=8 * self.capacity),
                         "plan": ctx.buffer(reserve=4 * 9),
                         "vertices": ctx.buffer(reserve=3 * self.capacity * VERTEX.itemsize)}
         self.vao = ctx.vertex_array(self.program, [
             (self.buffers["vertices"], self.VERTEX_FORMAT, "in_position", "in_normal")])
 
-    def _generate(self, field: GpuArray, grid: SampleGrid, iso: float) -> None:
+    def generate(self, field: GpuArray, grid: SampleGrid, iso: float) -> None:
+        """Extract the triangles into the vertex buffer, on the GPU alone (no draw, no
+        read-back): the work a CPU marching cubes that returns a triangle list does."""
+        for _ in self.passes(field, grid, iso):
+            pass
+
+    def passes(self, field: GpuArray, grid: SampleGrid, iso: float) -> Iterator[str]:
+        """Run the passes of :meth:`generate` in order, yielding each one's name after its
+        dispatch (a profiler finishes the context there)."""
         _check_field(field, grid)
+        iso = check_iso(iso)
         if self.cells != grid.cells:
             self._allocate(grid)
         b = self.buffers
-        bindings = {0: field, 1: b["occupied"], 2: b["triangles"], 3: b["active"],
-                    4: b["plan"], 5: b["vertices"], 6: b["cubes"]}
-        rows = (grid.samples - 1) ** 2
+        bindings = {0: field, 1: b["inside"], 2: b["triangles"], 3: b["entries"],
+                    4: b["plan"], 5: b["vertices"], 7: case_buffer()}
+        s = grid.samples
+        rows = (s - 1) ** 2
         field.texture.use(0)
-        table_texture().use(1)
-        uniforms = {"u_field": 0, "u_triangles": 1, "u_iso": float(iso),
-                    **self._grid_uniforms(grid, iso), "u_rows": rows,
-                    "u_capacity": self.capacity}
+        uniforms = {"u_field": 0, "u_iso": iso, **self._grid_uniforms(grid, iso),
+                    "u_rows": rows, "u_capacity": self.capacity}
         k = self.kernels
-        k["CLASSIFY"].run(rows, bindings, **uniforms)
-        self.scan.run(b["occupied"], rows + 1)
+        k["INSIDE"].run(_inside_words(grid) // 2, bindings, **uniforms)
+        yield "inside"
+        k["COUNT"].run(rows, bindings, **uniforms)
+        yield "count"
         self.scan.run(b["triangles"], rows + 1)
-        k["COMPACT"].run(rows, bindings, **uniforms)
+        yield "scan"
+        k["LIST"].run(rows, bindings, **uniforms)
+        yield "list"
         k["PLAN"].run(1, bindings, **uniforms)
+        yield "plan"
         k["GENERATE"].run_indirect(b["plan"], 16, bindings, **uniforms)
+        yield "generate"
 
     def draw(self, field: GpuArray, grid: SampleGrid, iso: float, frame: Frame,
              view: View) -> None:
-        self._generate(field, grid, iso)
+        self.generate(field, grid, iso)
         assert self.vao is not None
         with frame.bound():
             _set(self.program, **self._view_uniforms(view))
@@ -414,17 +451,16 @@ class CompactMarchingCubes(MarchingCubes):
         return np.frombuffer(self.buffers["plan"].read(), dtype=np.uint32)
 
     @property
-    def active_rows(self) -> int:
-        """Rows of cells with triangles in the last run (a read-back)."""
+    def active_cells(self) -> int:
+        """Cells with triangles in the last run (a read-back)."""
         return int(self._plan()[7])
 
     def capture(self, field: GpuArray, grid: SampleGrid, iso: float) -> Mesh:
-        iso = check_iso(iso)
-        self._generate(field, grid, iso)
+        self.generate(field, grid, iso)
         total = int(self._plan()[8])
         if total > self.capacity:
             self._allocate(grid, capacity=total)
-            self._generate(field, grid, iso)
+            self.generate(field, grid, iso)
         parts = []
         if total:
             raw = self.buffers["vertices"].read(size=3 * total * VERTEX.itemsize)

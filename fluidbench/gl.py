@@ -177,7 +177,8 @@ class GpuArray:
     """An array of ``n`` elements of ``components`` values, as a transform-feedback target
     (``buffer``) and as a 2D texture the next pass reads with texelFetch (``texture``).
 
-    Element i lives at texel (i % TEX_WIDTH, i / TEX_WIDTH).
+    Element i lives at texel (i % TEX_WIDTH, i / TEX_WIDTH); an array of at most TEX_WIDTH
+    elements is one row of n texels.
     """
 
     n: int
@@ -193,8 +194,10 @@ class GpuArray:
                 f"{self.n} elements exceed the device's limit of {max_elements(ctx)} per array"
             )
         rows = max(1, -(-self.n // TEX_WIDTH))
-        self.buffer = ctx.buffer(reserve=TEX_WIDTH * rows * self.components * 4)
-        self.texture = ctx.texture((TEX_WIDTH, rows), self.components, dtype=self.dtype)
+        # an array of one row is only as wide as it is long: texel(i) is (i, 0) either way
+        width = TEX_WIDTH if rows > 1 else max(1, self.n)
+        self.buffer = ctx.buffer(reserve=width * rows * self.components * 4)
+        self.texture = ctx.texture((width, rows), self.components, dtype=self.dtype)
         self.texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
 
     @property

@@ -121,6 +121,32 @@ def walls_gradient(p: np.ndarray, extent: np.ndarray, h: float, rest_density: fl
     return (wall_gradient(p, h, rest_density) - wall_gradient(extent - p, h, rest_density)) * others
 
 
+ALL_WALLS = 63  # bit 2a: the wall at 0 on axis a; bit 2a + 1: the wall at extent[a]
+
+
+def walls_within(lo: np.ndarray, hi: np.ndarray, extent: np.ndarray, reach: float) -> int:
+    """The mask of the walls no farther than ``reach`` from the box [lo, hi] of the particles
+    (domain-local): the walls whose terms a step may need.  A wall farther than h from every
+    particle adds exactly nothing to any density or force."""
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        return ALL_WALLS
+    mask = 0
+    for axis in range(3):
+        if lo[axis] <= reach:
+            mask |= 1 << (2 * axis)
+        if extent[axis] - hi[axis] <= reach:
+            mask |= 1 << (2 * axis + 1)
+    return mask
+
+
+def wall_reach(h: float, cfl: float, steps: int) -> float:
+    """How close to a wall a particle may come within ``steps`` steps and still be outside its
+    kernel: h plus the farthest it can move, lambda h a step while the CFL bound holds (a run
+    that breaks the bound stops at the next check with DivergedError)."""
+    return h * (1.0 + steps * cfl)
+
+
 # --------------------------------------------------------------------------- time step
 #
 # Explicit weakly compressible SPH is stable while sound crosses less than a fraction lambda of
@@ -172,7 +198,8 @@ def shader_defines(scene: Scene) -> dict[str, object]:
     """The scene's physics as GLSL ``#define``s.
 
     Terms the scene does not use are compiled out (``USE_VISCOSITY``, ``USE_GRAVITY``), not
-    multiplied by zero.
+    multiplied by zero.  ``WALLS`` starts with every wall; the simulation narrows it to the
+    walls the fluid can reach (:func:`walls_within`).
     """
     sph, grid, domain = scene.sph, scene.grid, scene.domain
     h = sph.smoothing_length
@@ -203,5 +230,6 @@ def shader_defines(scene: Scene) -> dict[str, object]:
         "CFL": sph.cfl,
         "SOUND_SPEED": sph.speed_of_sound,
         "DT_VISCOUS": min(viscous_dt(h, sph.rest_density, sph.viscosity), 1e30),
+        "WALLS": ALL_WALLS,
     }
     return defines

@@ -41,7 +41,7 @@ from fluidbench.stages.sort import (
     make_sort,
     next_pow2,
 )
-from fluidbench.stages.step_control import CHECK_EVERY, StepControl
+from fluidbench.stages.step_control import CHECK_EVERY, FluidBounds, StepControl
 from fluidbench.surface import Surface
 
 STAGES = ("sort", "index", "density", "force", "field", "mesh", "render")
@@ -126,8 +126,13 @@ class Simulation:
         self.sorter = make_sort(scene.grid.sort, self.spec.n_keys, scene.backend)
         self.reorder = stages.reorder()
         self.index = stages.index()
-        self.density = stages.density(defines)
-        self.force = stages.force(defines)
+        # the density and force passes for each mask of walls the fluid can reach (WALLS)
+        self._wall_stages: dict[int, tuple[Density | DensityCompute,
+                                           ForceIntegrate | ForceIntegrateCompute]] = {}
+        self._defines, self._stages = defines, stages
+        self.bounds = FluidBounds() if scene.sph.walls == "touched" else None
+        local = scene.positions - scene.domain.lo
+        self._use_walls(self._reachable_walls(local.min(axis=0), local.max(axis=0)))
         self.control = StepControl(scene, defines, self.n)
         self.timer = StageTimer()
         self.surface = Surface(scene, defines) if scene.surface is not None else None
@@ -187,7 +192,33 @@ class Simulation:
             self.steps += 1
             if self.steps % CHECK_EVERY == 0:
                 self.control.check()
+                self._narrow_walls()
         self.timer.enabled = False
+
+    # ------------------------------------------------------------------ walls
+
+    def _reachable_walls(self, lo: np.ndarray, hi: np.ndarray) -> int:
+        """The walls the particles in [lo, hi] can reach in the next CHECK_EVERY steps."""
+        if self.bounds is None:
+            return kernels.ALL_WALLS
+        sph = self.scene.sph
+        reach = kernels.wall_reach(sph.smoothing_length, sph.cfl, CHECK_EVERY)
+        return kernels.walls_within(lo, hi, self.scene.domain.extent, reach)
+
+    def _use_walls(self, mask: int) -> None:
+        """Density and force compiled with only the walls in ``mask`` (``sph.walls``)."""
+        if mask not in self._wall_stages:
+            defines = {**self._defines, "WALLS": mask}
+            self._wall_stages[mask] = (self._stages.density(defines), self._stages.force(defines))
+        self.walls = mask
+        self.density, self.force = self._wall_stages[mask]
+
+    def _narrow_walls(self) -> None:
+        """At a check, where the host reads the GPU anyway: the fluid's box decides the walls
+        of the next CHECK_EVERY steps (a wall beyond h of every particle adds nothing)."""
+        if self.bounds is not None:
+            self.bounds.run(self.buffers.position.front, self.n)
+            self._use_walls(self._reachable_walls(*self.bounds.read()))
 
     @property
     def time(self) -> float:
@@ -198,7 +229,8 @@ class Simulation:
 
     def memory(self) -> dict[str, int]:
         """Bytes of GPU memory allocated, by owner (buffer plus texture of every array)."""
-        memory = {"particles": self.buffers.nbytes, "step_control": self.control.nbytes}
+        memory = {"particles": self.buffers.nbytes, "step_control": self.control.nbytes
+                  + (self.bounds.nbytes if self.bounds is not None else 0)}
         if self.surface is not None:
             memory["surface"] = self.surface.nbytes
         return memory
@@ -248,5 +280,7 @@ class Simulation:
         self.buffers.release()
         self.sorter.release()
         self.control.release()
+        if self.bounds is not None:
+            self.bounds.release()
         if self.surface is not None:
             self.surface.release()

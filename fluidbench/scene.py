@@ -30,6 +30,7 @@ SORTS = ("bitonic", "incremental", "counting")
 MESH_METHODS = ("classic", "geometry", "compact")
 BACKENDS = ("vertex", "compute")
 SURFACE_BOUNDS = ("domain", "fluid")
+WALL_TERMS = ("touched", "all")  # which walls' terms the density and force passes evaluate
 
 
 class QueryCoverageWarning(UserWarning):
@@ -150,6 +151,9 @@ class SPH:
     wall_restitution: float
     cfl: float = kernels.CFL_NUMBER  # lambda in dt <= lambda h / (c + max |v|)
     adaptive_dt: bool = False  # dt = "cfl": the GPU picks each step's dt from the CFL bound
+    # "touched": the walls the fluid cannot reach before the next check are compiled out;
+    # "all": every wall's terms are always evaluated (what scene_cost compares against)
+    walls: str = "touched"
 
 
 @dataclass(frozen=True)
@@ -312,6 +316,7 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
         wall_restitution=s.number("wall_restitution", 0.0, ge=0.0, le=1.0),
         cfl=s.number("cfl", kernels.CFL_NUMBER, gt=0.0, le=1.0),
         adaptive_dt=dt_raw == "cfl",
+        walls=s.choice("walls", WALL_TERMS, "touched"),
     )
     if sph.smoothing_length > float(np.min(domain.extent)):
         raise s.fail("smoothing_length", f"= {sph.smoothing_length:g} is out of range: must be "

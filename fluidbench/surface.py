@@ -23,6 +23,7 @@ from fluidbench.scene import Scene
 from fluidbench.stages.field import SampleGrid, as_volume, from_volume, make_field
 from fluidbench.stages.mesh import METHODS, Mesh, check_iso, gpu_marching_cubes, make_mesher
 from fluidbench.stages.render import Renderer
+from fluidbench.stages.step_control import FluidBounds
 
 if TYPE_CHECKING:
     from fluidbench.pipeline import ParticleBuffers
@@ -39,13 +40,12 @@ class Surface:
         if surface.method not in METHODS:
             raise SceneError(f"{scene.source}: surface.method = {surface.method!r} is not built "
                              f"yet; available: {', '.join(METHODS)}")
-        if surface.bounds != "domain":
-            raise SceneError(f"{scene.source}: surface.bounds = {surface.bounds!r} is not built "
-                             "yet; available: 'domain'")
         self.grid = SampleGrid.of_domain(scene.domain, surface.samples)
         self.iso = surface.iso
         self.every = surface.every
         self.field_stage = make_field(scene, defines)
+        # bounds = "fluid": the field skips the samples beyond h of the particles' box
+        self.bounds = FluidBounds() if getattr(self.field_stage, "fluid_bounds", False) else None
         self.field = GpuArray(self.grid.n, 4)
         # the domain's walls bound the fluid: its surface closes along them
         self.mesher = make_mesher(surface.method, closed=True)
@@ -56,8 +56,12 @@ class Surface:
 
     def run(self, buffers: ParticleBuffers, n: int, timer: StageTimer) -> None:
         with timer.stage("field"):
+            box = None
+            if self.bounds is not None:
+                self.bounds.run(buffers.position.front, n)
+                box = self.bounds.box
             self.field_stage.run(buffers.position.front, buffers.density, buffers.cell_start,
-                                 self.field, self.grid, ids=buffers.ids.front)
+                                 self.field, self.grid, ids=buffers.ids.front, bounds=box)
         r = self.renderer
         with timer.stage("mesh"):
             r.clear()
@@ -80,10 +84,12 @@ class Surface:
 
     @property
     def nbytes(self) -> int:
-        return self.field.nbytes
+        return self.field.nbytes + (self.bounds.nbytes if self.bounds is not None else 0)
 
     def release(self) -> None:
         self.field.release()
+        if self.bounds is not None:
+            self.bounds.release()
         self.field_stage.release()
         self.mesher.release()
         self.renderer.release()

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from conftest import scene_dict
 
-from fluidbench.errors import InputError, SceneError
+from fluidbench.errors import InputError
 from fluidbench.pipeline import Simulation
 from fluidbench.scene import Scene
 from fluidbench.stages.field import (
@@ -110,10 +110,3 @@ def test_surface_every_and_absent(ctx):
     assert not {"field", "mesh", "render"} & set(bare.timings)
     assert "surface" not in bare.memory()
     bare.release()
-
-
-@pytest.mark.parametrize("key, value, message", [("surface.bounds", "fluid", "not built")])
-def test_surface_variants_not_built_are_clear_errors(ctx, key, value, message):
-    scene = Scene.from_dict(scene_dict(**{"surface.samples": 8, key: value}))
-    with pytest.raises(SceneError, match=message):
-        Simulation(scene)

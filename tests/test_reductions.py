@@ -4,20 +4,24 @@ zero, and the memory report counts what was allocated."""
 import shutil
 import subprocess
 
+import numpy as np
 import pytest
 from conftest import scene_dict
 
 from fluidbench import gl, kernels
+from fluidbench.errors import SceneError
+from fluidbench.gl import GpuArray
 from fluidbench.pipeline import Simulation
 from fluidbench.scene import Scene
+from fluidbench.stages.step_control import CHECK_EVERY, FluidBounds, bounds_reference
 
 
-def preprocessed(name, scene):
-    """The force shader after the preprocessor: what the compiler really sees."""
+def preprocessed(name, scene, **defines):
+    """A shader after the preprocessor: what the compiler really sees."""
     glslang = shutil.which("glslangValidator")
     if glslang is None:
         pytest.skip("glslangValidator not installed")
-    source = gl.shader_source(name, "vertex", kernels.shader_defines(scene))
+    source = gl.shader_source(name, "vertex", {**kernels.shader_defines(scene), **defines})
     out = subprocess.run([glslang, "-E", "--stdin", "-S", "vert"], input=source,
                          capture_output=True, text=True, check=True)
     return out.stdout
@@ -66,3 +70,155 @@ def test_scene_cost_variants(ctx):
         finally:
             workload.close()
     assert measured["physics"][0] < measured["everything"][0] == measured["inviscid"][0]
+
+
+# --------------------------------------------------------------------------- walls
+
+
+def test_walls_within_names_each_reachable_wall():
+    extent = np.array([1.0, 2.0, 0.5])
+    assert kernels.walls_within([0.4, 0.4, 0.2], [0.6, 1.6, 0.3], extent, 0.1) == 0
+    # each wall alone, the box within reach of it
+    cases = [([0.05, 1, 0.25], [0.5, 1, 0.25], 1), ([0.5, 1, 0.25], [0.95, 1, 0.25], 2),
+             ([0.5, 0.05, 0.25], [0.5, 1, 0.25], 4), ([0.5, 1, 0.25], [0.5, 1.95, 0.25], 8),
+             ([0.5, 1, 0.05], [0.5, 1, 0.25], 16), ([0.5, 1, 0.25], [0.5, 1, 0.45], 32)]
+    for lo, hi, bit in cases:
+        assert kernels.walls_within(lo, hi, extent, 0.1) == bit
+    assert kernels.walls_within([0, 0, 0], list(extent), extent, 0.0) == kernels.ALL_WALLS
+    # a box the GPU could not reduce (NaN) keeps every wall
+    assert kernels.walls_within([np.nan, 0.5, 0.2], [0.6, 0.6, 0.3], extent, 0.1) == 63
+
+
+@pytest.mark.parametrize("walls, absent", [(0, "axis_walls(p"), (1, "far . x")])
+def test_walls_out_of_reach_are_compiled_out(walls, absent):
+    scene = Scene.from_dict(scene_dict())
+    for name in ("density", "force"):
+        assert absent in preprocessed(name, scene)
+        assert absent not in preprocessed(name, scene, WALLS=walls)
+
+
+def test_fluid_bounds_match_reference(ctx, rng):
+    extent = np.array([1.0, 0.7, 0.4], dtype=np.float32)
+    for n in (1, 15, 16, 17, 1000, int(rng.integers(2, 70000))):
+        p = np.zeros((n, 4), dtype=np.float32)
+        p[:, :3] = rng.random((n, 3)) * extent
+        if n > 2:  # particles on the walls, and a -0.0 from a clamp
+            p[0, :3], p[1, :3] = 0.0, extent
+            p[2, 0] = -0.0
+        array, bounds = GpuArray(n, 4), FluidBounds()
+        try:
+            array.upload(p)
+            bounds.run(array, n)
+            lo, hi = bounds.read()
+            ref_lo, ref_hi = bounds_reference(p)
+            np.testing.assert_array_equal(lo, ref_lo.astype(np.float32))
+            np.testing.assert_array_equal(hi, ref_hi.astype(np.float32))
+            # the box texture is what the field pass reads
+            texels = np.frombuffer(bounds.box.texture.read(), np.float32).reshape(-1, 4)
+            np.testing.assert_array_equal(texels[1, :3], ref_hi.astype(np.float32))
+        finally:
+            array.release()
+            bounds.release()
+
+
+def _free_drop(**overrides):
+    """A block in the middle of a tall domain, falling: no wall in reach at first, the floor
+    once it comes down."""
+    return Scene.from_dict(scene_dict(**{
+        "domain.max": [3.0, 3.0, 3.0], "sph.dt": 5e-4, "grid.cells": 30,
+        "fluid": [{"min": [1.35, 0.9, 1.35], "max": [1.65, 1.2, 1.65], "spacing": 0.05,
+                   "velocity": [0.0, -10.0, 0.0]}], **overrides}))
+
+
+def test_walls_out_of_reach_change_nothing(ctx):
+    """Compiled-out walls give exactly the run that evaluates every wall while no particle is
+    within h of a wall; a wall is never out of the mask while a particle is within h of it;
+    and once the fluid is on the floor, the densities with only the reachable walls match
+    those with every wall on the same state to float32 rounding (the compiler may round a
+    shorter expression differently)."""
+    touched, every = (Simulation(_free_drop(**{"sph.walls": w})) for w in ("touched", "all"))
+    h = touched.scene.sph.smoothing_length
+    extent = touched.scene.domain.extent
+    masks = [touched.walls]
+    try:
+        for _ in range(14):
+            touched.step(CHECK_EVERY)
+            every.step(CHECK_EVERY)
+            masks.append(touched.walls)
+            p = touched.local_state()["position"]
+            for axis in range(3):
+                if not touched.walls & (1 << 2 * axis):
+                    assert p[:, axis].min() > h
+                if not touched.walls & (1 << (2 * axis + 1)):
+                    assert extent[axis] - p[:, axis].max() > h
+            if min(p.min(), (extent - p).min()) > h:
+                a, b = touched.state(), every.state()
+                for key in ("position", "velocity", "density"):
+                    np.testing.assert_array_equal(a[key], b[key])
+        assert every.walls == kernels.ALL_WALLS
+        assert masks[0] == 0 and masks[-1] == 4  # the floor came within reach, and only it
+        assert touched.local_state()["position"][:, 1].min() < h  # it did reach the floor
+        touched.prepare()
+        reachable = touched.local_state()["density"].copy()
+        touched._use_walls(kernels.ALL_WALLS)
+        touched.prepare()
+        np.testing.assert_allclose(reachable, touched.local_state()["density"], rtol=2e-6)
+    finally:
+        touched.release()
+        every.release()
+
+
+def test_a_wall_compiled_out_in_reach_is_missed(ctx):
+    """The define really removes the term: the floor taken out under a resting block."""
+    sim = Simulation(Scene.from_dict(scene_dict()))
+    try:
+        sim.prepare()
+        with_floor = sim.local_state()["density"][:, 0].copy()
+        sim._use_walls(kernels.ALL_WALLS & ~4)
+        sim.prepare()
+        without = sim.local_state()["density"][:, 0]
+        low = sim.local_state()["position"][:, 1] < sim.scene.sph.smoothing_length
+        assert np.all(without[low] < with_floor[low] - 1.0)
+        np.testing.assert_array_equal(without[~low], with_floor[~low])
+    finally:
+        sim.release()
+
+
+def test_walls_key_is_validated():
+    with pytest.raises(SceneError, match="sph.*walls.*touched, all"):
+        Scene.from_dict(scene_dict(**{"sph.walls": "some"}))
+
+
+# --------------------------------------------------------------------------- bounds = "fluid"
+
+
+@pytest.mark.parametrize("backend", ["vertex", "compute"])
+def test_fluid_bounds_field_is_the_full_field(ctx, backend):
+    """The field limited to the fluid's box plus h equals the field over the whole domain,
+    and is zero beyond the box."""
+    raw = {"surface.samples": 20, "surface.method": "compact", "backend": backend,
+           "sph.gravity": [0.0, 0.0, 0.0], "fluid": [{"min": [0.3, 0.2, 0.4],
+                                                       "max": [0.55, 0.5, 0.7],
+                                                       "spacing": 0.05}]}
+    fields, sims = {}, []
+    try:
+        for bounds in ("domain", "fluid"):
+            sim = Simulation(Scene.from_dict(scene_dict(**raw, **{"surface.bounds": bounds})))
+            sims.append(sim)
+            sim.step(3)
+            sim.prepare()
+            fields[bounds] = sim.surface.values()
+        np.testing.assert_array_equal(fields["fluid"], fields["domain"])
+        p = sims[1].local_state()["position"]
+        grid = sims[1].surface.grid
+        nodes = [np.arange(grid.samples) * grid.spacing[a] for a in range(3)]
+        h = sims[1].scene.sph.smoothing_length
+        beyond = [(x < p[:, a].min() - h) | (x > p[:, a].max() + h) for a, x in enumerate(nodes)]
+        outside = beyond[0][:, None, None] | beyond[1][None, :, None] | beyond[2][None, None, :]
+        assert outside.mean() > 0.3  # the case the option is for: most samples skipped
+        assert np.all(fields["fluid"][outside] == 0.0)
+        assert np.any(fields["fluid"][~outside] > 0.0)
+        assert sims[1].memory()["surface"] > sims[0].memory()["surface"]  # the box's texel
+    finally:
+        for sim in sims:
+            sim.release()

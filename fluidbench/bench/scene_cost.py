@@ -1,11 +1,16 @@
 """The ``scene_cost`` experiment: memory and frame time of the same scene with and without
 building only what it requires.
 
-Variants (each the same scaled scene):
+Variants (each the same scaled scene; each adds one reduction to the one before):
 
     everything     the surface every step, every physics term evaluated: a zero viscosity is
-                   multiplied in (viscosity = 1e-30, so USE_VISCOSITY stays on)
+                   multiplied in (viscosity = 1e-30, so USE_VISCOSITY stays on) and every
+                   wall's terms run (``sph.walls = "all"``)
     inviscid       viscosity 0: the viscosity term compiled out (USE_VISCOSITY 0)
+    walls          ``sph.walls = "touched"``: the walls the fluid cannot reach before the next
+                   check compiled out (WALLS)
+    fluid-bounds   ``[surface] bounds = "fluid"``: field samples beyond h of the fluid's box
+                   skip the query
     every4         the surface every 4th step (``[surface] every = 4``)
     physics        no ``[surface]`` table: no field or mesh buffers, no field or mesh passes
 
@@ -26,11 +31,18 @@ from fluidbench.bench import workloads
 from fluidbench.scene import QueryCoverageWarning, Scene
 
 NAME = "scene_cost"
+_ALL = {"sph.viscosity": 1e-30, "sph.walls": "all", "surface.bounds": "domain",
+        "surface.every": 1}
+_INVISCID = {**_ALL, "sph.viscosity": 0.0}
+_WALLS = {**_INVISCID, "sph.walls": "touched"}
+_BOUNDS = {**_WALLS, "surface.bounds": "fluid"}
 VARIANTS: dict[str, dict[str, Any]] = {
-    "everything": {"sph.viscosity": 1e-30, "surface.every": 1},
-    "inviscid": {"sph.viscosity": 0.0, "surface.every": 1},
-    "every4": {"sph.viscosity": 0.0, "surface.every": 4},
-    "physics": {"sph.viscosity": 0.0, "surface": None},
+    "everything": _ALL,
+    "inviscid": _INVISCID,
+    "walls": _WALLS,
+    "fluid-bounds": _BOUNDS,
+    "every4": {**_BOUNDS, "surface.every": 4},
+    "physics": {**_WALLS, "surface": None},
 }
 
 workloads.FAMILIES[NAME] = workloads.Family(

@@ -4,8 +4,13 @@
 // field phi(x) = sum_j (m / rho_j) W_poly6(|x - x_j|, h) and its gradient in the same pass.
 // The compute twin (beyond the report) is the same code: over every sample (the compute
 // backend's full field) or, with SAMPLE_LIST, over the samples field_reuse.glsl listed.
-// defines: LOCAL_SIZE=256 SAMPLE_LIST=1
+// With FLUID_BOUNDS ([surface] bounds = "fluid") the samples beyond h of the fluid's box
+// skip the query.
+// defines: LOCAL_SIZE=256 SAMPLE_LIST=1 FLUID_BOUNDS=1
 #if defined VERTEX_SHADER || defined COMPUTE_SHADER
+#ifndef FLUID_BOUNDS
+#define FLUID_BOUNDS 0
+#endif
 precision highp float;
 precision highp int;
 #include "common_inc.glsl"
@@ -20,11 +25,17 @@ layout(std430, binding = 3) writeonly buffer Field { vec4 field[]; };
 layout(std430, binding = 4) readonly buffer Samples { uint sample_list[]; };
 layout(std430, binding = 5) readonly buffer Plan { uint plan[]; };  // groups x y z, samples
 #endif
+#if FLUID_BOUNDS
+layout(std430, binding = 6) readonly buffer Bounds { vec4 u_bounds[2]; };
+#endif
 uniform int u_count;
 #else
 uniform highp sampler2D u_position;
 uniform highp sampler2D u_density;
 uniform highp isampler2D u_cell_start;
+#if FLUID_BOUNDS
+uniform highp sampler2D u_bounds;
+#endif
 out vec4 v_field;
 #endif
 uniform int u_samples;
@@ -35,6 +46,16 @@ vec4 field_at_sample(int sample_index) {
     int s = u_samples;
     ivec3 node = ivec3(sample_index % s, (sample_index / s) % s, sample_index / (s * s));
     vec3 x = vec3(node) * u_spacing;
+#if FLUID_BOUNDS
+    // bounds = "fluid": a sample beyond h of the particles' box (fluid_bounds.glsl) has no
+    // particle within h, so its phi and gradient are exactly 0 and its query is skipped; the
+    // 0.1 % keeps float rounding of the box from skipping a sample a particle still reaches
+    vec3 reach = vec3(1.001 * H);
+    if (any(lessThan(x, AT(u_bounds, 0).xyz - reach))
+            || any(greaterThan(x, AT(u_bounds, 1).xyz + reach))) {
+        return vec4(0.0);
+    }
+#endif
     float phi = 0.0;
     vec3 grad = vec3(0.0);
     FOR_EACH_CANDIDATE(x, j) {

@@ -109,25 +109,39 @@ def from_volume(values: np.ndarray, spacing: Sequence[float] = (1.0, 1.0, 1.0)) 
 
 
 class Field:
-    """S^3 invocations through transform feedback; writes (phi, grad phi) per sample."""
+    """S^3 invocations through transform feedback; writes (phi, grad phi) per sample.
+
+    With ``fluid_bounds`` ([surface] bounds = "fluid") ``run`` takes the particles' box
+    (:class:`~fluidbench.stages.step_control.FluidBounds`) and the samples beyond h of it
+    skip the query: their field is exactly 0 either way, so the result is the full field."""
 
     name = "full"
 
-    def __init__(self, defines: dict[str, object]) -> None:
-        self.pass_ = Pass("field", defines, ["v_field"])
+    def __init__(self, defines: dict[str, object], fluid_bounds: bool = False) -> None:
+        self.fluid_bounds = fluid_bounds
+        self.pass_ = Pass("field", {**defines, "FLUID_BOUNDS": int(fluid_bounds)}, ["v_field"])
 
     def run(self, position: GpuArray, density: GpuArray, cell_start: GpuArray, out: GpuArray,
-            grid: SampleGrid, ids: GpuArray | None = None) -> None:
+            grid: SampleGrid, ids: GpuArray | None = None,
+            bounds: GpuArray | None = None) -> None:
         """``position``/``density``/``cell_start``: the sorted particles and their index;
         ``ids``, the particle id of each slot, is for the stages that remember particles
-        from one evaluation to the next (:class:`FieldReuse`)."""
+        from one evaluation to the next (:class:`FieldReuse`); ``bounds`` the particles' box
+        when the stage was made with ``fluid_bounds``."""
         _check_out(out, grid)
-        self.pass_.run(grid.n, out, {"u_position": position, "u_density": density,
-                                     "u_cell_start": cell_start},
-                       u_samples=grid.samples, u_spacing=grid.spacing)
+        inputs = {"u_position": position, "u_density": density, "u_cell_start": cell_start}
+        if self.fluid_bounds:
+            inputs["u_bounds"] = _need_bounds(bounds)
+        self.pass_.run(grid.n, out, inputs, u_samples=grid.samples, u_spacing=grid.spacing)
 
     def release(self) -> None:
         """A full field keeps nothing between evaluations."""
+
+
+def _need_bounds(bounds: GpuArray | None) -> GpuArray:
+    if bounds is None:
+        raise ValueError("a field made with fluid_bounds needs the particles' box (bounds)")
+    return bounds
 
 
 def _check_out(out: GpuArray, grid: SampleGrid) -> None:
@@ -140,14 +154,19 @@ class FieldCompute:
 
     name = "full"
 
-    def __init__(self, defines: dict[str, object]) -> None:
-        self.kernel = Kernel("field", {**defines, "SAMPLE_LIST": 0})
+    def __init__(self, defines: dict[str, object], fluid_bounds: bool = False) -> None:
+        self.fluid_bounds = fluid_bounds
+        self.kernel = Kernel("field", {**defines, "SAMPLE_LIST": 0,
+                                       "FLUID_BOUNDS": int(fluid_bounds)})
 
     def run(self, position: GpuArray, density: GpuArray, cell_start: GpuArray, out: GpuArray,
-            grid: SampleGrid, ids: GpuArray | None = None) -> None:
+            grid: SampleGrid, ids: GpuArray | None = None,
+            bounds: GpuArray | None = None) -> None:
         _check_out(out, grid)
-        self.kernel.run(grid.n, {0: position, 1: density, 2: cell_start, 3: out},
-                        u_samples=grid.samples, u_spacing=grid.spacing)
+        buffers = {0: position, 1: density, 2: cell_start, 3: out}
+        if self.fluid_bounds:
+            buffers[6] = _need_bounds(bounds)
+        self.kernel.run(grid.n, buffers, u_samples=grid.samples, u_spacing=grid.spacing)
         out.sync()
 
     def release(self) -> None:
@@ -200,7 +219,9 @@ class FieldReuse:
         self.shape = (n, grid.n)
 
     def run(self, position: GpuArray, density: GpuArray, cell_start: GpuArray, out: GpuArray,
-            grid: SampleGrid, ids: GpuArray | None = None) -> None:
+            grid: SampleGrid, ids: GpuArray | None = None,
+            bounds: GpuArray | None = None) -> None:
+        """``bounds`` is not needed: reuse never evaluates a sample no particle can reach."""
         _check_out(out, grid)
         if ids is None:
             raise ValueError("field reuse needs the particle id of each slot (ids)")
@@ -236,10 +257,13 @@ class FieldReuse:
 
 def make_field(scene: Scene, defines: dict[str, object]) -> Field | FieldCompute | FieldReuse:
     """The field stage a scene asks for: ``reuse`` when ``[surface] reuse`` > 0, else the
-    full field of the scene's backend."""
+    full field of the scene's backend, limited to the fluid's box with ``bounds = "fluid"``
+    (reuse already skips every sample no particle can reach)."""
     if scene.surface is not None and scene.surface.reuse > 0.0:
         return FieldReuse(defines, scene.surface.reuse, GridSpec.of(scene))
-    return FieldCompute(defines) if scene.backend == "compute" else Field(defines)
+    fluid = scene.surface is not None and scene.surface.bounds == "fluid"
+    stage = FieldCompute if scene.backend == "compute" else Field
+    return stage(defines, fluid_bounds=fluid)
 
 
 def gpu_field(scene: Scene, positions: np.ndarray, density: np.ndarray,

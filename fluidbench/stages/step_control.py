@@ -17,7 +17,7 @@ import numpy as np
 
 from fluidbench import kernels
 from fluidbench.errors import DivergedError
-from fluidbench.gl import GpuArray, Pass, PingPong
+from fluidbench.gl import GpuArray, Kernel, Pass, PingPong
 from fluidbench.scene import Scene
 
 FAN_IN = 16  # elements per invocation and level, as in max_speed.glsl
@@ -75,6 +75,41 @@ class StepControl:
         for level in self.levels:
             level.release()
         self.clock.release()
+
+
+class FluidBounds:
+    """The particles' bounding box, reduced on the GPU (fluid_bounds.glsl) into ``box``: two
+    float texels (min xyz, max xyz), domain-local, that passes read with no read-back."""
+
+    FAN_IN = 16  # particles per invocation, as in fluid_bounds.glsl
+    _RESET = np.array([np.finfo(np.float32).max] * 4 + [0.0] * 4, dtype=np.float32)
+
+    def __init__(self) -> None:
+        self.kernel = Kernel("fluid_bounds")
+        self.box = GpuArray(2, 4)
+
+    def run(self, position: GpuArray, n: int) -> None:
+        self.box.buffer.write(self._RESET.tobytes())
+        self.kernel.run(-(-n // self.FAN_IN), {0: position, 1: self.box}, u_count=n)
+        self.box.sync()
+
+    def read(self) -> tuple[np.ndarray, np.ndarray]:
+        """(min, max) of the last run, float64 3-vectors."""
+        box = self.box.read().astype(np.float64)
+        return box[0, :3], box[1, :3]
+
+    @property
+    def nbytes(self) -> int:
+        return self.box.nbytes
+
+    def release(self) -> None:
+        self.box.release()
+
+
+def bounds_reference(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Float64 (min, max) of domain-local positions, negatives (-0.0 included) as 0."""
+    p = np.maximum(np.asarray(positions, dtype=np.float64)[:, :3], 0.0)
+    return p.min(axis=0), p.max(axis=0)
 
 
 def diverged_message(scene: Scene, step: int, speed: float) -> str:

@@ -1,0 +1,56 @@
+#version 310 es
+// The particles' bounding box (domain-local), reduced on the GPU: each invocation takes
+// FAN_IN particles, a work group reduces its invocations' boxes in shared memory and merges
+// its box into the result with one atomicMin/atomicMax per coordinate.  Positions are >= 0
+// (the walls clamp them into [0, EXTENT]), and for non-negative floats the order of their bit
+// patterns as uints is their order as floats, so the atomics work on floatBitsToUint; a
+// negative value (-0.0 included) counts as 0.  The result's 8 words read as two float texels
+// (min xyz, max xyz): the step control reads them to compile out the walls the fluid cannot
+// reach, and the field (bounds = "fluid") skips the samples beyond h of the box.
+// The host resets the result (min = FLT_MAX, max = 0) before the pass.
+// defines: LOCAL_SIZE=256
+#if defined COMPUTE_SHADER
+precision highp float;
+precision highp int;
+#include "compute_inc.glsl"
+#define FAN_IN 16
+layout(std430, binding = 0) readonly buffer Position { vec4 position[]; };
+layout(std430, binding = 1) buffer Bounds { uint bounds[8]; };  // min xyz _, max xyz _
+uniform int u_count;
+shared uvec3 lo_shared[LOCAL_SIZE];
+shared uvec3 hi_shared[LOCAL_SIZE];
+
+uvec3 as_bits(vec3 p) {
+    uvec3 bits = floatBitsToUint(p);
+    return mix(bits, uvec3(0u), greaterThanEqual(bits, uvec3(0x80000000u)));
+}
+
+void main() {
+    int begin = invocation() * FAN_IN;
+    int end = min(begin + FAN_IN, u_count);
+    uvec3 lo = uvec3(0x7f7fffffu);  // FLT_MAX
+    uvec3 hi = uvec3(0u);
+    for (int k = begin; k < end; ++k) {
+        uvec3 bits = as_bits(position[k].xyz);
+        lo = min(lo, bits);
+        hi = max(hi, bits);
+    }
+    uint local = gl_LocalInvocationIndex;
+    lo_shared[local] = lo;
+    hi_shared[local] = hi;
+    barrier();
+    for (uint stride = uint(LOCAL_SIZE) / 2u; stride > 0u; stride /= 2u) {
+        if (local < stride) {
+            lo_shared[local] = min(lo_shared[local], lo_shared[local + stride]);
+            hi_shared[local] = max(hi_shared[local], hi_shared[local + stride]);
+        }
+        barrier();
+    }
+    if (local == 0u && lo_shared[0].x <= hi_shared[0].x) {
+        for (int axis = 0; axis < 3; ++axis) {
+            atomicMin(bounds[axis], lo_shared[0][axis]);
+            atomicMax(bounds[4 + axis], hi_shared[0][axis]);
+        }
+    }
+}
+#endif

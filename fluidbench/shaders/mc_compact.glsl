@@ -1,20 +1,25 @@
 #version 310 es
 // Marching cubes with stream compaction (the CUDA marchingCubes sample's classify, scan,
-// compact, generate), on bits as Flying Edges classifies:
-//   INSIDE   one bit a node (phi > iso), 32 nodes along x a word: the one pass that reads phi,
-//            so the field's 16-byte samples are read once, not once for every cell touching them
-//   COUNT    one invocation a row of S - 1 cells along x: eight words (the four node rows the
-//            cells touch, each also shifted by one node) give, with a few bit operations, the
-//            cells whose corners differ; only those look their triangle count up
-//   scan     an exclusive scan (scan.glsl) of the rows' counts gives each row its first triangle
-//   LIST     the rows again: every triangle gets an entry (cell, cube index, triangle of the case)
-//            at its place in cell order
-//   PLAN     one invocation writes the GENERATE dispatch size and the indirect draw's vertex
-//            count from the scan's total
-//   GENERATE one invocation a triangle: the same work in every SIMD lane (llvmpipe runs a work
-//            group as 8-wide vectors, and divergent lanes cost as much as busy ones), three
-//            edge vertices into a vertex buffer that the draw (the vertex and fragment stages
-//            below) reads with glDrawArraysIndirect.
+// compact, generate) on inside bits, with one vertex per crossed grid edge as Flying Edges
+// computes them:
+//   INSIDE   one bit a node (phi > iso), 32 nodes a word: the one pass that reads phi, so the
+//            field's 16-byte samples are read once, not once for every cell touching them
+//   COUNT    one invocation a node row along x: its words and those of the rows above it in y
+//            and z give, with a few bit operations, the row's crossed x, y and z edges (its
+//            vertices) and the cells of its cell row whose corners differ; only those look
+//            their triangle count up
+//   scan     exclusive scans (scan.glsl) of the rows' triangle and vertex counts give each
+//            row its first triangle and its first vertex
+//   LIST     the rows again: an entry for every crossed edge (its vertex) and for every
+//            triangle (cell, cube index, triangle of the case), in row order
+//   PLAN     one invocation writes the dispatch sizes of the last two passes and the indirect
+//            draw's index count from the scans' totals
+//   VERTICES one invocation a vertex: the field at the edge's two nodes, interpolated
+//   GENERATE one invocation a triangle: the indices of its three edges' vertices, from
+//            COUNT's edge masks, into the index buffer that the draw (the vertex and fragment
+//            stages below) reads with glDrawElementsIndirect.
+// The last two run the same work in every SIMD lane (llvmpipe runs a work group as 8-wide
+// vectors, and divergent lanes cost as much as busy ones).
 // Nothing is read back: the counts stay on the GPU.
 // defines: LOCAL_SIZE=256 GENERATE=1
 #if defined COMPUTE_SHADER
@@ -26,23 +31,32 @@ precision highp int;
 // bit k % 32 of word k / 32 is node k inside (k = x + S (y + S z), node_index's order)
 layout(std430, binding = 1) buffer Inside { uint inside[]; };
 layout(std430, binding = 2) buffer Triangles { uint triangles[]; };  // by row, then its scan
+layout(std430, binding = 6) buffer RowVertices { uint row_vertices[]; };  // by row, then scan
+// for every node row, word and axis: the crossed edges (a bit a node, as Inside), and the
+// vertex number of the first of them within the row's vertices
+layout(std430, binding = 8) buffer EdgeWords { uvec2 edge_words[]; };
+layout(std430, binding = 9) buffer Indices { uint indices[]; };  // 3 a triangle
+// a vertex's grid edge: its lower node (x | y << 10 | z << 20) | axis << 30
+layout(std430, binding = 10) buffer EdgeEntries { uint edge_entries[]; };
 // a triangle's cell (x | y << 10 | z << 20: S <= 1024) and its cube index | triangle of the
 // case << 8: no division left for GENERATE
 layout(std430, binding = 3) buffer Entries { uvec2 entries[]; };
-// the indirect draw's command (vertices, instances, first, base instance), the GENERATE
-// dispatch's work groups (x, y, z), the cells with triangles, the triangles
+// the indirect draw's command (indices, instances, first index, base vertex, base instance),
+// the GENERATE dispatch's work groups (x, y, z), the cells with triangles, the triangles, the
+// vertices, the VERTICES dispatch's work groups
 layout(std430, binding = 4) buffer Plan { uint plan[]; };
 layout(std430, binding = 5) buffer Vertices { float vertices[]; };  // 7 floats a vertex
 uniform int u_count;
-uniform int u_rows;      // (S - 1)^2 rows of S - 1 cells along x
-uniform int u_capacity;  // triangles the vertex buffer holds
+uniform int u_rows;      // S^2 node rows along x
+uniform int u_capacity;  // triangles the index buffer holds, a third of the vertices
 #define WORDS ((u_samples + 31) / 32)
 
 // 32 inside bits of node row (y, z) from node x = 32 w on (bits past x = S - 1 are another
 // row's); with u_closed, field_at's boundary samples, which read min(phi, u_outside) < u_iso
 uint row_bits(int y, int z, int w) {
-    if (u_closed && (y == 0 || z == 0 || y == u_samples - 1 || z == u_samples - 1)) {
-        return 0u;
+    if (y == u_samples || z == u_samples
+        || (u_closed && (y == 0 || z == 0 || y == u_samples - 1 || z == u_samples - 1))) {
+        return 0u;  // past the grid (the row above the last), or a wall
     }
     int bit = u_samples * (y + u_samples * z) + 32 * w;
     int shift = bit & 31;
@@ -99,6 +113,20 @@ void row_step(inout RowWalk walk, int w, out uint corner[8]) {
     corner[7] = here[3];
 }
 
+// bits of word w for x < limit
+uint below(int limit, int w) {
+    int n = limit - 32 * w;
+    return n >= 32 ? 0xffffffffu : (1u << n) - 1u;
+}
+
+// the crossed grid edges from the nodes of word w of node row (y, z) along x, y and z
+void crossed_edges(uint corner[8], int w, int y, int z, out uint edges[3]) {
+    uint nodes = below(u_samples, w);
+    edges[0] = (corner[0] ^ corner[1]) & below(u_samples - 1, w);
+    edges[1] = y < u_samples - 1 ? (corner[0] ^ corner[3]) & nodes : 0u;
+    edges[2] = z < u_samples - 1 ? (corner[0] ^ corner[4]) & nodes : 0u;
+}
+
 // the cells of word w whose corners are neither all inside nor all outside: the cells with
 // triangles (every other case of the table has at least one)
 uint crossed_cells(uint corner[8], int w) {
@@ -108,9 +136,7 @@ uint crossed_cells(uint corner[8], int w) {
         all_in &= corner[c];
         any_in |= corner[c];
     }
-    int cells = u_samples - 1 - 32 * w;  // of this word's 32
-    uint valid = cells >= 32 ? 0xffffffffu : (1u << cells) - 1u;
-    return any_in & ~all_in & valid;
+    return any_in & ~all_in & below(u_samples - 1, w);
 }
 
 int cube_of(uint corner[8], int j) {
@@ -125,13 +151,8 @@ int triangle_count(int cube) {
     return case_table[16 * cube + 15];
 }
 
-void emit(ivec3 cell, int cube, int slot, int first) {
-    int e = triangle_edge(cube, slot);
-    vec3 position;
-    vec3 normal;
-    int edge_id;
-    edge_vertex(cell, e, position, normal, edge_id);
-    int base = 7 * (3 * first + slot % 3);
+void store_vertex(int v, vec3 position, vec3 normal, int edge_id) {
+    int base = 7 * v;
     vertices[base] = position.x;
     vertices[base + 1] = position.y;
     vertices[base + 2] = position.z;
@@ -149,7 +170,7 @@ void main() {
         return;
     }
     if (i == 0) {
-        plan[7] = 0u;  // COUNT adds the cells with triangles
+        plan[8] = 0u;  // COUNT adds the cells with triangles
     }
     // textureGather reads phi of a 2 x 2 block of texels at once: 32 texels of two texture
     // rows (TEX_WIDTH nodes apart), two words
@@ -173,15 +194,23 @@ void main() {
     if (i >= u_count) {
         return;
     }
-    int y = i % cells_x;
-    int z = i / cells_x;
+    int y = i % u_samples;
+    int z = i / u_samples;
+    bool cell_row = y < cells_x && z < cells_x;
     uint count = 0u;
     uint cells = 0u;
+    uint row_vertex = 0u;
     RowWalk walk = row_walk(y, z);
     for (int w = 0; w < WORDS; ++w) {
         uint corner[8];
         row_step(walk, w, corner);
-        uint crossed = crossed_cells(corner, w);
+        uint edges[3];
+        crossed_edges(corner, w, y, z, edges);
+        for (int axis = 0; axis < 3; ++axis) {
+            edge_words[3 * (i * WORDS + w) + axis] = uvec2(edges[axis], row_vertex);
+            row_vertex += uint(bitCount(edges[axis]));
+        }
+        uint crossed = cell_row ? crossed_cells(corner, w) : 0u;
         cells += uint(bitCount(crossed));
         while (crossed != 0u) {
             int j = findLSB(crossed);
@@ -190,28 +219,45 @@ void main() {
         }
     }
     triangles[i] = count;
+    row_vertices[i] = row_vertex;
     if (cells > 0u) {
-        atomicAdd(plan[7], cells);
+        atomicAdd(plan[8], cells);
     }
     if (i == 0) {
         triangles[u_rows] = 0u;
+        row_vertices[u_rows] = 0u;
     }
 #elif defined LIST
     if (i >= u_count) {
         return;
     }
     int first = int(triangles[i]);
-    if (int(triangles[i + 1]) == first) {
+    int vertex = int(row_vertices[i]);
+    bool has_triangles = int(triangles[i + 1]) != first;
+    if (!has_triangles && int(row_vertices[i + 1]) == vertex) {
         return;
     }
-    int y = i % cells_x;
-    int z = i / cells_x;
+    int y = i % u_samples;
+    int z = i / u_samples;
     uint row_cell = uint(y << 10 | z << 20);
     RowWalk walk = row_walk(y, z);
     for (int w = 0; w < WORDS; ++w) {
         uint corner[8];
         row_step(walk, w, corner);
-        uint crossed = crossed_cells(corner, w);
+        uint edges[3];
+        crossed_edges(corner, w, y, z, edges);
+        for (int axis = 0; axis < 3; ++axis) {
+            uint crossed = edges[axis];
+            while (crossed != 0u) {
+                int j = findLSB(crossed);
+                crossed &= crossed - 1u;
+                if (vertex < 3 * u_capacity) {
+                    edge_entries[vertex] = row_cell | uint(32 * w + j) | uint(axis << 30);
+                }
+                ++vertex;
+            }
+        }
+        uint crossed = has_triangles ? crossed_cells(corner, w) : 0u;
         while (crossed != 0u) {
             int j = findLSB(crossed);
             crossed &= crossed - 1u;
@@ -234,12 +280,31 @@ void main() {
     plan[1] = 1u;
     plan[2] = 0u;
     plan[3] = 0u;
-    plan[4] = groups_x;
-    plan[5] = groups_x == 0u ? 1u : (groups + groups_x - 1u) / groups_x;
-    plan[6] = 1u;
-    plan[8] = triangles[u_rows];
+    plan[4] = 0u;
+    plan[5] = groups_x;
+    plan[6] = groups_x == 0u ? 1u : (groups + groups_x - 1u) / groups_x;
+    plan[7] = 1u;
+    plan[9] = triangles[u_rows];
+    plan[10] = row_vertices[u_rows];
+    uint n_vertices = min(row_vertices[u_rows], uint(3 * u_capacity));
+    groups = (n_vertices + uint(LOCAL_SIZE) - 1u) / uint(LOCAL_SIZE);
+    groups_x = min(groups, 65535u);
+    plan[11] = groups_x;
+    plan[12] = groups_x == 0u ? 1u : (groups + groups_x - 1u) / groups_x;
+    plan[13] = 1u;
+#elif defined VERTICES
+    if (uint(i) >= min(plan[10], uint(3 * u_capacity))) {
+        return;
+    }
+    uint edge = edge_entries[i];
+    ivec3 n0 = ivec3(uvec3(edge) >> uvec3(0, 10, 20)) & 1023;
+    vec3 position;
+    vec3 normal;
+    int edge_id;
+    axis_vertex(n0, int(edge >> 30), position, normal, edge_id);
+    store_vertex(i, position, normal, edge_id);
 #elif defined GENERATE
-    if (uint(i) >= min(plan[8], uint(u_capacity))) {
+    if (uint(i) >= min(plan[9], uint(u_capacity))) {
         return;
     }
     uvec2 entry = entries[i];
@@ -247,10 +312,16 @@ void main() {
     int cube = int(entry.y & 255u);
     int slot = 3 * int(entry.y >> 8);
     for (int v = 0; v < 3; ++v) {
-        emit(cell, cube, slot + v, i);
+        int e = triangle_edge(cube, slot + v);
+        ivec3 n0 = cell + MC_EDGE_ORIGIN[e];
+        int row = n0.y + u_samples * n0.z;
+        uvec2 word = edge_words[3 * (row * WORDS + (n0.x >> 5)) + MC_EDGE_AXIS[e]];
+        uint vertex = row_vertices[row] + word.y
+                      + uint(bitCount(word.x & ((1u << (n0.x & 31)) - 1u)));
+        indices[3 * i + v] = min(vertex, uint(3 * u_capacity - 1));  // LIST stored no more
     }
 #else
-#error "define INSIDE, COUNT, LIST, PLAN or GENERATE"
+#error "define INSIDE, COUNT, LIST, PLAN, VERTICES or GENERATE"
 #endif
 }
 #elif defined VERTEX_SHADER

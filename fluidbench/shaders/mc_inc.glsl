@@ -66,13 +66,11 @@ int triangle_edge(int cube, int slot) {
     return TRIANGLE_EDGE(cube, slot);
 }
 
-// The vertex on edge e of a cell, interpolated at the iso value.  It is always computed from
-// the edge's lower node to its upper one, so the cells sharing an edge produce identical bits;
-// edge_id = 3 * (lower node) + axis names it for welding and comparison.
-void edge_vertex(ivec3 cell, int e, out vec3 position, out vec3 normal, out int edge_id) {
-    int axis = MC_EDGE_AXIS[e];
+// The vertex on the grid edge from node n0 one step along axis, interpolated at the iso value.
+// It is always computed from the edge's lower node to its upper one, so the cells sharing an
+// edge produce identical bits; edge_id = 3 * n0 + axis names it for welding and comparison.
+void axis_vertex(ivec3 n0, int axis, out vec3 position, out vec3 normal, out int edge_id) {
     ivec3 unit = ivec3(equal(ivec3(axis), ivec3(0, 1, 2)));
-    ivec3 n0 = cell + MC_EDGE_ORIGIN[e];
     vec4 a = field_at(n0);
     vec4 b = field_at(n0 + unit);
     float t = (u_iso - a.x) / (b.x - a.x);
@@ -82,4 +80,9 @@ void edge_vertex(ivec3 cell, int e, out vec3 position, out vec3 normal, out int 
     // the normal points down the gradient: out of the fluid
     normal = len > 0.0 ? -g / len : vec3(0.0);
     edge_id = 3 * node_index(n0) + axis;
+}
+
+// the vertex on edge e of a cell
+void edge_vertex(ivec3 cell, int e, out vec3 position, out vec3 normal, out int edge_id) {
+    axis_vertex(cell + MC_EDGE_ORIGIN[e], MC_EDGE_AXIS[e], position, normal, edge_id);
 }

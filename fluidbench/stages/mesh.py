@@ -363,18 +363,21 @@ def _inside_words(grid: SampleGrid) -> int:
 
 
 class CompactMarchingCubes(MarchingCubes):
-    """Marching cubes with stream compaction (compute shaders, beyond the report): an inside
-    bit per node, triangle counts by rows of cells along x (as Flying Edges walks them), a
-    scan, one entry per triangle, and one invocation per triangle writing its vertices into a
-    vertex buffer drawn with an indirect draw (mc_compact.glsl).  :meth:`generate` is the
-    extraction alone, into that GPU buffer; :meth:`draw` adds the draw.  The triangle count
-    never leaves the GPU in either; the buffers hold ``capacity`` triangles (triangles beyond
-    it are not drawn, and :meth:`capture`, which reads the count back, grows it and runs
-    again)."""
+    """Marching cubes with stream compaction (compute shaders, beyond the report), in the
+    manner of Flying Edges: an inside bit per node, then by rows of nodes along x the crossed
+    grid edges (one vertex each, shared by the triangles around the edge) and the triangle
+    counts of the cells, a scan, the vertices and one entry per triangle, and one invocation
+    per triangle writing its three vertex indices (mc_compact.glsl), drawn with an indexed
+    indirect draw.  :meth:`generate` is the extraction alone, into those GPU buffers;
+    :meth:`draw` adds the draw.  The counts never leave the GPU in either; the buffers hold
+    ``capacity`` triangles and three times as many vertices (what does not fit is not drawn,
+    and :meth:`capture`, which reads the counts back, grows them and runs again)."""
 
     name = "compact"
     VERTEX_FORMAT = "3f 3f 4x"  # the edge id is for capture only
-    PASSES = ("INSIDE", "COUNT", "LIST", "PLAN", "GENERATE")
+    PASSES = ("INSIDE", "COUNT", "LIST", "PLAN", "VERTICES", "GENERATE")
+    #: byte offsets of the dispatches' work groups in the plan (after the draw command)
+    DISPATCH_OFFSET = {"GENERATE": 20, "VERTICES": 44}
 
     def __init__(self) -> None:
         super().__init__()
@@ -393,19 +396,25 @@ class CompactMarchingCubes(MarchingCubes):
         self.capacity = capacity or min(MAX_TRIANGLES * cells, max(1 << 16, cells // 4))
         self.cells = cells
         s = grid.samples
-        rows = (s - 1) ** 2
+        rows = s * s  # of nodes along x
         self.scan = ExclusiveScan(rows + 1)
         self.buffers = {"inside": ctx.buffer(reserve=4 * (_inside_words(grid) + 2)),
                         "triangles": ctx.buffer(reserve=4 * (rows + 1)),
+                        "row_vertices": ctx.buffer(reserve=4 * (rows + 1)),
+                        "edge_words": ctx.buffer(reserve=8 * 3 * rows * -(-s // 32)),
                         "entries": ctx.buffer(reserve=8 * self.capacity),
-                        "plan": ctx.buffer(reserve=4 * 9),
+                        "indices": ctx.buffer(reserve=4 * 3 * self.capacity),
+                        "edge_entries": ctx.buffer(reserve=4 * 3 * self.capacity),
+                        "plan": ctx.buffer(reserve=4 * 14),
                         "vertices": ctx.buffer(reserve=3 * self.capacity * VERTEX.itemsize)}
-        self.vao = ctx.vertex_array(self.program, [
-            (self.buffers["vertices"], self.VERTEX_FORMAT, "in_position", "in_normal")])
+        self.vao = ctx.vertex_array(
+            self.program,
+            [(self.buffers["vertices"], self.VERTEX_FORMAT, "in_position", "in_normal")],
+            index_buffer=self.buffers["indices"], index_element_size=4)
 
     def generate(self, field: GpuArray, grid: SampleGrid, iso: float) -> None:
-        """Extract the triangles into the vertex buffer, on the GPU alone (no draw, no
-        read-back): the work a CPU marching cubes that returns a triangle list does."""
+        """Extract the triangles into the vertex and index buffers, on the GPU alone (no draw,
+        no read-back): the work a CPU marching cubes that returns an indexed mesh does."""
         for _ in self.passes(field, grid, iso):
             pass
 
@@ -417,10 +426,10 @@ class CompactMarchingCubes(MarchingCubes):
         if self.cells != grid.cells:
             self._allocate(grid)
         b = self.buffers
-        bindings = {0: field, 1: b["inside"], 2: b["triangles"], 3: b["entries"],
-                    4: b["plan"], 5: b["vertices"], 7: case_buffer()}
-        s = grid.samples
-        rows = (s - 1) ** 2
+        bindings = {1: b["inside"], 2: b["triangles"], 3: b["entries"], 4: b["plan"],
+                    5: b["vertices"], 6: b["row_vertices"], 7: case_buffer(),
+                    8: b["edge_words"], 9: b["indices"], 10: b["edge_entries"]}
+        rows = grid.samples ** 2
         field.texture.use(0)
         uniforms = {"u_field": 0, "u_iso": iso, **self._grid_uniforms(grid, iso),
                     "u_rows": rows, "u_capacity": self.capacity}
@@ -430,13 +439,15 @@ class CompactMarchingCubes(MarchingCubes):
         k["COUNT"].run(rows, bindings, **uniforms)
         yield "count"
         self.scan.run(b["triangles"], rows + 1)
+        self.scan.run(b["row_vertices"], rows + 1)
         yield "scan"
         k["LIST"].run(rows, bindings, **uniforms)
         yield "list"
         k["PLAN"].run(1, bindings, **uniforms)
         yield "plan"
-        k["GENERATE"].run_indirect(b["plan"], 16, bindings, **uniforms)
-        yield "generate"
+        for stage in ("VERTICES", "GENERATE"):
+            k[stage].run_indirect(b["plan"], self.DISPATCH_OFFSET[stage], bindings, **uniforms)
+            yield stage.lower()
 
     def draw(self, field: GpuArray, grid: SampleGrid, iso: float, frame: Frame,
              view: View) -> None:
@@ -453,18 +464,22 @@ class CompactMarchingCubes(MarchingCubes):
     @property
     def active_cells(self) -> int:
         """Cells with triangles in the last run (a read-back)."""
-        return int(self._plan()[7])
+        return int(self._plan()[8])
 
     def capture(self, field: GpuArray, grid: SampleGrid, iso: float) -> Mesh:
         self.generate(field, grid, iso)
-        total = int(self._plan()[8])
-        if total > self.capacity:
-            self._allocate(grid, capacity=total)
+        plan = self._plan()
+        triangles, vertices = int(plan[9]), int(plan[10])
+        if triangles > self.capacity or vertices > 3 * self.capacity:
+            self._allocate(grid, capacity=max(triangles, -(-vertices // 3)))
             self.generate(field, grid, iso)
         parts = []
-        if total:
-            raw = self.buffers["vertices"].read(size=3 * total * VERTEX.itemsize)
-            parts.append(np.frombuffer(raw, VERTEX))
+        if triangles:
+            soup = np.frombuffer(self.buffers["vertices"].read(size=vertices * VERTEX.itemsize),
+                                 VERTEX)
+            index = np.frombuffer(self.buffers["indices"].read(size=3 * triangles * 4),
+                                  np.uint32)
+            parts.append(soup[index])
         return _weld(parts, grid, self)
 
     def _release_buffers(self) -> None:

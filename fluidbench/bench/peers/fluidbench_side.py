@@ -9,8 +9,13 @@
           report's bitonic sort, corner8 query, vertex shaders and transform feedback); ``best``
           is the fastest combination this checkout offers that sees every neighbour (see
           :func:`best_values`).
-``mesh``  each marching-cubes form on the shared field, timed as the report's stage (drawn
-          into a 640x480 frame); triangles and area come from a capture of the same form.
+``mesh``  each marching-cubes form on the shared field; triangles and area come from a
+          capture of the same form.  ``compact`` is timed extracting its indexed mesh into GPU
+          buffers (``generate``, finished; no draw, no read-back): the work the peers do, which
+          return vertices and triangles in memory.  Its time drawn into a 640x480 frame (the
+          report's stage) is recorded beside it as ``drawn_ms``.  ``classic`` and ``geometry``
+          have no such form (their triangles exist only on the way to the rasteriser) and are
+          timed drawn, as the report's stage.
 """
 
 from __future__ import annotations
@@ -142,13 +147,28 @@ class MarchingCubesForm:
     def setup(self) -> None:
         """The field is an input, unchanged between repetitions, as the peers' is."""
 
+    def _drawn(self) -> None:
+        self.mesher.run(self.field, self.grid, self.work.iso)
+
+    def _timed(self) -> Any:
+        """What the mesh row times: the extraction alone where the form has one."""
+        generate = getattr(self.mesher, "generate", None)
+        if generate is None:
+            return self._drawn
+        return lambda: generate(self.field, self.grid, self.work.iso)
+
     def run(self) -> dict[str, float]:
-        return {"mesh": _wall_ms(lambda: self.mesher.run(self.field, self.grid, self.work.iso))}
+        return {"mesh": _wall_ms(self._timed())}
 
     def info(self) -> dict[str, Any]:
         mesh = self.mesher.capture(self.field, self.grid, self.work.iso)
+        extra: dict[str, Any] = {}
+        if hasattr(self.mesher, "generate"):
+            self._drawn()  # warm-up
+            drawn = sorted(_wall_ms(self._drawn) for _ in range(3))
+            extra = {"timed": "generate", "drawn_ms": round(drawn[1], 2)}
         return {"S": self.work.samples, **mesh_metrics(mesh.vertices, mesh.faces),
-                **_renderer()}
+                **extra, **_renderer()}
 
 
 PEERS: dict[str, Any] = {

@@ -12,7 +12,10 @@ these rules:
 - a mesh row counts only when its triangle count and area agree with the reference mesh at the
   same S (:func:`fluidbench.bench.peers.work.same_mesh`): the first of :data:`MESH_REFERENCES`
   that was measured;
-- a tool that did not run appears with the note its row carries.
+- a tool that did not run appears with the note its row carries;
+- a mesh row times the extraction of the mesh into memory where the tool has one form for it
+  (the peers, fluidbench's ``compact``: GPU buffers, finished); fluidbench's ``classic`` and
+  ``geometry`` are timed drawing into a 640x480 frame, the report's stage (:data:`MESH_TIMING`).
 """
 
 from __future__ import annotations
@@ -38,6 +41,12 @@ REPORT_METHOD = {"grid": "fluidbench-bitonic", "step": "fluidbench-report",
                  "mesh": "fluidbench-classic"}
 MESH_REFERENCES = ("fluidbench-classic", "skimage-lorensen", "vtk-flyingedges", "pymcubes")
 AHEAD = 1.1
+MESH_TIMING = ("Mesh rows time the extraction into memory: the peers' meshes in host memory, "
+               "fluidbench-compact's vertices and indices in GPU buffers (the context "
+               "finished; its time drawn into a 640x480 frame is `drawn_ms` in the config "
+               "column of data/peers_mesh.csv). fluidbench-classic and fluidbench-geometry are "
+               "timed drawing into a 640x480 frame, the report's stage: their triangles exist "
+               "only on the way to the rasteriser.")
 
 
 def peer_rows(rows: pd.DataFrame) -> pd.DataFrame:
@@ -164,7 +173,7 @@ def write_table(table: pd.DataFrame, path: Path) -> Path:
              "peer's time over fluidbench's best variant at the same size and over the "
              "report's method (above 1: fluidbench is faster). A mesh row is compared only "
              "when its triangles and area match the reference mesh. Tools that did not run "
-             "carry the reason.", ""]
+             f"carry the reason. {MESH_TIMING}", ""]
     for work in WORKS:
         part = table[table["work"] == work]
         if part.empty:
@@ -247,7 +256,7 @@ def section(rows: pd.DataFrame, out: Path) -> str | None:
         "subprocess). Each row records what was computed (N, h, neighbours per particle, "
         "triangles and area), so the comparison can be checked. fluidbench's number at a "
         f"size is its best variant there; *ahead* means a peer needs at least x{AHEAD:g} "
-        f"fluidbench's time, *behind* at most 1/{AHEAD:g} of it.", "",
+        f"fluidbench's time, *behind* at most 1/{AHEAD:g} of it. {MESH_TIMING}", "",
         "![peers](figures/peers.png)", "",
         "Table with every tool and the ratios: [tables/peers.md](tables/peers.md).", "",
         *summary_lines(table)])

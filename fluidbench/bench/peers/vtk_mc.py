@@ -1,7 +1,9 @@
 """VTK's ``vtkFlyingEdges3D`` on the shared field.
 
 VTK's wheel runs its SMP filters sequentially unless a threaded backend is chosen, so the
-``STDThread`` backend is set with the point's thread count (recorded in the row).
+``STDThread`` backend is set with the point's thread count (recorded in the row).  The time is
+``Update()``: points and triangles (an indexed mesh, without normals) into memory, the work
+fluidbench's ``compact`` row times on the GPU (whose vertices also carry normals).
 """
 
 from __future__ import annotations

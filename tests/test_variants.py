@@ -17,12 +17,20 @@ from fluidbench.grid import GridSpec
 from fluidbench.pipeline import Simulation
 from fluidbench.scan import gpu_exclusive_scan
 from fluidbench.scene import Scene
-from fluidbench.stages.field import Field, FieldCompute, FieldReuse, as_volume, field_reference
+from fluidbench.stages.field import (
+    Field,
+    FieldCompute,
+    FieldReuse,
+    as_volume,
+    field_reference,
+    from_volume,
+)
 from fluidbench.stages.index import cell_start_reference, gpu_cell_start
 from fluidbench.stages.mc_tables import triangle_counts
 from fluidbench.stages.mesh import (
     CompactMarchingCubes,
     cube_indices,
+    gpu_marching_cubes,
     make_mesher,
     marching_cubes_reference,
     upload_field,
@@ -216,6 +224,21 @@ def test_compact_capture_grows_past_its_capacity(ctx, rng):
     finally:
         array.release()
         mesher.release()
+
+
+@pytest.mark.parametrize("samples", [45, 64])
+def test_compact_closed_form_over_several_words_equals_reference(ctx, rng, samples):
+    """Rows of two words and more, aligned (S = 64) and not (S = 45: a row starts inside a
+    word of inside bits), with blobs above a pool resting on the walls (the closed form)."""
+    grid, field, _ = analytic_field("blob", samples, rng)
+    y = np.linspace(0.0, 1.0, samples)[None, :, None]
+    pool = 1.0 / (1.0 + np.exp((y - 0.3) / 0.05))
+    field = from_volume(as_volume(field[:, 0], samples) + pool, grid.spacing)
+    assert np.any(marching_cubes_reference(field, grid, 0.0).edge_use() == 1)
+    want = marching_cubes_reference(field, grid, 0.0, closed=True)
+    assert np.all(want.edge_use() == 2)
+    got = gpu_marching_cubes(field, grid, 0.0, "compact", closed=True)
+    assert_same_mesh(got, want, grid.spacing)
 
 
 def test_compact_draw_matches_classic_image(ctx, rng):

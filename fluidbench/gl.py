@@ -366,9 +366,11 @@ class Kernel:
 
     Arrays are bound as shader storage blocks at the given bindings; a :class:`GpuArray`'s
     buffer is bound directly (its texture is not updated: call ``sync`` where a vertex pass
-    reads it next).  Every dispatch ends with a memory barrier, so the next pass, compute or
-    transform feedback, sees what this one wrote.  Invocations beyond ``count`` run when it is
-    not a multiple of LOCAL_SIZE: shaders compare ``invocation()`` with ``u_count``.
+    reads it next).  ``images`` binds arrays' textures as read-only images at the given units
+    instead (``FETCH`` in common_inc.glsl: the reads of a neighbour loop).  Every dispatch ends
+    with a memory barrier, so the next pass, compute or transform feedback, sees what this one
+    wrote.  Invocations beyond ``count`` run when it is not a multiple of LOCAL_SIZE: shaders
+    compare ``invocation()`` with ``u_count``.
     """
 
     def __init__(self, name: str, defines: Mapping[str, object] | None = None) -> None:
@@ -380,16 +382,19 @@ class Kernel:
             if key in self.program:
                 self.program[key].value = value
 
-    def _bind(self, buffers: Mapping[int, Storage]) -> None:
+    def _bind(self, buffers: Mapping[int, Storage],
+              images: Mapping[int, GpuArray] | None = None) -> None:
         for binding, array in buffers.items():
             buf = array.buffer if isinstance(array, GpuArray) else array
             buf.bind_to_storage_buffer(binding)
+        for unit, image in (images or {}).items():
+            image.texture.bind_to_image(unit, read=True, write=False)
 
     def run(self, count: int, buffers: Mapping[int, Storage], groups: int | None = None,
-            **uniforms: object) -> None:
+            images: Mapping[int, GpuArray] | None = None, **uniforms: object) -> None:
         """``count`` invocations, or exactly ``groups`` work groups; ``u_count`` is set to
         ``count`` unless the uniforms name it."""
-        self._bind(buffers)
+        self._bind(buffers, images)
         self.set(**{"u_count": count, **uniforms})
         total = -(-count // LOCAL_SIZE) if groups is None else groups
         if total > 0:

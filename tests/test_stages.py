@@ -127,6 +127,13 @@ def assert_step_matches_reference(scene):
     np.testing.assert_allclose(got["density"], ref["density"], rtol=1e-4)
 
 
+@pytest.mark.parametrize("backend", ["vertex", "compute"])
+def test_one_step_with_more_neighbours_than_the_force_list_holds(ctx, rng, backend):
+    # about 50 neighbours a particle within h: some have more than the force pass lists
+    # (NEAR_CAP = 64 in force.glsl) and take every candidate again, the others their list
+    assert_step_matches_reference(random_scene(rng, 3000, "cell27", 0.16, 6, backend=backend))
+
+
 def test_particles_on_cell_and_domain_boundaries(ctx):
     # Points exactly on cell faces, on the domain's faces and corners, including domain.max.
     ticks = np.linspace(0.0, 1.0, 11)

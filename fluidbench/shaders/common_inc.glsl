@@ -13,6 +13,16 @@ ivec2 texel(int i) {
 #define AT(array, i) texelFetch(array, texel(i), 0)
 #endif
 
+// FETCH(array, i): the same for an array a neighbour loop reads once per candidate, which a
+// compute twin declares as a read-only image of the array's texture: llvmpipe loads an image
+// for all its SIMD lanes at once, a storage buffer lane by lane in a scalar loop (measured on
+// the density pass: half the time).
+#if defined COMPUTE_SHADER
+#define FETCH(array, i) imageLoad(array, texel(i))
+#else
+#define FETCH(array, i) texelFetch(array, texel(i), 0)
+#endif
+
 // ELEMENT_INDEX(i, count) declares the element an invocation works on: gl_VertexID in a
 // vertex pass (it draws exactly count points), the global invocation in a compute twin, which
 // returns when it lies past count (the last work group overhangs).

@@ -10,7 +10,7 @@ precision highp int;
 #include "grid_inc.glsl"
 #if defined COMPUTE_SHADER
 #include "compute_inc.glsl"
-layout(std430, binding = 0) readonly buffer Position { vec4 u_position[]; };
+layout(rgba32f, binding = 0) readonly uniform highp image2D u_position;
 layout(std430, binding = 1) readonly buffer CellStart { int u_cell_start[]; };
 layout(std430, binding = 2) writeonly buffer Density { vec2 density_pressure[]; };
 uniform int u_count;
@@ -23,10 +23,10 @@ out vec2 v_density_pressure;
 #include "walls_inc.glsl"
 void main() {
     ELEMENT_INDEX(i, u_count);
-    vec3 p = AT(u_position, i).xyz;
+    vec3 p = FETCH(u_position, i).xyz;
     float sum = 0.0;
     FOR_EACH_CANDIDATE(p, j) {
-        vec3 d = p - AT(u_position, j).xyz;
+        vec3 d = p - FETCH(u_position, j).xyz;
         float q2 = dot(d, d) * (1.0 / (H * H));
         if (q2 < 1.0) {
             float w = 1.0 - q2;

@@ -8,7 +8,8 @@
 // Walls: their mirrored fluid pushes with the particle's own pressure (walls_inc.glsl); a
 // particle that would still cross a wall is put back on it and loses its outward normal
 // velocity (times RESTITUTION), so no particle ever leaves the domain.  The compute twin
-// (backend = "compute") is the same code.
+// (backend = "compute") is the same code; it reads each neighbour's rho and p from the w of its
+// position and velocity, where the density pass put them.
 // defines: LOCAL_SIZE=256
 #if defined VERTEX_SHADER || defined COMPUTE_SHADER
 precision highp float;
@@ -17,9 +18,9 @@ precision highp int;
 #include "grid_inc.glsl"
 #if defined COMPUTE_SHADER
 #include "compute_inc.glsl"
-layout(std430, binding = 0) readonly buffer Position { vec4 u_position[]; };
-layout(std430, binding = 1) readonly buffer Velocity { vec4 u_velocity[]; };
-layout(std430, binding = 2) readonly buffer Density { vec2 u_density[]; };
+// (x, rho) and (v, p): the density pass put rho and p in the w components
+layout(rgba32f, binding = 0) readonly uniform highp image2D u_position;
+layout(rgba32f, binding = 1) readonly uniform highp image2D u_velocity;
 layout(std430, binding = 3) readonly buffer CellStart { int u_cell_start[]; };
 layout(std430, binding = 4) writeonly buffer NewPosition { vec4 new_position[]; };
 layout(std430, binding = 5) writeonly buffer NewVelocity { vec4 new_velocity[]; };
@@ -43,46 +44,86 @@ uniform float u_dt;
 #endif
 #include "query_inc.glsl"
 #include "walls_inc.glsl"
+// (rho, p) of particle j, whose position and velocity texels are xj and vj
+#if defined COMPUTE_SHADER
+#define DENSITY_PRESSURE(j, xj, vj) vec2(xj.w, vj.w)
+#else
+#define DENSITY_PRESSURE(j, xj, vj) AT(u_density, j).xy
+#endif
+// Neighbours within h listed per particle before any force is computed: a GPU runs a branch
+// only where some lane takes it, llvmpipe runs every branch for every candidate, so the terms
+// below cost as much for the 85 % of the 27 cells' candidates beyond h as for the neighbours.
+// A particle with more neighbours than the list holds takes every candidate again.
+#define NEAR_CAP 64
+
+// The pair terms of particle i (at p, velocity v, density and pressure rp) with particle j
+// (nothing when j is i itself, beyond h, or coincident with i).
+void add_pair(int j, vec3 p, vec3 v, vec2 rp, inout vec3 f_pressure, inout vec3 f_viscosity,
+              inout vec3 a_artificial) {
+    vec4 xj = FETCH(u_position, j);
+    vec4 vt = FETCH(u_velocity, j);
+    vec2 rpj = DENSITY_PRESSURE(j, xj, vt);
+    vec3 vj = vt.xyz;
+    vec3 d = p - xj.xyz;
+    float r2 = dot(d, d);
+    // r = 0 (i itself, or a coincident particle): the spiky gradient's
+    // direction is undefined and the viscosity term is zero for i itself.
+    if (r2 < H * H && r2 > 0.0) {
+        float r = sqrt(r2);
+        float q = 1.0 - r / H;
+        // the symmetric form a = -sum m (p_i / rho_i^2 + p_j / rho_j^2) grad W_spiky
+        // (Monaghan 1992), times rho_i here.  Mueller's (p_i + p_j) / (2 rho_j) is
+        // as symmetric but estimates half the pressure gradient in the fluid's interior,
+        // so a column must build twice rho0 g depth to stand (measured: 2.2x).
+        f_pressure += (MASS * rp.x * (rp.y / (rp.x * rp.x) + rpj.y / (rpj.x * rpj.x)))
+                      * SPIKY_COEF
+                      * q * q * (d / r);
+#if USE_VISCOSITY
+        f_viscosity += (MASS / rpj.x) * VISC_COEF * q * (vj - v);
+#endif
+#if USE_ARTIFICIAL_VISCOSITY
+        // Monaghan 1992: Pi = -alpha c mu / rho_mean for approaching pairs
+        float vr = dot(v - vj, d);
+        if (vr < 0.0) {
+            float mu = H * vr / (r2 + 0.01 * H * H);
+            float pi_ij = -ARTIFICIAL_VISCOSITY * SOUND_SPEED * mu
+                          / (0.5 * (rp.x + rpj.x));
+            a_artificial += (MASS * pi_ij * SPIKY_COEF * q * q) * (d / r);
+        }
+#endif
+    }
+}
+
 void main() {
     ELEMENT_INDEX(i, u_count);
-    vec3 p = AT(u_position, i).xyz;
-    vec3 v = AT(u_velocity, i).xyz;
-    vec2 rp = AT(u_density, i).xy;
+    vec4 xi = FETCH(u_position, i);
+    vec4 vi = FETCH(u_velocity, i);
+    vec3 p = xi.xyz;
+    vec3 v = vi.xyz;
+    vec2 rp = DENSITY_PRESSURE(i, xi, vi);
     vec3 f_pressure = vec3(0.0);
     vec3 f_viscosity = vec3(0.0);
     vec3 a_artificial = vec3(0.0);
+    // the same test as add_pair's on the same r2, so the list is exactly its neighbours, in
+    // the order the query visits them (the sums come out bit for bit as without the list)
+    int near[NEAR_CAP];
+    int count = 0;
     FOR_EACH_CANDIDATE(p, j) {
-        vec3 d = p - AT(u_position, j).xyz;
+        vec3 d = p - FETCH(u_position, j).xyz;
         float r2 = dot(d, d);
-        // r = 0 (i itself, or a coincident particle): the spiky gradient's
-        // direction is undefined and the viscosity term is zero for i itself.
-        if (r2 < H * H && r2 > 0.0) {
-            float r = sqrt(r2);
-            float q = 1.0 - r / H;
-            vec2 rpj = AT(u_density, j).xy;
-            // the symmetric form a = -sum m (p_i / rho_i^2 + p_j / rho_j^2) grad W_spiky
-            // (Monaghan 1992), times rho_i here.  Mueller's (p_i + p_j) / (2 rho_j) is
-            // as symmetric but estimates half the pressure gradient in the fluid's interior,
-            // so a column must build twice rho0 g depth to stand (measured: 2.2x).
-            f_pressure += (MASS * rp.x * (rp.y / (rp.x * rp.x) + rpj.y / (rpj.x * rpj.x)))
-                          * SPIKY_COEF
-                          * q * q * (d / r);
-#if USE_VISCOSITY || USE_ARTIFICIAL_VISCOSITY
-            vec3 vj = AT(u_velocity, j).xyz;
-#endif
-#if USE_VISCOSITY
-            f_viscosity += (MASS / rpj.x) * VISC_COEF * q * (vj - v);
-#endif
-#if USE_ARTIFICIAL_VISCOSITY
-            // Monaghan 1992: Pi = -alpha c mu / rho_mean for approaching pairs
-            float vr = dot(v - vj, d);
-            if (vr < 0.0) {
-                float mu = H * vr / (r2 + 0.01 * H * H);
-                float pi_ij = -ARTIFICIAL_VISCOSITY * SOUND_SPEED * mu
-                              / (0.5 * (rp.x + rpj.x));
-                a_artificial += (MASS * pi_ij * SPIKY_COEF * q * q) * (d / r);
-            }
-#endif
+        bool within = r2 < H * H && r2 > 0.0;
+        if (within && count < NEAR_CAP) {
+            near[count] = j;
+        }
+        count += within ? 1 : 0;
+    }
+    if (count <= NEAR_CAP) {
+        for (int k = 0; k < count; ++k) {
+            add_pair(near[k], p, v, rp, f_pressure, f_viscosity, a_artificial);
+        }
+    } else {
+        FOR_EACH_CANDIDATE(p, j) {
+            add_pair(j, p, v, rp, f_pressure, f_viscosity, a_artificial);
         }
     }
     // mirrored wall fluid: p_j = p_i, rho_j = rho_i in the symmetric pressure term

@@ -21,13 +21,14 @@ class Density:
 
 
 class DensityCompute:
-    """The same pass as a compute kernel (the compute backend), from the same shader file."""
+    """The same pass as a compute kernel (the compute backend), from the same shader file;
+    it reads the positions through their texture, as an image (``FETCH``)."""
 
     def __init__(self, defines: dict[str, object]) -> None:
         self.kernel = Kernel("density", defines)
 
     def run(self, position: GpuArray, cell_start: GpuArray, density: GpuArray, n: int) -> None:
-        self.kernel.run(n, {0: position, 1: cell_start, 2: density})
+        self.kernel.run(n, {1: cell_start, 2: density}, images={0: position})
         density.sync()
 
 

@@ -28,18 +28,24 @@ class ForceIntegrate:
 
 
 class ForceIntegrateCompute:
-    """The same pass as a compute kernel (the compute backend), from the same shader file."""
+    """The same pass as a compute kernel (the compute backend), from the same shader file.
+
+    It reads positions and velocities through their textures, as images, with each particle's
+    rho and p in their w (pack_density.glsl puts them there first): two loads a neighbour."""
 
     def __init__(self, defines: dict[str, object]) -> None:
+        self.pack = Kernel("pack_density")
         self.kernel = Kernel("force", defines)
 
     def run(self, position: PingPong, velocity: PingPong, density: GpuArray,
             cell_start: GpuArray, n: int, dt: float, clock: GpuArray | None = None) -> None:
-        buffers = {0: position.front, 1: velocity.front, 2: density, 3: cell_start,
-                   4: position.back, 5: velocity.back}
+        self.pack.run(n, {0: density, 1: position.front, 2: velocity.front})
+        position.front.sync()
+        velocity.front.sync()
+        buffers = {3: cell_start, 4: position.back, 5: velocity.back}
         if clock is not None:
             buffers[6] = clock
-        self.kernel.run(n, buffers, u_dt=dt)
+        self.kernel.run(n, buffers, images={0: position.front, 1: velocity.front}, u_dt=dt)
         for array in (position, velocity):
             array.swap()
             array.front.sync()

@@ -11,8 +11,8 @@
 //   scan     exclusive scans (scan.glsl) of the rows' triangle and vertex counts give each
 //            row its first triangle and its first vertex
 //   LIST     the rows again: an entry for every crossed edge (its vertex) and for every
-//            triangle (cell, cube index, triangle of the case), in row order
-//   PLAN     one invocation writes the dispatch sizes of the last two passes and the indirect
+//            triangle (cell, cube index, triangle of the case), in row order; its first
+//            invocation writes the dispatch sizes of the last two passes and the indirect
 //            draw's index count from the scans' totals
 //   VERTICES one invocation a vertex: the field at the edge's two nodes, interpolated
 //   GENERATE one invocation a triangle: the indices of its three edges' vertices, from
@@ -162,6 +162,31 @@ void store_vertex(int v, vec3 position, vec3 normal, int edge_id) {
     vertices[base + 6] = intBitsToFloat(edge_id);
 }
 
+// The last passes' work, from the scans' totals (LIST's first invocation writes it: the
+// scans are done by then): the indirect draw's command, the dispatches of VERTICES and
+// GENERATE, the counts
+void write_plan() {
+    uint n_triangles = min(triangles[u_rows], uint(u_capacity));
+    uint groups = (n_triangles + uint(LOCAL_SIZE) - 1u) / uint(LOCAL_SIZE);
+    uint groups_x = min(groups, 65535u);  // a dispatch's GLES 3.1 limit along x
+    plan[0] = 3u * n_triangles;
+    plan[1] = 1u;
+    plan[2] = 0u;
+    plan[3] = 0u;
+    plan[4] = 0u;
+    plan[5] = groups_x;
+    plan[6] = groups_x == 0u ? 1u : (groups + groups_x - 1u) / groups_x;
+    plan[7] = 1u;
+    plan[9] = triangles[u_rows];
+    plan[10] = row_vertices[u_rows];
+    uint n_vertices = min(row_vertices[u_rows], uint(3 * u_capacity));
+    groups = (n_vertices + uint(LOCAL_SIZE) - 1u) / uint(LOCAL_SIZE);
+    groups_x = min(groups, 65535u);
+    plan[11] = groups_x;
+    plan[12] = groups_x == 0u ? 1u : (groups + groups_x - 1u) / groups_x;
+    plan[13] = 1u;
+}
+
 void main() {
     int i = invocation();
     int cells_x = u_samples - 1;
@@ -207,7 +232,9 @@ void main() {
         uint edges[3];
         crossed_edges(corner, w, y, z, edges);
         for (int axis = 0; axis < 3; ++axis) {
-            edge_words[3 * (i * WORDS + w) + axis] = uvec2(edges[axis], row_vertex);
+            if (edges[axis] != 0u) {  // GENERATE reads the words of crossed edges alone
+                edge_words[3 * (i * WORDS + w) + axis] = uvec2(edges[axis], row_vertex);
+            }
             row_vertex += uint(bitCount(edges[axis]));
         }
         uint crossed = cell_row ? crossed_cells(corner, w) : 0u;
@@ -230,6 +257,9 @@ void main() {
 #elif defined LIST
     if (i >= u_count) {
         return;
+    }
+    if (i == 0) {
+        write_plan();
     }
     int first = int(triangles[i]);
     int vertex = int(row_vertices[i]);
@@ -269,29 +299,6 @@ void main() {
             first += count;
         }
     }
-#elif defined PLAN
-    if (i > 0) {
-        return;  // one invocation plans; the rest of its work group must not
-    }
-    uint n_triangles = min(triangles[u_rows], uint(u_capacity));
-    uint groups = (n_triangles + uint(LOCAL_SIZE) - 1u) / uint(LOCAL_SIZE);
-    uint groups_x = min(groups, 65535u);  // a dispatch's GLES 3.1 limit along x
-    plan[0] = 3u * n_triangles;
-    plan[1] = 1u;
-    plan[2] = 0u;
-    plan[3] = 0u;
-    plan[4] = 0u;
-    plan[5] = groups_x;
-    plan[6] = groups_x == 0u ? 1u : (groups + groups_x - 1u) / groups_x;
-    plan[7] = 1u;
-    plan[9] = triangles[u_rows];
-    plan[10] = row_vertices[u_rows];
-    uint n_vertices = min(row_vertices[u_rows], uint(3 * u_capacity));
-    groups = (n_vertices + uint(LOCAL_SIZE) - 1u) / uint(LOCAL_SIZE);
-    groups_x = min(groups, 65535u);
-    plan[11] = groups_x;
-    plan[12] = groups_x == 0u ? 1u : (groups + groups_x - 1u) / groups_x;
-    plan[13] = 1u;
 #elif defined VERTICES
     if (uint(i) >= min(plan[10], uint(3 * u_capacity))) {
         return;
@@ -321,7 +328,7 @@ void main() {
         indices[3 * i + v] = min(vertex, uint(3 * u_capacity - 1));  // LIST stored no more
     }
 #else
-#error "define INSIDE, COUNT, LIST, PLAN, VERTICES or GENERATE"
+#error "define INSIDE, COUNT, LIST, VERTICES or GENERATE"
 #endif
 }
 #elif defined VERTEX_SHADER

@@ -375,7 +375,7 @@ class CompactMarchingCubes(MarchingCubes):
 
     name = "compact"
     VERTEX_FORMAT = "3f 3f 4x"  # the edge id is for capture only
-    PASSES = ("INSIDE", "COUNT", "LIST", "PLAN", "VERTICES", "GENERATE")
+    PASSES = ("INSIDE", "COUNT", "LIST", "VERTICES", "GENERATE")
     #: byte offsets of the dispatches' work groups in the plan (after the draw command)
     DISPATCH_OFFSET = {"GENERATE": 20, "VERTICES": 44}
 
@@ -443,8 +443,6 @@ class CompactMarchingCubes(MarchingCubes):
         yield "scan"
         k["LIST"].run(rows, bindings, **uniforms)
         yield "list"
-        k["PLAN"].run(1, bindings, **uniforms)
-        yield "plan"
         for stage in ("VERTICES", "GENERATE"):
             k[stage].run_indirect(b["plan"], self.DISPATCH_OFFSET[stage], bindings, **uniforms)
             yield stage.lower()

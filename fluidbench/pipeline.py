@@ -30,7 +30,7 @@ from fluidbench.errors import DeviceError
 from fluidbench.gl import GpuArray, PingPong, StageTimer, max_elements
 from fluidbench.grid import GridSpec
 from fluidbench.scene import Scene
-from fluidbench.stages.density import Density, DensityCompute
+from fluidbench.stages.density import Density, DensityCompute, NeighbourList
 from fluidbench.stages.force import ForceIntegrate, ForceIntegrateCompute
 from fluidbench.stages.index import CellStart, CellStartCompute
 from fluidbench.stages.sort import (
@@ -57,15 +57,18 @@ class ParticleBuffers:
     pairs: PingPong  # (P, 2) (cell key, slot), P = next power of two >= N
     cell_start: GpuArray  # (keys + 1,)
     density: GpuArray  # (N, 2) rho, pressure
+    neighbours: NeighbourList | None  # the compute backend's, from density to force
 
     @classmethod
-    def allocate(cls, n: int, n_keys: int) -> ParticleBuffers:
+    def allocate(cls, n: int, n_keys: int, neighbour_list: bool = False) -> ParticleBuffers:
         return cls(PingPong.like(n, 4), PingPong.like(n, 4), PingPong.like(n, 1, "i4"),
                    PingPong.like(next_pow2(n), 2, "u4"), GpuArray(n_keys + 1, 1, "i4"),
-                   GpuArray(n, 2))
+                   GpuArray(n, 2), NeighbourList(n) if neighbour_list else None)
 
-    def arrays(self) -> list[GpuArray | PingPong]:
-        return [self.position, self.velocity, self.ids, self.pairs, self.cell_start, self.density]
+    def arrays(self) -> list[GpuArray | PingPong | NeighbourList]:
+        arrays = [self.position, self.velocity, self.ids, self.pairs, self.cell_start,
+                  self.density]
+        return arrays + ([self.neighbours] if self.neighbours is not None else [])
 
     @property
     def nbytes(self) -> int:
@@ -86,12 +89,13 @@ class Backend:
     index: type[CellStart] | type[CellStartCompute]
     density: type[Density] | type[DensityCompute]
     force: type[ForceIntegrate] | type[ForceIntegrateCompute]
+    neighbour_list: bool = False  # density hands force a NeighbourList
 
 
 BACKENDS = {
     "vertex": Backend(CellKeys, Reorder, CellStart, Density, ForceIntegrate),
     "compute": Backend(CellKeysCompute, ReorderCompute, CellStartCompute, DensityCompute,
-                       ForceIntegrateCompute),
+                       ForceIntegrateCompute, neighbour_list=True),
 }
 
 
@@ -120,8 +124,8 @@ class Simulation:
         self.spec = GridSpec.of(scene)
         check_capacity(self.n, self.spec.n_keys)
         defines = kernels.shader_defines(scene)
-        self.buffers = ParticleBuffers.allocate(self.n, self.spec.n_keys)
         stages = BACKENDS[scene.backend]
+        self.buffers = ParticleBuffers.allocate(self.n, self.spec.n_keys, stages.neighbour_list)
         self.cell_keys = stages.cell_keys(defines)
         self.sorter = make_sort(scene.grid.sort, self.spec.n_keys, scene.backend)
         self.reorder = stages.reorder()
@@ -168,14 +172,15 @@ class Simulation:
     def update_density(self) -> None:
         b = self.buffers
         with self.timer.stage("density"):
-            self.density.run(b.position.front, b.cell_start, b.density, self.n)
+            self.density.run(b.position.front, b.cell_start, b.density, self.n, b.neighbours)
 
     def integrate(self, dt: float) -> None:
         """Forces and integration, then the step control's speed reduction (timed with it)."""
         b = self.buffers
         with self.timer.stage("force"):
             clock = self.control.clock.front if self.scene.sph.adaptive_dt else None
-            self.force.run(b.position, b.velocity, b.density, b.cell_start, self.n, dt, clock)
+            self.force.run(b.position, b.velocity, b.density, b.cell_start, self.n, dt, clock,
+                           b.neighbours)
             self.control.after_step(b.velocity.front, self.steps + 1)
 
     def step(self, k: int = 1) -> None:

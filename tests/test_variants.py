@@ -17,6 +17,7 @@ from fluidbench.grid import GridSpec
 from fluidbench.pipeline import Simulation
 from fluidbench.scan import gpu_exclusive_scan
 from fluidbench.scene import Scene
+from fluidbench.stages.density import NEAR_CAP, neighbour_pairs
 from fluidbench.stages.field import (
     Field,
     FieldCompute,
@@ -177,6 +178,24 @@ def test_pipeline_variant_density_matches_reference(ctx, rng, backend, sort, key
     assert np.all(np.diff(keys_now) >= 0), "particles are not in cell-key order"
     np.testing.assert_array_equal(sim.buffers.cell_start.read(),
                                   cell_start_reference(keys_now, spec.n_keys))
+
+
+@pytest.mark.parametrize("keys", ["linear", "morton"])
+def test_compute_density_lists_every_neighbour_within_h(ctx, rng, keys):
+    # h = 0.16 over 3000 points: about 50 neighbours each, some beyond the list's NEAR_CAP
+    scene = random_scene(rng, 3000, "cell27", 0.16, 6, backend="compute",
+                         **{"grid.keys": keys})
+    sim = Simulation(scene)
+    sim.prepare()
+    count, near = sim.buffers.neighbours.read()
+    i, j = neighbour_pairs(scene, sim.local_state()["position"].astype(np.float64))
+    other = i != j
+    np.testing.assert_array_equal(count, np.bincount(i[other], minlength=scene.n))
+    assert count.max() > NEAR_CAP > count.min()
+    for slot in np.flatnonzero(count <= NEAR_CAP):
+        listed = near[slot, :count[slot]].tolist()
+        assert len(set(listed)) == len(listed)
+        assert set(listed) == set(j[other & (i == slot)].tolist())
 
 
 @pytest.mark.parametrize("backend, sort, keys", PIPELINES)

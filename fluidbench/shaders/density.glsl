@@ -1,8 +1,10 @@
 #version 310 es
 // Stage 5 (report section 2.2, first pass): SPH density rho_i = sum_j m W_poly6(|x_i - x_j|)
 // over the query's cells, i itself included, plus the walls' share (walls_inc.glsl), then the
-// Tait pressure (clamped at zero).  The compute twin (backend = "compute") is the same code.
-// defines: LOCAL_SIZE=256
+// Tait pressure (clamped at zero).  The compute twin (backend = "compute") is the same code, and
+// also writes every particle's neighbour list (query_inc.glsl) for the force pass: at
+// neighbours[i (NEAR_CAP + 1)] the count, then the first NEAR_CAP neighbours.
+// defines: LOCAL_SIZE=256 NEAR_CAP=64
 #if defined VERTEX_SHADER || defined COMPUTE_SHADER
 precision highp float;
 precision highp int;
@@ -13,6 +15,7 @@ precision highp int;
 layout(rgba32f, binding = 0) readonly uniform highp image2D u_position;
 layout(std430, binding = 1) readonly buffer CellStart { int u_cell_start[]; };
 layout(std430, binding = 2) writeonly buffer Density { vec2 density_pressure[]; };
+layout(std430, binding = 3) writeonly buffer Neighbours { int neighbours[]; };
 uniform int u_count;
 #else
 uniform highp sampler2D u_position;
@@ -25,9 +28,21 @@ void main() {
     ELEMENT_INDEX(i, u_count);
     vec3 p = FETCH(u_position, i).xyz;
     float sum = 0.0;
+#if defined COMPUTE_SHADER
+    int list = i * (NEAR_CAP + 1);
+    int count = 0;
+#endif
     FOR_EACH_CANDIDATE(p, j) {
         vec3 d = p - FETCH(u_position, j).xyz;
-        float q2 = dot(d, d) * (1.0 / (H * H));
+        float r2 = dot(d, d);
+#if defined COMPUTE_SHADER
+        bool near = NEAR(r2);
+        if (near && count < NEAR_CAP) {
+            neighbours[list + 1 + count] = j;
+        }
+        count += near ? 1 : 0;
+#endif
+        float q2 = r2 * (1.0 / (H * H));
         if (q2 < 1.0) {
             float w = 1.0 - q2;
             sum += w * w * w;
@@ -38,6 +53,7 @@ void main() {
     float pressure = max(EOS_B * (pow(ratio, GAMMA) - 1.0), 0.0);
 #if defined COMPUTE_SHADER
     density_pressure[i] = vec2(rho, pressure);
+    neighbours[list] = count;
 #else
     v_density_pressure = vec2(rho, pressure);
 #endif

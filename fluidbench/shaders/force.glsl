@@ -10,7 +10,7 @@
 // velocity (times RESTITUTION), so no particle ever leaves the domain.  The compute twin
 // (backend = "compute") is the same code; it reads each neighbour's rho and p from the w of its
 // position and velocity, where the density pass put them.
-// defines: LOCAL_SIZE=256
+// defines: LOCAL_SIZE=256 NEAR_CAP=64
 #if defined VERTEX_SHADER || defined COMPUTE_SHADER
 precision highp float;
 precision highp int;
@@ -21,6 +21,7 @@ precision highp int;
 // (x, rho) and (v, p): the density pass put rho and p in the w components
 layout(rgba32f, binding = 0) readonly uniform highp image2D u_position;
 layout(rgba32f, binding = 1) readonly uniform highp image2D u_velocity;
+layout(std430, binding = 2) readonly buffer Neighbours { int u_neighbours[]; };
 layout(std430, binding = 3) readonly buffer CellStart { int u_cell_start[]; };
 layout(std430, binding = 4) writeonly buffer NewPosition { vec4 new_position[]; };
 layout(std430, binding = 5) writeonly buffer NewVelocity { vec4 new_velocity[]; };
@@ -50,11 +51,12 @@ uniform float u_dt;
 #else
 #define DENSITY_PRESSURE(j, xj, vj) AT(u_density, j).xy
 #endif
-// Neighbours within h listed per particle before any force is computed: a GPU runs a branch
-// only where some lane takes it, llvmpipe runs every branch for every candidate, so the terms
-// below cost as much for the 85 % of the 27 cells' candidates beyond h as for the neighbours.
-// A particle with more neighbours than the list holds takes every candidate again.
-#define NEAR_CAP 64
+// The pair terms run over a neighbour list (query_inc.glsl), not over the query's candidates:
+// a GPU runs a branch only where some lane takes it, llvmpipe runs every branch for every
+// candidate, so the terms cost as much for the 85 % of the 27 cells' candidates beyond h as
+// for the neighbours.  The compute twin reads the list the density pass wrote; the vertex
+// pass makes its own.  A particle with more neighbours than a list holds takes every
+// candidate again.
 
 // The pair terms of particle i (at p, velocity v, density and pressure rp) with particle j
 // (nothing when j is i itself, beyond h, or coincident with i).
@@ -68,7 +70,7 @@ void add_pair(int j, vec3 p, vec3 v, vec2 rp, inout vec3 f_pressure, inout vec3 
     float r2 = dot(d, d);
     // r = 0 (i itself, or a coincident particle): the spiky gradient's
     // direction is undefined and the viscosity term is zero for i itself.
-    if (r2 < H * H && r2 > 0.0) {
+    if (NEAR(r2)) {
         float r = sqrt(r2);
         float q = 1.0 - r / H;
         // the symmetric form a = -sum m (p_i / rho_i^2 + p_j / rho_j^2) grad W_spiky
@@ -104,22 +106,28 @@ void main() {
     vec3 f_pressure = vec3(0.0);
     vec3 f_viscosity = vec3(0.0);
     vec3 a_artificial = vec3(0.0);
-    // the same test as add_pair's on the same r2, so the list is exactly its neighbours, in
-    // the order the query visits them (the sums come out bit for bit as without the list)
+    // the pairs in the query's order either way, so the sums come out bit for bit as without
+    // the list
+#if defined COMPUTE_SHADER
+    int list = i * (NEAR_CAP + 1);
+    int count = u_neighbours[list];
+#define NEIGHBOUR(k) u_neighbours[list + 1 + (k)]
+#else
     int near[NEAR_CAP];
     int count = 0;
     FOR_EACH_CANDIDATE(p, j) {
         vec3 d = p - FETCH(u_position, j).xyz;
-        float r2 = dot(d, d);
-        bool within = r2 < H * H && r2 > 0.0;
+        bool within = NEAR(dot(d, d));
         if (within && count < NEAR_CAP) {
             near[count] = j;
         }
         count += within ? 1 : 0;
     }
+#define NEIGHBOUR(k) near[k]
+#endif
     if (count <= NEAR_CAP) {
         for (int k = 0; k < count; ++k) {
-            add_pair(near[k], p, v, rp, f_pressure, f_viscosity, a_artificial);
+            add_pair(NEIGHBOUR(k), p, v, rp, f_pressure, f_viscosity, a_artificial);
         }
     } else {
         FOR_EACH_CANDIDATE(p, j) {

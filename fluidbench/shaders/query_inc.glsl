@@ -43,3 +43,8 @@ int span_begin(int x, int x_end, int y, int z, out int end, out int next_x) {
 // query returns for point p.  A macro because GLSL has no closures; one line because GLSL ES
 // has no line continuation; its own variables start with q_.
 #define FOR_EACH_CANDIDATE(P, J) ivec3 q_lo; ivec3 q_hi; query_range(P, q_lo, q_hi); for (int q_z = q_lo.z; q_z <= q_hi.z; ++q_z) for (int q_y = q_lo.y; q_y <= q_hi.y; ++q_y) for (int q_x = q_lo.x, q_next = 0, q_end = 0; q_x <= q_hi.x; q_x = q_next) for (int J = span_begin(q_x, q_hi.x, q_y, q_z, q_end, q_next); J < q_end; ++J)
+
+// A neighbour list holds, for one particle i, the particles j != i within h in the order the
+// query visits them: at most NEAR_CAP of them, and how many there are.  NEAR is the force
+// pass's test of a pair, so that a list holds exactly the pairs whose terms it adds.
+#define NEAR(R2) ((R2) < H * H && (R2) > 0.0)

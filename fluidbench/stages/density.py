@@ -5,9 +5,37 @@ from __future__ import annotations
 import numpy as np
 
 from fluidbench import kernels
-from fluidbench.gl import GpuArray, Kernel, Pass
+from fluidbench.gl import GpuArray, Kernel, Pass, context
 from fluidbench.grid import GridSpec, query_pairs
 from fluidbench.scene import Scene
+
+#: Neighbours a neighbour list holds per particle (query_inc.glsl): about 33 lie within h of a
+#: particle at rest density with h = 2 spacings; one with more takes every candidate again.
+NEAR_CAP = 64
+
+
+class NeighbourList:
+    """What the compute density pass finds for the force pass: per particle i, at
+    ``i (NEAR_CAP + 1)``, the number of particles j != i within h, then the first NEAR_CAP of
+    them in the order the query visits them (one storage buffer of ints)."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.buffer = context().buffer(reserve=max(1, n) * (NEAR_CAP + 1) * 4)
+
+    @property
+    def nbytes(self) -> int:
+        return self.buffer.size
+
+    def read(self) -> tuple[np.ndarray, np.ndarray]:
+        """(count, neighbours): (N,) and (N, NEAR_CAP), -1 past each count."""
+        raw = np.frombuffer(self.buffer.read(), dtype=np.int32).reshape(self.n, NEAR_CAP + 1)
+        count = raw[:, 0].copy()
+        near = np.where(np.arange(NEAR_CAP) < count[:, None], raw[:, 1:], -1)
+        return count, near
+
+    def release(self) -> None:
+        self.buffer.release()
 
 
 class Density:
@@ -16,19 +44,26 @@ class Density:
     def __init__(self, defines: dict[str, object]) -> None:
         self.pass_ = Pass("density", defines, ["v_density_pressure"])
 
-    def run(self, position: GpuArray, cell_start: GpuArray, density: GpuArray, n: int) -> None:
+    def run(self, position: GpuArray, cell_start: GpuArray, density: GpuArray, n: int,
+            neighbours: NeighbourList | None = None) -> None:
+        """``neighbours`` is for the compute twin; the vertex force pass lists its own."""
         self.pass_.run(n, density, {"u_position": position, "u_cell_start": cell_start})
 
 
 class DensityCompute:
     """The same pass as a compute kernel (the compute backend), from the same shader file;
-    it reads the positions through their texture, as an image (``FETCH``)."""
+    it reads the positions through their texture, as an image (``FETCH``), and writes the
+    neighbour lists the compute force pass runs its pair terms over."""
 
     def __init__(self, defines: dict[str, object]) -> None:
-        self.kernel = Kernel("density", defines)
+        self.kernel = Kernel("density", {**defines, "NEAR_CAP": NEAR_CAP})
 
-    def run(self, position: GpuArray, cell_start: GpuArray, density: GpuArray, n: int) -> None:
-        self.kernel.run(n, {1: cell_start, 2: density}, images={0: position})
+    def run(self, position: GpuArray, cell_start: GpuArray, density: GpuArray, n: int,
+            neighbours: NeighbourList | None = None) -> None:
+        if neighbours is None or neighbours.n < n:
+            raise ValueError(f"the compute density pass needs a NeighbourList of {n} particles")
+        self.kernel.run(n, {1: cell_start, 2: density, 3: neighbours.buffer},
+                        images={0: position})
         density.sync()
 
 

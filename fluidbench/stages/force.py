@@ -8,16 +8,19 @@ import numpy as np
 from fluidbench import kernels
 from fluidbench.gl import GpuArray, Kernel, Pass, PingPong
 from fluidbench.scene import Scene
-from fluidbench.stages.density import density_reference, neighbour_pairs
+from fluidbench.stages.density import NEAR_CAP, NeighbourList, density_reference, neighbour_pairs
 
 
 class ForceIntegrate:
     def __init__(self, defines: dict[str, object]) -> None:
-        self.pass_ = Pass("force", defines, ["v_position", "v_velocity"], "separate")
+        self.pass_ = Pass("force", {**defines, "NEAR_CAP": NEAR_CAP}, ["v_position", "v_velocity"],
+                          "separate")
 
     def run(self, position: PingPong, velocity: PingPong, density: GpuArray,
-            cell_start: GpuArray, n: int, dt: float, clock: GpuArray | None = None) -> None:
-        """``clock`` holds the GPU-chosen dt of an adaptive (``dt = "cfl"``) scene."""
+            cell_start: GpuArray, n: int, dt: float, clock: GpuArray | None = None,
+            neighbours: NeighbourList | None = None) -> None:
+        """``clock`` holds the GPU-chosen dt of an adaptive (``dt = "cfl"``) scene;
+        ``neighbours`` is for the compute twin (this pass lists each particle's own)."""
         inputs = {"u_position": position.front, "u_velocity": velocity.front,
                   "u_density": density, "u_cell_start": cell_start}
         if clock is not None:
@@ -30,19 +33,23 @@ class ForceIntegrate:
 class ForceIntegrateCompute:
     """The same pass as a compute kernel (the compute backend), from the same shader file.
 
-    It reads positions and velocities through their textures, as images, with each particle's
-    rho and p in their w (pack_density.glsl puts them there first): two loads a neighbour."""
+    It runs the pair terms over the neighbour lists of :class:`DensityCompute`, and reads
+    positions and velocities through their textures, as images, with each particle's rho and
+    p in their w (pack_density.glsl puts them there first): two loads a neighbour."""
 
     def __init__(self, defines: dict[str, object]) -> None:
         self.pack = Kernel("pack_density")
-        self.kernel = Kernel("force", defines)
+        self.kernel = Kernel("force", {**defines, "NEAR_CAP": NEAR_CAP})
 
     def run(self, position: PingPong, velocity: PingPong, density: GpuArray,
-            cell_start: GpuArray, n: int, dt: float, clock: GpuArray | None = None) -> None:
+            cell_start: GpuArray, n: int, dt: float, clock: GpuArray | None = None,
+            neighbours: NeighbourList | None = None) -> None:
+        if neighbours is None or neighbours.n < n:
+            raise ValueError(f"the compute force pass needs a NeighbourList of {n} particles")
         self.pack.run(n, {0: density, 1: position.front, 2: velocity.front})
         position.front.sync()
         velocity.front.sync()
-        buffers = {3: cell_start, 4: position.back, 5: velocity.back}
+        buffers = {2: neighbours.buffer, 3: cell_start, 4: position.back, 5: velocity.back}
         if clock is not None:
             buffers[6] = clock
         self.kernel.run(n, buffers, images={0: position.front, 1: velocity.front}, u_dt=dt)

@@ -212,6 +212,60 @@ def hydrostatic_error(scene: Scene, position: np.ndarray, pressure: np.ndarray) 
     return Hydrostatic(slope_ratio=float(slope / (rho0 * g)), error=float(err))
 
 
+@dataclass(frozen=True)
+class SettledColumn:
+    hydrostatic: Hydrostatic  # of the pressure averaged over the hold, at the mean positions
+    depth: np.ndarray  # bin centres below the free surface (m)
+    pressure_head: np.ndarray  # mean pressure in each bin over rho0 g (m): the depth, ideally
+    speed: float  # mean |v| over the hold (m/s): how still "settled" is
+    relax_steps: int
+    hold_steps: int
+
+
+def settle_column(scene: Scene, relax_steps: int = 2000, damp_every: int = 50,
+                  hold_steps: int = 1000, sample_every: int = 50, bins: int = 16
+                  ) -> SettledColumn:
+    """Settle a column and measure its pressure against rho0 g depth.
+
+    A weakly compressible column released from a lattice does not come to rest by itself in
+    any affordable time (its compression wave and the lattice's rearrangement keep it moving
+    at a few cm/s), so it is settled by dynamic relaxation: ``relax_steps`` steps with every
+    velocity zeroed each ``damp_every`` steps.  It then runs free for ``hold_steps`` steps,
+    and the pressures and positions sampled every ``sample_every`` steps are averaged
+    (WCSPH pressure is noisy particle by particle and from step to step).
+    """
+    from fluidbench.pipeline import Simulation
+
+    sim = Simulation(scene.without_surface())
+    try:
+        for _ in range(max(1, relax_steps // damp_every)):
+            sim.step(damp_every)
+            sim.damp()
+        positions, pressures, speeds = [], [], []
+        for _ in range(max(1, hold_steps // sample_every)):
+            sim.step(sample_every)
+            state = sim.state()
+            positions.append(state["position"])
+            pressures.append(state["pressure"].astype(np.float64))
+            speeds.append(float(np.linalg.norm(state["velocity"], axis=1).mean()))
+    finally:
+        sim.release()
+    position, pressure = np.mean(positions, axis=0), np.mean(pressures, axis=0)
+    fit = hydrostatic_error(scene, position, pressure)
+    g = float(np.linalg.norm(scene.sph.gravity))
+    up = -np.asarray(scene.sph.gravity) / g
+    height = position @ up
+    depth = float(height.max()) + 0.5 * scene.spacing - height
+    edges = np.linspace(0.0, depth.max(), bins + 1)
+    which = np.clip(np.digitize(depth, edges) - 1, 0, bins - 1)
+    filled = [b for b in range(bins) if np.any(which == b)]
+    head = np.array([pressure[which == b].mean() for b in filled]) / (
+        scene.sph.rest_density * g)
+    centre = np.array([depth[which == b].mean() for b in filled])
+    return SettledColumn(fit, centre, head, float(np.mean(speeds)), relax_steps,
+                         hold_steps)
+
+
 def martin_moyce() -> dict[str, np.ndarray]:
     """Martin, J. C. & Moyce, W. J. (1952), "An experimental study of the collapse of liquid
     columns on a rigid horizontal plane", Phil. Trans. R. Soc. A 244, 312-324,
@@ -283,7 +337,7 @@ def run_surge_front(scene: Scene, t_end: float, samples: int = 40) -> SurgeFront
 
     steps = max(1, round(t_end / scene.sph.dt))
     marks = np.unique(np.linspace(0, steps, samples + 1).round().astype(int))
-    sim = Simulation(scene)
+    sim = Simulation(scene.without_surface())  # the front needs the particles alone
     times, fronts = [], []
     try:
         done = 0

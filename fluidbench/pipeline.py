@@ -281,6 +281,14 @@ class Simulation:
                 "velocity": b.velocity.front.read()[:, :3], "ids": b.ids.front.read(),
                 "density": b.density.read()}
 
+    def damp(self) -> None:
+        """Every velocity to zero, between steps (dynamic relaxation: the way to a static
+        state, as :func:`fluidbench.accuracy.settle_column` settles a column)."""
+        velocity = self.buffers.velocity.front
+        values = velocity.read().copy()
+        values[:, :3] = 0.0
+        velocity.upload(values)
+
     def release(self) -> None:
         self.buffers.release()
         self.sorter.release()

@@ -256,6 +256,16 @@ class Scene:
             node[key] = value
         return _parse(raw, self.source)
 
+    def without_surface(self) -> Scene:
+        """The same scene without its ``[surface]`` table: the physics alone (its query
+        coverage was already warned about when the scene was made)."""
+        if "surface" not in self.raw:
+            return self
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", QueryCoverageWarning)
+            return _parse({k: copy.deepcopy(v) for k, v in self.raw.items() if k != "surface"},
+                          self.source)
+
     def scaled(self, n: int) -> Scene:
         """The same scene with about ``n`` particles: the spacing shrinks by s = (N/n)^(1/3),
         and h, the cell size and dt shrink with it (so h/spacing, h/cell and the CFL number

@@ -103,6 +103,35 @@ def test_surge_front_against_its_own_data_and_the_bound():
     assert bound.shallow_water_ratio == pytest.approx(1.0)
 
 
+def test_dam_break_front_against_martin_moyce_and_the_bound(ctx):
+    """The simulated front (N = 2000, every neighbour) stays within the shallow-water bound
+    and near the experiment.  Measured: it leads the data (mean abs dZ 0.15-0.22 for
+    N = 1.5K-16K), as inviscid SPH fronts without a gate or floor friction do."""
+    scene = Scene.load("dam-break").scaled(2000).with_values({"grid.query": "cell27"})
+    front = accuracy.run_surge_front(scene, 0.3, samples=30)
+    assert len(front.mm_T) >= 4  # the data up to the far wall were reached
+    assert 0.0 < front.shallow_water_ratio < 1.0
+    assert front.mean_abs_error < 0.3
+    before_wall = front.Z < (scene.domain.extent[0] - scene.sph.smoothing_length) / front.a
+    assert np.all(np.diff(front.Z[before_wall]) >= -1e-6)  # the front never retreats
+
+
+def test_settled_column_is_hydrostatic(ctx):
+    """The column, settled by dynamic relaxation and held 0.2 s, carries rho0 g depth: its
+    time-averaged pressure rises with depth at 1.15-1.2 x rho0 g (measured: with the exact
+    rho0 g depth imposed, the discrete pressure force on the settled particles carries only
+    0.93 g in the interior, the SPH gradient's inconsistency on a disordered neighbourhood),
+    stays within 15 % of rho0 g H of it, and the column is nearly still.  Müller's pressure
+    term, which halved the interior gradient, stood at 2.2 x."""
+    column = accuracy.settle_column(Scene.load("column"))
+    assert 0.9 < column.hydrostatic.slope_ratio < 1.35
+    assert column.hydrostatic.error < 0.2
+    assert column.speed < 0.06
+    assert np.all(np.diff(column.pressure_head) > 0)  # pressure grows with depth
+    # the deepest bin carries about the whole column
+    assert column.pressure_head[-1] == pytest.approx(column.depth[-1], rel=0.25)
+
+
 def test_sphere_surface_error_converges(ctx):
     coarse, fine = (accuracy.sphere_surface_error(s) for s in (12, 24))
     for metric in ("area", "volume", "hausdorff"):

@@ -265,6 +265,14 @@ def speed_accuracy(ctx: Context) -> str | None:
     return measured.section(ctx)
 
 
+@section("validation")
+def validation(ctx: Context) -> str | None:
+    """Physics against known answers: the ``validation`` experiment (figure and table)."""
+    from fluidbench.bench import validation as measured
+
+    return measured.section(ctx)
+
+
 @section("against_tools")
 def against_tools(ctx: Context) -> str | None:
     """Against the tools you know: the ``peers`` experiment (figure, table and the text)."""

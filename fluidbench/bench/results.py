@@ -35,6 +35,9 @@ COLUMNS = (
     # the variants beyond the report: pairs whose key changed (incremental sort), field reuse's
     # tolerance, samples recomputed, max |delta phi| and mesh distance against the full field
     "moved", "eps", "updated", "dphi", "mesh_distance",
+    # validation: the dam-break front against Martin & Moyce and the shallow-water bound, the
+    # settled column against rho0 g depth, its mean speed, and the measured curve ("x y;...")
+    "front_error", "bound_ratio", "slope_ratio", "hydro_error", "speed", "curve",
 )
 
 #: The columns every results CSV has, whatever version wrote it.

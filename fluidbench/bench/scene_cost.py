@@ -23,12 +23,10 @@ charged to the steps between.  ``memory`` is the bytes the simulation allocated
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Mapping
 from typing import Any
 
 from fluidbench.bench import workloads
-from fluidbench.scene import QueryCoverageWarning, Scene
 
 NAME = "scene_cost"
 _ALL = {"sph.viscosity": 1e-30, "sph.walls": "all", "surface.bounds": "domain",
@@ -63,10 +61,7 @@ class SceneCostWorkload(workloads.SimulationWorkload):
         self.params = dict(params)
         scene = workloads.scaled_scene(params, values)
         if physics_only:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", QueryCoverageWarning)
-                scene = Scene.from_dict({k: v for k, v in scene.raw.items() if k != "surface"},
-                                        scene.source)
+            scene = scene.without_surface()
             self.params["S"] = ""
         self.scene = scene
         self.sim = Simulation(scene)

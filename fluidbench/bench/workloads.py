@@ -402,5 +402,5 @@ def wall_ms(fn: Callable[[], None]) -> float:
 
 # experiments defined beside their analysis, and the variants beyond the report (issue 5),
 # register their families and variants here
-from fluidbench.bench import scene_cost, speed_accuracy  # noqa: E402, F401
+from fluidbench.bench import scene_cost, speed_accuracy, validation  # noqa: E402, F401
 from fluidbench.bench import variants as _variants  # noqa: E402, F401

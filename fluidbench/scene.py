@@ -269,17 +269,27 @@ class Scene:
     def scaled(self, n: int) -> Scene:
         """The same scene with about ``n`` particles: the spacing shrinks by s = (N/n)^(1/3),
         and h, the cell size and dt shrink with it (so h/spacing, h/cell and the CFL number
-        are kept).  Only scenes made of ``[[fluid]]`` boxes can be scaled."""
+        are kept).  Only scenes made of ``[[fluid]]`` boxes can be scaled.
+
+        s is rounded so that the first box holds a whole number of spacings along its
+        shortest side: a box that its lattice does not fill leaves a gap at the wall (the
+        scaled column then sloshed into it).  The cell count is rounded down, so a cell never
+        shrinks below the scaled h / cell ratio and the query sees what it saw."""
         if self.raw.get("particles"):
             raise SceneError(f"{self.source}: a scene with [[particles]] tables cannot be scaled")
         s = (self.n / n) ** (1.0 / 3.0)
+        box = self.fluid[0]
+        counts = (np.asarray(box.max) - np.asarray(box.min)) / box.spacing
+        shortest = float(counts.min())
+        s = shortest / max(1, round(shortest / s))
         raw = copy.deepcopy(dict(self.raw))
         for box in raw["fluid"]:
             box["spacing"] = box["spacing"] * s
         raw["sph"]["smoothing_length"] = self.sph.smoothing_length * s
         if not self.sph.adaptive_dt:
             raw["sph"]["dt"] = self.sph.dt * s
-        raw.setdefault("grid", {})["cells"] = [max(1, round(c / s)) for c in self.grid.cells]
+        raw.setdefault("grid", {})["cells"] = [max(1, math.floor(c / s + 1e-9))
+                                               for c in self.grid.cells]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", QueryCoverageWarning)
             return _parse(raw, self.source)

@@ -318,3 +318,34 @@ def test_faster_against_a_baseline_that_does_not_take_the_swept_parameter(synthe
     check = verdicts.faster(synthetic, both, both, spec)
     assert check.status == verdicts.PARTLY, check.detail  # faster at 2 of 3 eps
     assert "N=64" in check.detail
+
+
+# --------------------------------------------------------------------------- issue 5's targets
+
+
+def _timed_rows(experiment_name, stage, samples):
+    """Result rows: {(variant, N, S): [ms, ...]} on one device."""
+    rows = []
+    for (variant, n, s), values in samples.items():
+        for repeat, ms in enumerate(values):
+            rows.append({**{c: None for c in results.COLUMNS}, "experiment": experiment_name,
+                         "variant": variant, "device": "dev", "renderer": "r", "N": n, "S": s,
+                         "stage": stage, "repeat": repeat, "ms": ms,
+                         "point": f"variant={variant} N={n} S={s}"})
+    return pd.DataFrame(rows)
+
+
+@pytest.mark.parametrize("counting_ms, status", [(10.0, "met"), (30.0, "**not met**")])
+def test_targets_judge_both_sides_of_one_run(counting_ms, status):
+    from fluidbench.bench import targets
+
+    rows = _timed_rows("sorting", "sort", {("bitonic", 262144, None): [100.0, 110.0, 90.0],
+                                           ("counting", 262144, None): [counting_ms] * 3,
+                                           ("counting", 1024, None): [0.001] * 3})
+    (outcome,) = targets.counting(rows)
+    assert outcome.status == status and "x" in outcome.measured
+    mesh = _timed_rows("peers_mesh", "mesh", {("vtk-flyingedges", None, 256): [30.0],
+                                              ("fluidbench-compact", None, 256): [61.0]})
+    (outcome,) = targets.compact_against_flying_edges(mesh)
+    assert outcome.status == "**not met**"  # 2.03x: beyond 2x
+    assert targets.counting(rows.iloc[0:0]) == [] and targets.gpu_million(rows) == []

@@ -257,6 +257,14 @@ def could_have_had(ctx: Context) -> str | None:
          "median speed-up", "max speed-up"], body)
 
 
+@section("targets")
+def targets(ctx: Context) -> str | None:
+    """Issue 5's performance targets, judged from the run's rows."""
+    from fluidbench.bench import targets as judged
+
+    return judged.section(ctx)
+
+
 @section("speed_accuracy")
 def speed_accuracy(ctx: Context) -> str | None:
     """Speed against accuracy: the ``speed_accuracy`` experiment (figure, fronts, advice)."""

@@ -54,12 +54,14 @@ def csv_path(out: Path, experiment: str) -> Path:
 
 @functools.cache
 def commit() -> str:
-    """The source commit the numbers come from (``+dirty`` with uncommitted changes)."""
+    """The source commit the numbers come from (``+dirty`` with uncommitted changes outside
+    ``reports/``, which a run itself rewrites)."""
     root = Path(__file__).resolve().parent.parent.parent
     try:
         head = subprocess.run(["git", "rev-parse", "--short=10", "HEAD"], cwd=root,
                               capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
+                                ".", ":(exclude)reports"],
                                cwd=root, capture_output=True, text=True, check=True).stdout
     except (OSError, subprocess.CalledProcessError):
         return "unknown"

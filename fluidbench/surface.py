@@ -45,7 +45,7 @@ class Surface:
         self.every = surface.every
         self.field_stage = make_field(scene, defines)
         # bounds = "fluid": the field skips the samples beyond h of the particles' box
-        self.bounds = FluidBounds() if getattr(self.field_stage, "fluid_bounds", False) else None
+        self.bounds = FluidBounds() if self.field_stage.fluid_bounds else None
         self.field = GpuArray(self.grid.n, 4)
         # the domain's walls bound the fluid: its surface closes along them
         self.mesher = make_mesher(surface.method, closed=True)

@@ -57,40 +57,51 @@ def parse_curve(text: object) -> tuple[np.ndarray, np.ndarray]:
     return pairs[:, 0], pairs[:, 1]
 
 
-class SurgeFrontWorkload:
-    def __init__(self, params: Mapping[str, Any]) -> None:
-        self.scene = _scene("dam-break", params)
-        self.front: accuracy.SurgeFront | None = None
+class _WholeRun:
+    """One repetition is one whole run from the scene's initial state, which makes and
+    releases its own simulation; its time is reported per step."""
+
+    def __init__(self, scene: Scene) -> None:
+        self.scene = scene
 
     def setup(self) -> None:
         """Every run starts from the scene's initial state."""
-
-    def run(self) -> dict[str, float]:
-        start = time.perf_counter()
-        self.front = accuracy.run_surge_front(self.scene, T_END)
-        steps = max(1, round(T_END / self.scene.sph.dt))
-        return {"step": (time.perf_counter() - start) * 1e3 / steps}
-
-    def info(self) -> dict[str, Any]:
-        front = self.front
-        assert front is not None, "info() follows a run()"
-        return {"N": self.scene.n, "C": int(self.scene.grid.cells[0]), "scene": "dam-break",
-                "query": self.scene.grid.query, "dt": self.scene.sph.dt,
-                "front_error": round(front.mean_abs_error, 4),
-                "bound_ratio": round(front.shallow_water_ratio, 4),
-                "curve": _curve(front.T, front.Z)}
 
     def close(self) -> None:
         """Each run makes and releases its own simulation."""
 
+    def _describe(self, cells: int, **metrics: Any) -> dict[str, Any]:
+        return {"N": self.scene.n, "C": cells, "scene": self.scene.name,
+                "query": self.scene.grid.query, "dt": self.scene.sph.dt, **metrics}
 
-class ColumnWorkload:
+
+def _per_step(start: float, steps: int) -> dict[str, float]:
+    return {"step": (time.perf_counter() - start) * 1e3 / max(1, steps)}
+
+
+class SurgeFrontWorkload(_WholeRun):
     def __init__(self, params: Mapping[str, Any]) -> None:
-        self.scene = _scene("column", params)
-        self.column: accuracy.SettledColumn | None = None
+        super().__init__(_scene("dam-break", params))
+        self.front: accuracy.SurgeFront | None = None
 
-    def setup(self) -> None:
-        """Every run starts from the scene's initial state."""
+    def run(self) -> dict[str, float]:
+        start = time.perf_counter()
+        self.front = accuracy.run_surge_front(self.scene, T_END)
+        return _per_step(start, round(T_END / self.scene.sph.dt))
+
+    def info(self) -> dict[str, Any]:
+        front = self.front
+        assert front is not None, "info() follows a run()"
+        return self._describe(int(self.scene.grid.cells[0]),
+                              front_error=round(front.mean_abs_error, 4),
+                              bound_ratio=round(front.shallow_water_ratio, 4),
+                              curve=_curve(front.T, front.Z))
+
+
+class ColumnWorkload(_WholeRun):
+    def __init__(self, params: Mapping[str, Any]) -> None:
+        super().__init__(_scene("column", params))
+        self.column: accuracy.SettledColumn | None = None
 
     def run(self) -> dict[str, float]:
         dt = self.scene.sph.dt
@@ -99,21 +110,16 @@ class ColumnWorkload:
         self.column = accuracy.settle_column(
             self.scene, relax_steps=round(RELAX / dt), damp_every=every,
             hold_steps=round(HOLD / dt), sample_every=every)
-        steps = self.column.relax_steps + self.column.hold_steps
-        return {"step": (time.perf_counter() - start) * 1e3 / steps}
+        return _per_step(start, self.column.relax_steps + self.column.hold_steps)
 
     def info(self) -> dict[str, Any]:
         column = self.column
         assert column is not None, "info() follows a run()"
-        return {"N": self.scene.n, "C": int(self.scene.grid.cells[1]), "scene": "column",
-                "query": self.scene.grid.query, "dt": self.scene.sph.dt,
-                "slope_ratio": round(column.hydrostatic.slope_ratio, 4),
-                "hydro_error": round(column.hydrostatic.error, 4),
-                "speed": round(column.speed, 5),
-                "curve": _curve(column.depth, column.pressure_head)}
-
-    def close(self) -> None:
-        """Each run makes and releases its own simulation."""
+        return self._describe(int(self.scene.grid.cells[1]),
+                              slope_ratio=round(column.hydrostatic.slope_ratio, 4),
+                              hydro_error=round(column.hydrostatic.error, 4),
+                              speed=round(column.speed, 5),
+                              curve=_curve(column.depth, column.pressure_head))
 
 
 workloads.register(NAME, "surge-front")(SurgeFrontWorkload)

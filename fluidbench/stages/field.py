@@ -183,6 +183,7 @@ class FieldReuse:
     """
 
     name = "reuse"
+    fluid_bounds = False  # it never evaluates a sample no particle can reach anyway
     STAGES = ("PARTICLES", "PLAN_MARK", "MARK", "PLAN_FIELD", "CLEAR")
 
     def __init__(self, defines: dict[str, object], eps: float, spec: GridSpec) -> None:

@@ -154,11 +154,31 @@ def assert_same_mesh(got, want, spacing):
 @pytest.mark.parametrize("form", FORMS)
 @pytest.mark.parametrize("kind, samples", [("sphere", 33), ("torus", 40), ("blob", 29),
                                            ("noise", 12)])
-def test_gpu_forms_equal_reference(ctx, rng, form, kind, samples):
+@pytest.mark.parametrize("layout", ["phi+grad", "phi"])
+def test_gpu_forms_equal_reference(ctx, rng, form, kind, samples, layout):
+    """Both field layouts: (phi, grad phi), and phi alone with the gradient by central
+    differences on the GPU (from_volume's, so the two references are the same mesh)."""
     grid, field, _ = analytic_field(kind, samples, rng)
+    if layout == "phi":
+        field = field[:, 0]
     want = marching_cubes_reference(field, grid, 0.0)
     assert want.n_triangles > 0
     assert_same_mesh(gpu_marching_cubes(field, grid, 0.0, form), want, grid.spacing)
+
+
+def test_phi_alone_takes_the_gradient_by_central_differences(ctx, rng):
+    """The reference of phi alone equals that of from_volume's field; a field whose stored
+    gradient is something else gives other normals, so the layout really is read."""
+    grid, field, _ = analytic_field("blob", 21, rng)
+    alone = marching_cubes_reference(field[:, 0], grid, 0.0)
+    assert_same_mesh(alone, marching_cubes_reference(field, grid, 0.0), grid.spacing)
+    skewed = field.copy()
+    skewed[:, 1:] = rng.normal(size=(grid.n, 3))
+    for form in FORMS:
+        got = gpu_marching_cubes(skewed[:, 0], grid, 0.0, form)
+        assert_same_mesh(got, alone, grid.spacing)
+        other = gpu_marching_cubes(skewed, grid, 0.0, form)
+        assert np.abs(other.normals - alone.normals).max() > 0.1
 
 
 def test_forms_agree_with_each_other_at_an_offset_iso(ctx, rng):

@@ -258,6 +258,10 @@ def test_compact_closed_form_over_several_words_equals_reference(ctx, rng, sampl
     assert np.all(want.edge_use() == 2)
     got = gpu_marching_cubes(field, grid, 0.0, "compact", closed=True)
     assert_same_mesh(got, want, grid.spacing)
+    # phi alone: the gradient next to the walls by differences of the raw samples, then closed
+    got = gpu_marching_cubes(field[:, 0], grid, 0.0, "compact", closed=True)
+    assert_same_mesh(got, marching_cubes_reference(field[:, 0], grid, 0.0, closed=True),
+                     grid.spacing)
 
 
 def test_compact_draw_matches_classic_image(ctx, rng):

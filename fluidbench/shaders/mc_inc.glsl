@@ -1,5 +1,6 @@
 // Marching cubes over S^3 node-centred samples (report section 2.4), shared by every form.
-// Needs: u_field (phi, grad phi) per sample, u_triangles (the 256 x 16 case table as an integer
+// Needs: u_field (phi, grad phi) per sample, or with PHI_ONLY defined phi alone (an R32F
+// texture, a quarter of the bytes: the input VTK's Flying Edges takes), u_triangles (the 256 x 16 case table as an integer
 // texture: GLES uniform arrays are too small for it), u_samples, u_iso, u_spacing; with u_closed
 // set, u_outside (a value below the iso value: "no fluid").  A compute shader reads the case
 // table from a storage buffer instead (binding 7; the 16th int of a case is its triangle
@@ -32,8 +33,38 @@ int node_index(ivec3 n) {
     return n.x + u_samples * (n.y + u_samples * n.z);
 }
 
+float phi_at(ivec3 n) {
+    return texelFetch(u_field, texel(node_index(n)), 0).x;
+}
+
+#if defined PHI_ONLY
+// grad phi by central differences of the samples, one-sided on the grid's boundary
+// (numpy.gradient's, and fluidbench.stages.field.from_volume's)
+vec4 sample_at(ivec3 n) {
+    ivec3 lo = max(n - 1, ivec3(0));
+    ivec3 hi = min(n + 1, ivec3(u_samples - 1));
+    vec3 g = vec3(phi_at(ivec3(hi.x, n.y, n.z)) - phi_at(ivec3(lo.x, n.y, n.z)),
+                  phi_at(ivec3(n.x, hi.y, n.z)) - phi_at(ivec3(n.x, lo.y, n.z)),
+                  phi_at(ivec3(n.x, n.y, hi.z)) - phi_at(ivec3(n.x, n.y, lo.z)));
+    return vec4(phi_at(n), g / (vec3(hi - lo) * u_spacing));
+}
+#else
+vec4 sample_at(ivec3 n) {
+    return texelFetch(u_field, texel(node_index(n)), 0);
+}
+#endif
+
+// phi as the forms read it (see field_at)
+float field_phi(ivec3 n) {
+    float phi = phi_at(n);
+    if (u_closed && (any(equal(n, ivec3(0))) || any(equal(n, ivec3(u_samples - 1))))) {
+        phi = min(phi, u_outside);
+    }
+    return phi;
+}
+
 vec4 field_at(ivec3 n) {
-    vec4 f = texelFetch(u_field, texel(node_index(n)), 0);
+    vec4 f = sample_at(n);
     if (u_closed) {
         // Fluid resting on a wall would leave the surface open there: samples on the domain's
         // boundary read as empty, their gradient pointing into the domain, which closes the
@@ -55,7 +86,7 @@ ivec3 cell_coords(int cell) {
 int cube_index(ivec3 cell) {
     int cube = 0;
     for (int c = 0; c < 8; ++c) {
-        if (field_at(cell + MC_CORNER[c]).x > u_iso) {
+        if (field_phi(cell + MC_CORNER[c]) > u_iso) {
             cube |= 1 << c;
         }
     }

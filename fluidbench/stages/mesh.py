@@ -9,9 +9,12 @@ Both draw straight into a framebuffer (the report's formulation: marching cubes 
 the rasteriser) and both can instead capture their triangles through transform feedback, for
 export and accuracy measurements (:meth:`MarchingCubes.capture`).  Vertices are interpolated on
 cell edges at the iso value; normals are the interpolated field gradient, negated (out of the
-fluid).  A form made with ``closed=True`` reads the samples on the grid's boundary as empty, so a
-fluid resting on the domain's walls gets a closed surface just inside them (what a scene's
-surface uses; the open form is plain marching cubes, comparable with other implementations).
+fluid).  Every form takes the (S^3, 4) (phi, grad phi) field the field stage writes, or phi alone
+(an (S^3,) array, a quarter of the bytes, what VTK's Flying Edges takes), whose gradient the
+forms then compute by central differences where they interpolate a vertex.  A form made with
+``closed=True`` reads the samples on the grid's boundary as empty, so a fluid resting on the
+domain's walls gets a closed surface just inside them (what a scene's surface uses; the open
+form is plain marching cubes, comparable with other implementations).
 Every vertex carries the id of the grid edge it lies on (``3 * lower node + axis``): two
 cells sharing an edge compute the same vertex, so the id welds the triangle soup into an indexed
 mesh and makes "the same triangle set" an exact comparison.
@@ -33,7 +36,7 @@ import numpy as np
 from fluidbench.errors import InputError
 from fluidbench.gl import TEX_WIDTH, GpuArray, Kernel, Pass, context, program
 from fluidbench.scan import ExclusiveScan
-from fluidbench.stages.field import SampleGrid, as_volume
+from fluidbench.stages.field import SampleGrid, as_volume, from_volume
 from fluidbench.stages.mc_tables import (
     CORNERS,
     MAX_TRIANGLES,
@@ -185,11 +188,21 @@ class MarchingCubes:
     times it (``draw`` into a default 640x480 frame when none is given)."""
 
     name = ""
+    #: the shader of the drawing (and capturing) pass of a graphics form
+    shader = ""
 
     def __init__(self) -> None:
         self.closed = False  # see close_at_walls; set by make_mesher
         self._frame: Frame | None = None
         self.triangles = 0  # of the last capture
+        self._programs: dict[int, tuple[moderngl.Program, moderngl.VertexArray]] = {}
+
+    def _program(self, field: GpuArray) -> tuple[moderngl.Program, moderngl.VertexArray]:
+        """The form's program (and its attribute-less vertex array) for the field's layout."""
+        if field.components not in self._programs:
+            prog = program(self.shader, field_defines(field) or None, VARYINGS)
+            self._programs[field.components] = (prog, context().vertex_array(prog, []))
+        return self._programs[field.components]
 
     def draw(self, field: GpuArray, grid: SampleGrid, iso: float, frame: Frame,
              view: View) -> None:
@@ -237,27 +250,38 @@ class MarchingCubes:
         if self._frame is not None:
             self._frame.release()
             self._frame = None
+        for _, vao in self._programs.values():
+            vao.release()  # the programs are the shared cache's
+        self._programs = {}
 
 
 SURFACE_COLOUR = (0.25, 0.55, 0.85)
 
 
 def _check_field(field: GpuArray, grid: SampleGrid) -> None:
-    if field.n != grid.n or field.components != 4:
-        raise ValueError(f"field array must be ({grid.n}, 4) for S = {grid.samples}, got "
-                         f"({field.n}, {field.components})")
+    if field.n != grid.n or field.components not in FIELD_COMPONENTS:
+        raise ValueError(f"field array must be ({grid.n}, 4) or ({grid.n}, 1) for "
+                         f"S = {grid.samples}, got ({field.n}, {field.components})")
+
+
+#: components of a field the forms take: (phi, grad phi), or phi alone
+FIELD_COMPONENTS = (4, 1)
+
+
+def field_defines(field: GpuArray) -> dict[str, object]:
+    """The shader defines for a field's layout: PHI_ONLY for phi alone (mc_inc.glsl)."""
+    return {"PHI_ONLY": 1} if field.components == 1 else {}
 
 
 class ClassicMarchingCubes(MarchingCubes):
     """The report's classic form: classify pass + 15 vertex invocations per cell."""
 
     name = "classic"
+    shader = "mc_classic"
 
     def __init__(self) -> None:
         super().__init__()
-        self.classify = Pass("mc_classify", None, ["v_cube"])
-        self.program = program("mc_classic", None, VARYINGS)
-        self.vao = context().vertex_array(self.program, [])
+        self.classify = Pass("mc_classify", None, ["v_cube"])  # reads phi alone either way
         self.cubes: GpuArray | None = None
 
     def _classify(self, field: GpuArray, grid: SampleGrid, iso: float) -> None:
@@ -269,22 +293,25 @@ class ClassicMarchingCubes(MarchingCubes):
         self.classify.run(grid.cells, self.cubes, {"u_field": field}, u_iso=float(iso),
                           **self._grid_uniforms(grid, iso))
 
-    def _bind(self, field: GpuArray, grid: SampleGrid, iso: float, **extra: object) -> None:
+    def _bind(self, field: GpuArray, grid: SampleGrid, iso: float,
+              **extra: object) -> moderngl.VertexArray:
         assert self.cubes is not None
-        self._uniforms(self.program, field, grid, iso, u_cubes=2, **extra)
+        prog, vao = self._program(field)
+        self._uniforms(prog, field, grid, iso, u_cubes=2, **extra)
         self.cubes.texture.use(2)
+        return vao
 
     def draw(self, field: GpuArray, grid: SampleGrid, iso: float, frame: Frame,
              view: View) -> None:
         self._classify(field, grid, iso)
         with frame.bound():
-            self._bind(field, grid, iso, **self._view_uniforms(view))
-            self.vao.render(moderngl.TRIANGLES, vertices=SLOTS * grid.cells)
+            vao = self._bind(field, grid, iso, **self._view_uniforms(view))
+            vao.render(moderngl.TRIANGLES, vertices=SLOTS * grid.cells)
 
     def capture(self, field: GpuArray, grid: SampleGrid, iso: float) -> Mesh:
         iso = check_iso(iso)
         self._classify(field, grid, iso)
-        self._bind(field, grid, iso, u_mvp=np.eye(4))
+        vao = self._bind(field, grid, iso, u_mvp=np.eye(4))
         ctx = context()
         parts = []
         buffer = ctx.buffer(reserve=min(grid.cells, self._chunks(grid, SLOTS)[0][1])
@@ -292,8 +319,8 @@ class ClassicMarchingCubes(MarchingCubes):
         try:
             for first, count in self._chunks(grid, SLOTS):
                 ctx.enable_only(moderngl.RASTERIZER_DISCARD)
-                self.vao.transform(buffer, mode=moderngl.TRIANGLES, vertices=SLOTS * count,
-                                   first=SLOTS * first)
+                vao.transform(buffer, mode=moderngl.TRIANGLES, vertices=SLOTS * count,
+                              first=SLOTS * first)
                 ctx.disable(moderngl.RASTERIZER_DISCARD)
                 soup = np.frombuffer(buffer.read(size=SLOTS * count * VERTEX.itemsize), VERTEX)
                 parts.append(soup[soup["edge"] >= 0])
@@ -312,21 +339,22 @@ class GeometryMarchingCubes(MarchingCubes):
     """The report's geometry-shader form: one invocation per cell emits its triangles."""
 
     name = "geometry"
+    shader = "mc_geometry"
 
     def __init__(self) -> None:
         super().__init__()
-        self.program = program("mc_geometry", None, VARYINGS)
-        self.vao = context().vertex_array(self.program, [])
 
     def draw(self, field: GpuArray, grid: SampleGrid, iso: float, frame: Frame,
              view: View) -> None:
         with frame.bound():
-            self._uniforms(self.program, field, grid, iso, **self._view_uniforms(view))
-            self.vao.render(moderngl.POINTS, vertices=grid.cells)
+            prog, vao = self._program(field)
+            self._uniforms(prog, field, grid, iso, **self._view_uniforms(view))
+            vao.render(moderngl.POINTS, vertices=grid.cells)
 
     def capture(self, field: GpuArray, grid: SampleGrid, iso: float) -> Mesh:
         iso = check_iso(iso)
-        self._uniforms(self.program, field, grid, iso, u_mvp=np.eye(4))
+        prog, vao = self._program(field)
+        self._uniforms(prog, field, grid, iso, u_mvp=np.eye(4))
         ctx = context()
         chunks = self._chunks(grid, SLOTS)
         buffer = ctx.buffer(reserve=chunks[0][1] * SLOTS * VERTEX.itemsize)
@@ -336,7 +364,7 @@ class GeometryMarchingCubes(MarchingCubes):
                 query = ctx.query(primitives=True)
                 ctx.enable_only(moderngl.RASTERIZER_DISCARD)
                 with query:
-                    self.vao.transform(buffer, mode=moderngl.POINTS, vertices=count, first=first)
+                    vao.transform(buffer, mode=moderngl.POINTS, vertices=count, first=first)
                 ctx.disable(moderngl.RASTERIZER_DISCARD)
                 written = 3 * query.primitives
                 if written:  # a zero-size read cannot map the buffer
@@ -383,6 +411,8 @@ class CompactMarchingCubes(MarchingCubes):
     def __init__(self) -> None:
         super().__init__()
         self.kernels = {stage: Kernel("mc_compact", {stage: 1}) for stage in self.PASSES}
+        # VERTICES alone reads a sample's gradient; INSIDE gathers phi from either layout
+        self.kernels["VERTICES_PHI"] = Kernel("mc_compact", {"VERTICES": 1, "PHI_ONLY": 1})
         self.program = program("mc_compact")
         self.cells = -1
         self.capacity = 0
@@ -448,7 +478,8 @@ class CompactMarchingCubes(MarchingCubes):
         k["LIST"].run(rows, bindings, **uniforms)
         yield "list"
         for stage in ("VERTICES", "GENERATE"):
-            k[stage].run_indirect(b["plan"], self.DISPATCH_OFFSET[stage], bindings, **uniforms)
+            kernel = k["VERTICES_PHI" if stage == "VERTICES" and field.components == 1 else stage]
+            kernel.run_indirect(b["plan"], self.DISPATCH_OFFSET[stage], bindings, **uniforms)
             yield stage.lower()
 
     def draw(self, field: GpuArray, grid: SampleGrid, iso: float, frame: Frame,
@@ -530,13 +561,21 @@ def gpu_marching_cubes(field: np.ndarray, grid: SampleGrid, iso: float,
 
 
 def upload_field(field: np.ndarray, grid: SampleGrid) -> GpuArray:
-    field = np.asarray(field)
-    if field.shape != (grid.n, 4):
-        raise InputError(f"field must have shape ({grid.n}, 4) for S = {grid.samples}, got "
-                         f"{field.shape}")
-    array = GpuArray(grid.n, 4)
+    """A (S^3, 4) (phi, grad phi) field, or phi alone ((S^3,) or (S^3, 1)), on the GPU."""
+    field = _field_array(field, grid)
+    array = GpuArray(grid.n, field.shape[1])
     array.upload(field)
     return array
+
+
+def _field_array(field: np.ndarray, grid: SampleGrid) -> np.ndarray:
+    field = np.asarray(field)
+    if field.shape == (grid.n,):
+        field = field[:, None]
+    if field.shape not in ((grid.n, 4), (grid.n, 1)):
+        raise InputError(f"field must have shape ({grid.n}, 4), or ({grid.n},) for phi alone, "
+                         f"for S = {grid.samples}, got {field.shape}")
+    return field
 
 
 # --------------------------------------------------------------------------- reference
@@ -554,10 +593,14 @@ def cube_indices(values: np.ndarray) -> np.ndarray:
 
 def marching_cubes_reference(field: np.ndarray, grid: SampleGrid, iso: float,
                              closed: bool = False) -> Mesh:
-    """Float64 marching cubes of a (S^3, 4) (phi, grad phi) field with the same table."""
+    """Float64 marching cubes of a (S^3, 4) (phi, grad phi) field with the same table; of phi
+    alone, with the gradient by central differences (:func:`from_volume`'s) as the forms
+    compute it then."""
     iso = check_iso(iso)
     s = grid.samples
-    field = np.asarray(field, dtype=np.float64)
+    field = np.asarray(_field_array(field, grid), dtype=np.float64)
+    if field.shape[1] == 1:
+        field = from_volume(as_volume(field[:, 0], s), grid.spacing)
     if closed:
         field = close_at_walls(field, grid, iso)
     cube = cube_indices(as_volume(field[:, 0], s) - iso).reshape(-1, order="F")

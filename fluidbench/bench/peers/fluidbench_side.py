@@ -15,7 +15,10 @@
           return vertices and triangles in memory.  Its time drawn into a 640x480 frame (the
           report's stage) is recorded beside it as ``drawn_ms``.  ``classic`` and ``geometry``
           have no such form (their triangles exist only on the way to the rasteriser) and are
-          timed drawn, as the report's stage.
+          timed drawn, as the report's stage.  Every form takes phi alone, the input the peers
+          take, and computes its normals by central differences where it makes a vertex (VTK's
+          row computes none; skimage's computes them from the same differences); the row's
+          ``field`` says so.
 """
 
 from __future__ import annotations
@@ -132,7 +135,7 @@ class SimulationStep:
 class MarchingCubesForm:
     def __init__(self, params: Mapping[str, Any], method: str) -> None:
         try:
-            from fluidbench.stages.field import SampleGrid, from_volume
+            from fluidbench.stages.field import SampleGrid
             from fluidbench.stages.mesh import METHODS, make_mesher, upload_field
         except ImportError as exc:
             raise NotHere(f"fluidbench's marching cubes is not in this checkout ({exc})") from exc
@@ -141,7 +144,8 @@ class MarchingCubesForm:
                           f"(built: {', '.join(METHODS)})")
         self.work = w = mesh_work(int(params["S"]), int(params.get("seed", 0)))
         self.grid = SampleGrid.from_bounds((0.0, 0.0, 0.0), (1.0, 1.0, 1.0), w.samples)
-        self.field = upload_field(from_volume(w.field, (w.spacing,) * 3), self.grid)
+        # phi alone, node x fastest (the stages' linear order, and VTK's)
+        self.field = upload_field(np.ravel(w.field, order="F"), self.grid)
         self.mesher = make_mesher(method)
 
     def setup(self) -> None:
@@ -168,7 +172,7 @@ class MarchingCubesForm:
             drawn = sorted(_wall_ms(self._drawn) for _ in range(3))
             extra = {"timed": "generate", "drawn_ms": round(drawn[1], 2)}
         return {"S": self.work.samples, **mesh_metrics(mesh.vertices, mesh.faces),
-                **extra, **_renderer()}
+                "field": "phi alone, normals by central differences", **extra, **_renderer()}
 
 
 PEERS: dict[str, Any] = {

@@ -201,3 +201,36 @@ def test_speed_accuracy_point_measures_every_metric(ctx):
     sim.release()
     assert set(errors) == set(sa.METRICS)
     assert 0.0 < errors["recall"] <= 1.0 and all(np.isfinite(list(errors.values())))
+
+
+def test_speed_accuracy_points_differing_in_s_share_their_physics_errors(ctx, monkeypatch):
+    """Two S reach the same state bit for bit (the surface never touches the particles), so
+    the surface-free metrics run once; another state, or other physics, runs them again."""
+    from fluidbench import accuracy
+    from fluidbench.bench import speed_accuracy as sa
+    from fluidbench.pipeline import Simulation
+
+    monkeypatch.setattr(sa, "_PHYSICS_ERRORS", {})
+    monkeypatch.setattr(sa, "DT_STEPS", 2)  # the sharing, not the metric, is under test
+    runs = []
+    divergence = accuracy.time_step_divergence
+    monkeypatch.setattr(accuracy, "time_step_divergence",
+                        lambda *a, **k: runs.append(1) or divergence(*a, **k))
+    base = Scene.load("dam-break").scaled(300).without_surface()
+    states, results = [], []
+    for samples in (10, 14):
+        scene = base.with_values({"surface.samples": samples})
+        sim = Simulation(scene)
+        sim.step(4)
+        states.append(sim.state())
+        sim.release()
+        results.append(sa.errors(scene, states[-1]))
+    np.testing.assert_array_equal(states[0]["position"], states[1]["position"])
+    assert len(runs) == 1
+    assert results[0]["dt_error"] == results[1]["dt_error"]
+    assert results[0]["surface_error"] != results[1]["surface_error"]
+    moved = {**states[0], "position": states[0]["position"] * np.float32(1.0001)}
+    sa.errors(base, moved)
+    assert len(runs) == 2
+    sa.errors(base.with_values({"sph.viscosity": 0.5}), states[0])
+    assert len(runs) == 3

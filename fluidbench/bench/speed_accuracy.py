@@ -19,6 +19,8 @@ setting within a few error budgets.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 from collections.abc import Mapping
 from pathlib import Path
@@ -68,15 +70,37 @@ class AccuracyWorkload(workloads.FrameWorkload):
         return {**super().info(), "dt": self.scene.sph.dt, **errors(self.scene, self.sim.state())}
 
 
+#: The metrics that do not depend on the surface, by :func:`_physics_key`: the points of a
+#: sweep that differ only in S reach the same state bit for bit (the surface never touches the
+#: particles), so their 225-step dt_error runs once per process, not once per S.
+_PHYSICS_ERRORS: dict[str, dict[str, float]] = {}
+
+
+def _physics_key(scene: Scene, state: Mapping[str, np.ndarray]) -> str:
+    """The scene's settings bar ``[surface]`` and the state's exact bits."""
+    digest = hashlib.sha256()
+    physics = {k: v for k, v in scene.raw.items() if k != "surface"}
+    digest.update(json.dumps(physics, sort_keys=True, default=repr).encode())
+    for key in ("position", "velocity"):
+        array = np.ascontiguousarray(state[key])
+        digest.update(f"{key}{array.dtype}{array.shape}".encode())
+        digest.update(array.tobytes())
+    return digest.hexdigest()
+
+
 def errors(scene: Scene, state: Mapping[str, np.ndarray]) -> dict[str, float]:
     """The accuracy metrics of ``scene`` at a simulated ``state`` (domain coordinates)."""
     here = accuracy.scene_at(scene, state["position"], state["velocity"])
     local = here.positions - here.domain.lo
-    neighbours = accuracy.neighbour_accuracy(here)
-    stage = accuracy.stage_error(here, exact=True)
-    divergence = accuracy.time_step_divergence(here, DT_STEPS * here.sph.dt, REFINE)
-    out = {"recall": neighbours.recall, "density_error": neighbours.density_error_mean,
-           "force_error": stage.force, "dt_error": divergence.rms}
+    key = _physics_key(scene, state)
+    if key not in _PHYSICS_ERRORS:
+        neighbours = accuracy.neighbour_accuracy(here)
+        stage = accuracy.stage_error(here, exact=True)
+        divergence = accuracy.time_step_divergence(here, DT_STEPS * here.sph.dt, REFINE)
+        _PHYSICS_ERRORS[key] = {"recall": neighbours.recall,
+                                "density_error": neighbours.density_error_mean,
+                                "force_error": stage.force, "dt_error": divergence.rms}
+    out = dict(_PHYSICS_ERRORS[key])
     if scene.surface is not None:
         samples = scene.surface.samples
         out["surface_error"] = accuracy.simulation_surface_distance(

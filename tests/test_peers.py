@@ -267,6 +267,18 @@ def test_standing_rules_decide_the_text():
                                                                       "behind"]
 
 
+def test_a_run_of_fluidbench_alone_has_a_section_without_ratios(tmp_path):
+    """A GPU machine without the peers (make gpu-targets) measures fluidbench's variants
+    alone: the section lists them and compares nothing."""
+    rows = _rows("gpu", "step", 1000, "fluidbench-report", 20.0)
+    rows += _rows("gpu", "step", 1000, "fluidbench-best", 2.0)
+    frame = pd.DataFrame(rows).reindex(columns=list(results.COLUMNS))
+    assert peers_report.ratios(peers_report.points(frame)).empty
+    section = peers_report.section(frame, tmp_path)
+    assert "### gpu" in section and "against" not in section
+    assert "fluidbench-best" in (tmp_path / "tables" / "peers.md").read_text()
+
+
 def test_definition_covers_every_work_and_profile():
     definitions = peers_experiment.load()
     assert set(definitions) == {"grid", "step", "mesh"}

@@ -108,7 +108,9 @@ def ratios(table: pd.DataFrame) -> pd.DataFrame:
                         "best_ms": best["median"], "report_ms": report_ms,
                         "vs_best": peer["median"] / best["median"],
                         "vs_report": peer["median"] / report_ms})
-    return pd.DataFrame(out)
+    # a run of fluidbench's own variants alone (a GPU machine without the peers) has none
+    return pd.DataFrame(out, columns=["device", "work", "size", "peer", "peer_ms", "best",
+                                      "best_ms", "report_ms", "vs_best", "vs_report"])
 
 
 def standing(ratio: float) -> str:

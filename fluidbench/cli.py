@@ -162,6 +162,8 @@ def _cmd_list(args: argparse.Namespace) -> int:
               f"(available: {', '.join(family.variants)}); stages: {', '.join(exp.stages)}")
         fixed = ", ".join(f"{k}={v}" for k, v in exp.parameters.items())
         swept = ", ".join(f"{k}={','.join(map(str, v))}" for k, v in sweep.items())
+        for extra in settings.also if settings else ():
+            swept += " + " + ", ".join(f"{k}={','.join(map(str, v))}" for k, v in extra.items())
         print(f"  {'':<20} {args.profile} sweep: {swept or '-'}; fixed: {fixed or '-'}; "
               f"{len(exp.points(args.profile)) if settings else 0} points")
     print("parameters (--set KEY=VALUE, a comma-separated VALUE replaces a sweep axis):")

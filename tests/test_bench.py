@@ -186,6 +186,41 @@ def test_points_sets_and_variants(synthetic):
         "N": [1, 2], "scene": "drop", "C": 3}
 
 
+def test_also_sweeps_add_points_the_product_lacks():
+    """An ``also`` sweep replaces the axes it names, keeps the others, repeats no point of
+    the product, and takes --set like the product does."""
+    raw = {"name": "synthetic", "title": "t", "claim": "c", "workload": "synthetic",
+           "stages": ["sort"], "parameters": {"C": 8},
+           "profiles": {"quick": {"sweep": {"N": [16, 32], "C": [4, 8]},
+                                  "also": [{"N": 1024, "C": 8}, {"N": 32}]}},
+           "figure": {"x": "N", "y": "sort"}}
+    family = workloads.Family("synthetic", "test", {"N": workloads._N, "C": workloads._C},
+                              ("sort",), lambda p: p["N"], "fake")
+    family.variants["fake"] = lambda p: None
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setitem(workloads.FAMILIES, "synthetic", family)
+        exp = experiment.parse(raw, "<test>")
+        got = [(p.values["N"], p.values["C"]) for p in exp.points("quick")]
+        assert got == [(16, 4), (16, 8), (32, 4), (32, 8), (1024, 8)]
+        assert [(p.values["N"], p.values["C"]) for p in exp.points("quick", {"C": 2})] == [
+            (16, 2), (32, 2), (1024, 2)]
+        bad = {**raw, "profiles": {"quick": {"sweep": {"N": [16]}, "also": [{"S": 3}]}}}
+        with pytest.raises(InputError, match="'S' is not one of"):
+            experiment.parse(bad, "<test>")
+        bad = {**raw, "profiles": {"quick": {"sweep": {"N": [16]}, "also": {"N": 3}}}}
+        with pytest.raises(InputError, match="also must be a list"):
+            experiment.parse(bad, "<test>")
+
+
+def test_incremental_sort_default_profile_has_issue_5s_point():
+    exp = experiment.load("incremental_sort")
+    points = exp.points("default")
+    target = [p for p in points if p.values["N"] == 256000]
+    assert {p.variant for p in target} == set(exp.variants)
+    assert all(p.values["scene"] == "dam-break" and p.values["dt_scale"] == 1.0
+               for p in target)
+
+
 @pytest.mark.parametrize("text", ["2/2", "a/b", "1", "-1/3", "0/0"])
 def test_bad_shard(text):
     with pytest.raises(InputError, match="--shard"):
@@ -349,3 +384,20 @@ def test_targets_judge_both_sides_of_one_run(counting_ms, status):
     (outcome,) = targets.compact_against_flying_edges(mesh)
     assert outcome.status == "**not met**"  # 2.03x: beyond 2x
     assert targets.counting(rows.iloc[0:0]) == [] and targets.gpu_million(rows) == []
+
+
+@pytest.mark.parametrize("largest, at_target", [(65536, False), (250000, True)])
+def test_incremental_target_is_judged_at_the_largest_coherent_dam_break(largest, at_target):
+    """The scaled dam-break holds 250000 particles for the 256K asked: that counts as the
+    target's N; a run whose largest N is 64K says the target's N was not measured."""
+    from fluidbench.bench import targets
+
+    rows = _timed_rows("incremental_sort", "sort", {
+        ("bitonic", largest, None): [600.0] * 3, ("incremental", largest, None): [30.0] * 3,
+        ("bitonic", 4096, None): [1.0] * 3, ("incremental", 4096, None): [10.0] * 3})
+    rows["scene"] = "dam-break"
+    rows["point"] += " dt_scale=1.0 "
+    (outcome,) = targets.incremental(rows)
+    assert f"N = {largest}" in outcome.measured and "x20" in outcome.measured
+    assert (outcome.status == "met") == at_target
+    assert ("full profile only" in outcome.measured) != at_target

@@ -31,6 +31,9 @@ class Profile:
     warmup: int
     repeats: int
     note: str = ""
+    #: further, smaller sweeps: each replaces the axes it names (one point at a size the
+    #: product would make too costly, say), the others as in ``sweep``
+    also: tuple[dict[str, list[Any]], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -91,17 +94,30 @@ class Experiment:
     def points(self, profile: str, overrides: Mapping[str, Any] | None = None,
                variants: Sequence[str] | None = None) -> list[Point]:
         """Every sweep point of a profile, in a fixed order (what shards split): the product of
-        the sweep axes in their declared order, the variants innermost."""
+        the sweep axes in their declared order, the variants innermost; then the points of the
+        profile's ``also`` sweeps that the product lacks.  ``overrides`` replace an axis in
+        every one of them."""
         if profile not in self.profiles:
             raise InputError(f"--profile {profile!r}: experiment {self.name} has profiles "
                              f"{', '.join(self.profiles)}")
         chosen = self.check_variants(variants) if variants else self.variants
-        values: dict[str, list[Any]] = {k: [v] for k, v in self.parameters.items()}
-        values.update({k: list(v) for k, v in self.profiles[profile].sweep.items()})
-        for key, value in (overrides or {}).items():
+        for key in overrides or {}:
             if key not in self.family.params:
                 raise InputError(f"--set {key}: not a parameter of experiment {self.name} "
                                  f"(its parameters: {', '.join(self.family.params)})")
+        settings = self.profiles[profile]
+        points: list[Point] = []
+        for sweep in (settings.sweep, *({**settings.sweep, **extra} for extra in settings.also)):
+            for point in self._product(sweep, overrides or {}, chosen):
+                if point not in points:
+                    points.append(point)
+        return points
+
+    def _product(self, sweep: Mapping[str, list[Any]], overrides: Mapping[str, Any],
+                 variants: Sequence[str]) -> list[Point]:
+        values: dict[str, list[Any]] = {k: [v] for k, v in self.parameters.items()}
+        values.update({k: list(v) for k, v in sweep.items()})
+        for key, value in overrides.items():
             values[key] = list(value) if isinstance(value, list) else [value]
         for key, options in values.items():
             values[key] = [self.family.params[key].parse(v, self.name) for v in options]
@@ -109,7 +125,7 @@ class Experiment:
         points = []
         for combo in itertools.product(*(values[k] for k in order)):
             params = tuple(zip(order, combo, strict=True))
-            points.extend(Point(self.name, variant, params) for variant in chosen)
+            points.extend(Point(self.name, variant, params) for variant in variants)
         return points
 
     def check_variants(self, variants: Sequence[str]) -> tuple[str, ...]:
@@ -176,10 +192,14 @@ def parse(raw: Mapping[str, Any], source: str) -> Experiment:
     for name, table in raw["profiles"].items():
         if name not in PROFILES:
             raise fail(f"profiles.{name} is not one of {', '.join(PROFILES)}")
-        sweep = {k: v if isinstance(v, list) else [v] for k, v in table.get("sweep", {}).items()}
+        sweep = _axes(table.get("sweep", {}))
+        also = table.get("also", [])
+        if not isinstance(also, list) or not all(isinstance(a, dict) for a in also):
+            raise fail(f"profiles.{name}.also must be a list of tables (each a smaller sweep)")
         profiles[name] = Profile(sweep, int(table.get("warmup", 1)), int(table.get("repeats", 3)),
-                                 str(table.get("note", "")))
-    for key in [*parameters, *(k for p in profiles.values() for k in p.sweep)]:
+                                 str(table.get("note", "")), tuple(_axes(a) for a in also))
+    for key in [*parameters, *(k for p in profiles.values()
+                               for sweep in (p.sweep, *p.also) for k in sweep)]:
         if key not in family.params:
             raise fail(f"parameter {key!r} is not one of {', '.join(family.params)}")
     fig = dict(raw["figure"])
@@ -200,6 +220,10 @@ def parse(raw: Mapping[str, Any], source: str) -> Experiment:
                       claim=raw["claim"], workload=family.name, variants=variants, stages=stages,
                       parameters=parameters, profiles=profiles, figure=figure,
                       checks=checks, order=int(raw.get("order", 100)), source=source)
+
+
+def _axes(table: Mapping[str, Any]) -> dict[str, list[Any]]:
+    return {k: v if isinstance(v, list) else [v] for k, v in table.items()}
 
 
 def parse_set(items: Sequence[str]) -> dict[str, Any]:

@@ -54,7 +54,10 @@ def plot_experiment(exp: Experiment, rows: pd.DataFrame, out: Path) -> list[Path
                  fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
     if not table.empty:
-        ax.legend(fontsize=7)
+        # past a few lines a legend inside the axes hides points: beside them instead
+        lines = len(ax.get_lines())
+        ax.legend(fontsize=7, **({} if lines <= 6 else
+                                 {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0)}))
     return _save(fig, out, exp.name)
 
 

@@ -30,6 +30,8 @@ SORTS = ("bitonic", "incremental", "counting")
 MESH_METHODS = ("classic", "geometry", "compact")
 BACKENDS = ("vertex", "compute")
 SURFACE_BOUNDS = ("domain", "fluid")
+#: where mesh normals come from: the field stage's SPH gradient, or differences of phi
+SURFACE_NORMALS = ("gradient", "differences")
 WALL_TERMS = ("touched", "all")  # which walls' terms the density and force passes evaluate
 
 
@@ -188,6 +190,7 @@ class Surface:
     reuse: float
     bounds: str
     every: int
+    normals: str = "gradient"
 
 
 @dataclass(frozen=True)
@@ -418,6 +421,7 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
             reuse=u.number("reuse", 0.0, ge=0.0),
             bounds=u.choice("bounds", SURFACE_BOUNDS, "domain"),
             every=u.integer("every", 1, ge=1),
+            normals=u.choice("normals", SURFACE_NORMALS, "gradient"),
         )
         u.finish()
 

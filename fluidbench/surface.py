@@ -46,7 +46,8 @@ class Surface:
         self.field_stage = make_field(scene, defines)
         # bounds = "fluid": the field skips the samples beyond h of the particles' box
         self.bounds = FluidBounds() if self.field_stage.fluid_bounds else None
-        self.field = GpuArray(self.grid.n, 4)
+        # (phi, grad phi), or phi alone with normals = "differences"
+        self.field = GpuArray(self.grid.n, self.field_stage.components)
         # the domain's walls bound the fluid: its surface closes along them
         self.mesher = make_mesher(surface.method, closed=True)
         self.renderer = renderer or Renderer(scene)
@@ -74,7 +75,9 @@ class Surface:
 
     def values(self) -> np.ndarray:
         """phi as float32 (S, S, S), indexed [i, j, k] = (x, y, z)."""
-        return as_volume(self.field.read()[:, 0], self.grid.samples).astype(np.float32)
+        field = self.field.read()
+        phi = field if field.ndim == 1 else field[:, 0]
+        return as_volume(phi, self.grid.samples).astype(np.float32)
 
     def capture(self) -> Mesh:
         return self.mesher.capture(self.field, self.grid, self.iso)

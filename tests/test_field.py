@@ -110,3 +110,42 @@ def test_surface_every_and_absent(ctx):
     assert not {"field", "mesh", "render"} & set(bare.timings)
     assert "surface" not in bare.memory()
     bare.release()
+
+
+@pytest.mark.parametrize("backend, method, reuse", [
+    ("vertex", "classic", 0.0), ("compute", "compact", 0.0), ("compute", "geometry", 1e-3)])
+def test_normals_by_differences_keep_phi_and_the_mesh(ctx, backend, method, reuse):
+    """normals = "differences": the field stage keeps phi alone (the same sum to float32
+    rounding: without the gradient the compiler fuses the loop its own way) in a quarter of
+    the memory; the mesh is that of phi alone (the float64 reference's triangles, places and
+    central-difference normals), on the same grid edges as the SPH gradient's mesh, with
+    normals close to its."""
+    from fluidbench.stages.mesh import marching_cubes_reference
+
+    raw = {"surface.samples": 22, "surface.method": method, "surface.reuse": reuse,
+           "backend": backend}
+    out = {}
+    for normals in ("gradient", "differences"):
+        sim = Simulation(Scene.from_dict(scene_dict(**raw, **{"surface.normals": normals})))
+        try:
+            sim.step(4)
+            sim.prepare()
+            surface = sim.surface
+            out[normals] = (surface.values(), surface.capture(), surface.field.components,
+                            sim.memory()["surface"], surface.grid, surface.iso)
+        finally:
+            sim.release()
+    phi, mesh, components, memory, grid, iso = out["differences"]
+    np.testing.assert_allclose(phi, out["gradient"][0], rtol=0,
+                               atol=1e-6 * np.abs(out["gradient"][0]).max())
+    assert (components, out["gradient"][2]) == (1, 4) and memory < out["gradient"][3]
+    want = marching_cubes_reference(phi.reshape(-1, order="F"), grid, iso, closed=True)
+    assert want.n_triangles > 0
+    np.testing.assert_array_equal(mesh.triangle_set(), want.triangle_set())
+    np.testing.assert_allclose(mesh.vertices, want.vertices, atol=1e-5 * max(grid.spacing))
+    np.testing.assert_allclose(mesh.normals, want.normals, atol=1e-4)
+    gradient = out["gradient"][1]
+    common, a, b = np.intersect1d(mesh.edges, gradient.edges, return_indices=True)
+    assert len(common) >= 0.99 * max(len(mesh.edges), len(gradient.edges))
+    cosine = np.einsum("ij,ij->i", mesh.normals[a], gradient.normals[b])
+    assert np.median(cosine) > 0.95 and np.abs(mesh.normals[a] - gradient.normals[b]).max() > 1e-3

@@ -70,6 +70,9 @@ def test_scene_cost_variants(ctx):
         finally:
             workload.close()
     assert measured["physics"][0] < measured["everything"][0] == measured["inviscid"][0]
+    # phi alone: the field's two copies (buffer and texture) a quarter as large
+    field_bytes = measured["fluid-bounds"][1].surface.grid.n * 2 * 4
+    assert measured["fluid-bounds"][0] - measured["phi-alone"][0] == 3 * field_bytes
 
 
 # --------------------------------------------------------------------------- walls
@@ -187,6 +190,14 @@ def test_a_wall_compiled_out_in_reach_is_missed(ctx):
 def test_walls_key_is_validated():
     with pytest.raises(SceneError, match="sph.*walls.*touched, all"):
         Scene.from_dict(scene_dict(**{"sph.walls": "some"}))
+
+
+def test_phi_alone_compiles_the_gradient_out():
+    """[surface] normals = "differences": the field pass neither sums nor stores grad phi."""
+    scene = Scene.load("dam-break")
+    assert "grad +=" in preprocessed("field", scene)
+    text = preprocessed("field", scene, PHI_ONLY=1)
+    assert "grad" not in text and "out float v_field" in text
 
 
 # --------------------------------------------------------------------------- bounds = "fluid"

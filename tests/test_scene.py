@@ -60,6 +60,7 @@ def test_lattice_counts():
         ({"surface": {"samples": 1}}, ["surface.samples", ">= 2"]),
         ({"surface": {"iso": float("nan")}}, ["surface.iso", "finite"]),
         ({"surface": {"method": "dual"}}, ["surface.method", "classic"]),
+        ({"surface": {"normals": "analytic"}}, ["surface.normals", "gradient", "differences"]),
         ({"backend": "cuda"}, ["backend", "vertex"]),
     ],
 )

@@ -37,16 +37,24 @@ def test_every_program_file_is_glsl_es():
         assert re.fullmatch(r"#version (310|320) es", head), f"{name}.glsl: {head}"
 
 
+def layouts(name):
+    """The field layouts a program is built for: (phi, grad phi), and phi alone where it
+    reads or writes that (PHI_ONLY, [surface] normals = "differences")."""
+    text = gl.shader_source(name, gl.shader_stages(name)[0], {})
+    return [{}, {"PHI_ONLY": 1}] if "PHI_ONLY" in text else [{}]
+
+
 @pytest.mark.parametrize("name", PROGRAMS)
 def test_program_compiles_in_context(ctx, name):
-    gl.program(name, defines_for(name))
+    for layout in layouts(name):
+        gl.program(name, {**defines_for(name), **layout})
 
 
 @pytest.mark.skipif(shutil.which("glslangValidator") is None, reason="glslangValidator missing")
 @pytest.mark.parametrize("name", PROGRAMS)
 def test_program_validates_for_es(tmp_path, name):
-    for stage in gl.shader_stages(name):
-        source = gl.shader_source(name, stage, defines_for(name))
+    for stage, layout in ((s, lay) for s in gl.shader_stages(name) for lay in layouts(name)):
+        source = gl.shader_source(name, stage, {**defines_for(name), **layout})
         path = tmp_path / f"{name}.{EXT[stage]}"
         path.write_text(source)
         result = subprocess.run(["glslangValidator", str(path)], capture_output=True, text=True)

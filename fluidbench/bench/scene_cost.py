@@ -11,6 +11,8 @@ Variants (each the same scaled scene; each adds one reduction to the one before)
                    check compiled out (WALLS)
     fluid-bounds   ``[surface] bounds = "fluid"``: field samples beyond h of the fluid's box
                    skip the query
+    phi-alone      ``[surface] normals = "differences"``: the field keeps phi alone (a quarter
+                   of its memory), marching cubes takes normals by central differences
     every4         the surface every 4th step (``[surface] every = 4``)
     physics        no ``[surface]`` table: no field or mesh buffers, no field or mesh passes
 
@@ -30,16 +32,18 @@ from fluidbench.bench import workloads
 
 NAME = "scene_cost"
 _ALL = {"sph.viscosity": 1e-30, "sph.walls": "all", "surface.bounds": "domain",
-        "surface.every": 1}
+        "surface.every": 1, "surface.normals": "gradient"}
 _INVISCID = {**_ALL, "sph.viscosity": 0.0}
 _WALLS = {**_INVISCID, "sph.walls": "touched"}
 _BOUNDS = {**_WALLS, "surface.bounds": "fluid"}
+_PHI = {**_BOUNDS, "surface.normals": "differences"}
 VARIANTS: dict[str, dict[str, Any]] = {
     "everything": _ALL,
     "inviscid": _INVISCID,
     "walls": _WALLS,
     "fluid-bounds": _BOUNDS,
-    "every4": {**_BOUNDS, "surface.every": 4},
+    "phi-alone": _PHI,
+    "every4": {**_PHI, "surface.every": 4},
     "physics": {**_WALLS, "surface": None},
 }
 

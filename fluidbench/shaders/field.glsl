@@ -5,11 +5,21 @@
 // The compute twin (beyond the report) is the same code: over every sample (the compute
 // backend's full field) or, with SAMPLE_LIST, over the samples field_reuse.glsl listed.
 // With FLUID_BOUNDS ([surface] bounds = "fluid") the samples beyond h of the fluid's box
-// skip the query.
+// skip the query.  With PHI_ONLY ([surface] normals = "differences") a sample is phi alone:
+// the gradient is neither summed nor stored (a quarter of the bytes, which a phone GPU's
+// bandwidth feels), and marching cubes takes it by central differences of phi.
 // defines: LOCAL_SIZE=256 SAMPLE_LIST=1 FLUID_BOUNDS=1
 #if defined VERTEX_SHADER || defined COMPUTE_SHADER
 #ifndef FLUID_BOUNDS
 #define FLUID_BOUNDS 0
+#endif
+#ifndef PHI_ONLY
+#define PHI_ONLY 0
+#endif
+#if PHI_ONLY
+#define SAMPLE float
+#else
+#define SAMPLE vec4
 #endif
 precision highp float;
 precision highp int;
@@ -20,7 +30,7 @@ precision highp int;
 layout(std430, binding = 0) readonly buffer Position { vec4 u_position[]; };
 layout(std430, binding = 1) readonly buffer Density { vec2 u_density[]; };
 layout(std430, binding = 2) readonly buffer CellStart { int u_cell_start[]; };
-layout(std430, binding = 3) writeonly buffer Field { vec4 field[]; };
+layout(std430, binding = 3) writeonly buffer Field { SAMPLE field[]; };
 #if SAMPLE_LIST
 layout(std430, binding = 4) readonly buffer Samples { uint sample_list[]; };
 layout(std430, binding = 5) readonly buffer Plan { uint plan[]; };  // groups x y z, samples
@@ -36,13 +46,13 @@ uniform highp isampler2D u_cell_start;
 #if FLUID_BOUNDS
 uniform highp sampler2D u_bounds;
 #endif
-out vec4 v_field;
+out SAMPLE v_field;
 #endif
 uniform int u_samples;
 uniform vec3 u_spacing;
 #include "query_inc.glsl"
 
-vec4 field_at_sample(int sample_index) {
+SAMPLE field_at_sample(int sample_index) {
     int s = u_samples;
     ivec3 node = ivec3(sample_index % s, (sample_index / s) % s, sample_index / (s * s));
     vec3 x = vec3(node) * u_spacing;
@@ -53,11 +63,13 @@ vec4 field_at_sample(int sample_index) {
     vec3 reach = vec3(1.001 * H);
     if (any(lessThan(x, AT(u_bounds, 0).xyz - reach))
             || any(greaterThan(x, AT(u_bounds, 1).xyz + reach))) {
-        return vec4(0.0);
+        return SAMPLE(0.0);
     }
 #endif
     float phi = 0.0;
+#if !PHI_ONLY
     vec3 grad = vec3(0.0);
+#endif
     FOR_EACH_CANDIDATE(x, j) {
         vec3 d = x - AT(u_position, j).xyz;
         float q2 = dot(d, d) * (1.0 / (H * H));
@@ -65,11 +77,17 @@ vec4 field_at_sample(int sample_index) {
             float volume = 1.0 / AT(u_density, j).x;
             float w = 1.0 - q2;
             phi += volume * w * w * w;
+#if !PHI_ONLY
             grad += (volume * w * w) * d;
+#endif
         }
     }
     // the constants are applied once, outside the loop: fewer roundings, same as the reference
+#if PHI_ONLY
+    return MASS * POLY6_COEF * phi;
+#else
     return vec4(MASS * POLY6_COEF * phi, (-6.0 * MASS * POLY6_COEF / (H * H)) * grad);
+#endif
 }
 
 void main() {

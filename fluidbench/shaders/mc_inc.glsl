@@ -37,7 +37,10 @@ float phi_at(ivec3 n) {
     return texelFetch(u_field, texel(node_index(n)), 0).x;
 }
 
-#if defined PHI_ONLY
+#ifndef PHI_ONLY
+#define PHI_ONLY 0
+#endif
+#if PHI_ONLY
 // grad phi by central differences of the samples, one-sided on the grid's boundary
 // (numpy.gradient's, and fluidbench.stages.field.from_volume's)
 vec4 sample_at(ivec3 n) {

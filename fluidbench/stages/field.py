@@ -108,8 +108,15 @@ def from_volume(values: np.ndarray, spacing: Sequence[float] = (1.0, 1.0, 1.0)) 
 # --------------------------------------------------------------------------- GPU stage
 
 
+def field_components(defines: dict[str, object]) -> int:
+    """Values a sample holds: (phi, grad phi), or phi alone with ``PHI_ONLY`` ([surface]
+    normals = "differences")."""
+    return 1 if defines.get("PHI_ONLY") else 4
+
+
 class Field:
-    """S^3 invocations through transform feedback; writes (phi, grad phi) per sample.
+    """S^3 invocations through transform feedback; writes (phi, grad phi) per sample, or phi
+    alone with the ``PHI_ONLY`` define.
 
     With ``fluid_bounds`` ([surface] bounds = "fluid") ``run`` takes the particles' box
     (:class:`~fluidbench.stages.step_control.FluidBounds`) and the samples beyond h of it
@@ -119,6 +126,7 @@ class Field:
 
     def __init__(self, defines: dict[str, object], fluid_bounds: bool = False) -> None:
         self.fluid_bounds = fluid_bounds
+        self.components = field_components(defines)
         self.pass_ = Pass("field", {**defines, "FLUID_BOUNDS": int(fluid_bounds)}, ["v_field"])
 
     def run(self, position: GpuArray, density: GpuArray, cell_start: GpuArray, out: GpuArray,
@@ -128,7 +136,7 @@ class Field:
         ``ids``, the particle id of each slot, is for the stages that remember particles
         from one evaluation to the next (:class:`FieldReuse`); ``bounds`` the particles' box
         when the stage was made with ``fluid_bounds``."""
-        _check_out(out, grid)
+        _check_out(out, grid, self.components)
         inputs = {"u_position": position, "u_density": density, "u_cell_start": cell_start}
         if self.fluid_bounds:
             inputs["u_bounds"] = _need_bounds(bounds)
@@ -144,9 +152,10 @@ def _need_bounds(bounds: GpuArray | None) -> GpuArray:
     return bounds
 
 
-def _check_out(out: GpuArray, grid: SampleGrid) -> None:
-    if out.n != grid.n or out.components != 4:
-        raise ValueError(f"field array must be ({grid.n}, 4), got ({out.n}, {out.components})")
+def _check_out(out: GpuArray, grid: SampleGrid, components: int) -> None:
+    if out.n != grid.n or out.components != components:
+        raise ValueError(f"field array must be ({grid.n}, {components}), got "
+                         f"({out.n}, {out.components})")
 
 
 class FieldCompute:
@@ -156,13 +165,14 @@ class FieldCompute:
 
     def __init__(self, defines: dict[str, object], fluid_bounds: bool = False) -> None:
         self.fluid_bounds = fluid_bounds
+        self.components = field_components(defines)
         self.kernel = Kernel("field", {**defines, "SAMPLE_LIST": 0,
                                        "FLUID_BOUNDS": int(fluid_bounds)})
 
     def run(self, position: GpuArray, density: GpuArray, cell_start: GpuArray, out: GpuArray,
             grid: SampleGrid, ids: GpuArray | None = None,
             bounds: GpuArray | None = None) -> None:
-        _check_out(out, grid)
+        _check_out(out, grid, self.components)
         buffers = {0: position, 1: density, 2: cell_start, 3: out}
         if self.fluid_bounds:
             buffers[6] = _need_bounds(bounds)
@@ -191,6 +201,7 @@ class FieldReuse:
             raise InputError(f"surface.reuse = {eps!r} is out of range: must be >= 0")
         self.eps = float(eps)
         self.spec = spec
+        self.components = field_components(defines)
         self.kernels = {stage: Kernel("field_reuse", {**defines, stage: 1})
                         for stage in self.STAGES}
         self.evaluate = Kernel("field", {**defines, "SAMPLE_LIST": 1})
@@ -213,7 +224,7 @@ class FieldReuse:
         self.fill.run(4 * n, {0: b["reference"]}, u_value=far)
         for name, count in (("plan", 13), ("cell_marked", keys), ("sample_marked", grid.n)):
             self.fill.run(count, {0: b[name]}, u_value=0)
-        self.fill.run(4 * grid.n, {0: out}, u_value=0)
+        self.fill.run(self.components * grid.n, {0: out}, u_value=0)
         # samples per axis within one cell (and the 1 % margin) of a cell, either side
         reach = 3.02 * np.asarray(self.spec.cell_size) / np.asarray(grid.spacing)
         self.box = tuple(int(v) for v in np.minimum(np.floor(reach) + 2, grid.samples))
@@ -223,7 +234,7 @@ class FieldReuse:
             grid: SampleGrid, ids: GpuArray | None = None,
             bounds: GpuArray | None = None) -> None:
         """``bounds`` is not needed: reuse never evaluates a sample no particle can reach."""
-        _check_out(out, grid)
+        _check_out(out, grid, self.components)
         if ids is None:
             raise ValueError("field reuse needs the particle id of each slot (ids)")
         n = ids.n
@@ -259,7 +270,10 @@ class FieldReuse:
 def make_field(scene: Scene, defines: dict[str, object]) -> Field | FieldCompute | FieldReuse:
     """The field stage a scene asks for: ``reuse`` when ``[surface] reuse`` > 0, else the
     full field of the scene's backend, limited to the fluid's box with ``bounds = "fluid"``
-    (reuse already skips every sample no particle can reach)."""
+    (reuse already skips every sample no particle can reach); phi alone with ``normals =
+    "differences"``."""
+    if scene.surface is not None and scene.surface.normals == "differences":
+        defines = {**defines, "PHI_ONLY": 1}
     if scene.surface is not None and scene.surface.reuse > 0.0:
         return FieldReuse(defines, scene.surface.reuse, GridSpec.of(scene))
     fluid = scene.surface is not None and scene.surface.bounds == "fluid"

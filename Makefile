@@ -47,7 +47,8 @@ peers: setup
 # Issue 5's GPU targets in one short run on an NVIDIA machine that has Python, numpy, pandas
 # and matplotlib but no package registry (a lent device).  Here, `make device-pack` puts what
 # it lacks beside the checkout: the moderngl and glcontext wheels in .whl/, the GL loaders'
-# debs in .gl/ (both ignored by git; carry them).  There, `make gpu-targets GPU_OUT=DIR`
+# debs in .gl/ (both ignored by git; carry them; the debs are unpacked into / only where no
+# libEGL is installed).  There, `make gpu-targets GPU_OUT=DIR`
 # measures the best and the report's 64K and 1M steps (peers step) and the 64K and 1M
 # frames (frame), full profile, and writes DIR/data/*.csv, DIR/REPORT.md and the device.
 GPU_PYTHON ?= python3
@@ -69,7 +70,8 @@ device-pack: setup
 gpu-targets:
 	mkdir -p $(GPU_OUT)
 	set -e; \
-	if ls .gl/*.deb >/dev/null 2>&1; then for f in .gl/*.deb; do dpkg -x $$f /; done; ldconfig; fi; \
+	if ! ldconfig -p | grep -q 'libEGL.so.1 ' && ls .gl/*.deb >/dev/null 2>&1; then \
+	  for f in .gl/*.deb; do dpkg -x $$f /; done; ldconfig; fi; \
 	if ls .whl/*.whl >/dev/null 2>&1; then \
 	  $(GPU_PYTHON) -m pip install -q --no-index --no-deps --no-compile --no-cache-dir \
 	    --upgrade --target /tmp/site .whl/*.whl; fi; \

@@ -124,6 +124,38 @@ def test_incremental_sort_coherent_steps(ctx, rng, n):
         assert max(moved[1:]) < n // 4  # the later steps were repairs, not the fallback
 
 
+def test_coherent_sort_workload_starts_from_a_fluid_in_motion(ctx, monkeypatch):
+    """incremental_sort's points start from the scene run warm_time simulated seconds (once a
+    process, shared by every variant and dt): a dam-break at rest moves no key between cells,
+    the falling one does, and the measured steps start from the warm state's particles."""
+    from fluidbench.bench import variants, workloads
+
+    monkeypatch.setattr(variants, "_WARM", {})
+    params = {"scene": "dam-break", "N": 2000, "C": 0, "query": "corner8", "dt_scale": 2.0,
+              "warm_steps": 2}
+    moved = {}
+    for warm_time in (0.0, 0.04):
+        workload = workloads.make("coherent_sort", "incremental",
+                                  {**params, "warm_time": warm_time})
+        try:
+            for _ in range(3):
+                assert workload.run()["sort"] > 0
+            moved[warm_time] = workload.info()["moved"]
+        finally:
+            workload.close()
+    assert moved[0.0] == 0 < moved[0.04]
+    (key,) = variants._WARM
+    state = variants._WARM[key]
+    assert np.abs(state["velocity"]).max() > 0.1  # falling after 0.04 s
+    workload = workloads.make("coherent_sort", "bitonic", {**params, "warm_time": 0.04,
+                                                           "warm_steps": 0})
+    try:
+        assert len(variants._WARM) == 1  # the same warm state, not simulated again
+        np.testing.assert_allclose(workload.scene.positions, state["position"], atol=1e-6)
+    finally:
+        workload.close()
+
+
 def test_incremental_sort_teleport_falls_back(ctx, rng):
     n, n_keys = 6000, 900
     sorter = IncrementalSort()

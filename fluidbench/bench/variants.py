@@ -53,8 +53,11 @@ FAMILIES["coherent_sort"] = Family(
     {**_SIM, "dt_scale": Param("dt_scale", float, "time step as a multiple of the scene's dt",
                                0, 1000),
      "warm_steps": Param("warm_steps", int, "steps run (untimed) before the measured ones",
-                         0, 100000)},
-    ("sort",), lambda p: _sort_cost(p["N"]) * (1 + p["warm_steps"]), "bitonic")
+                         0, 100000),
+     "warm_time": Param("warm_time", float, "simulated seconds (untimed, by the fastest "
+                        "pipeline) the fluid runs before that", 0, 10)},
+    ("sort",), lambda p: _sort_cost(p["N"]) * (1 + p["warm_steps"] + p.get("warm_time", 0) / 1e-4),
+    "bitonic")
 
 FAMILIES["field_reuse"] = Family(
     "field_reuse", "the field with reuse at tolerance eps, and its error against the full field",
@@ -73,23 +76,62 @@ def _random_sort(sort: str, backend: str) -> None:
     register("sort", variant_name(sort, backend))(factory)
 
 
+#: States of scaled scenes run to a simulated time, by (scene, N, C, query, time): every
+#: variant and dt of a sweep starts from the same fluid in motion, simulated once a process.
+_WARM: dict[tuple[Any, ...], dict[str, np.ndarray]] = {}
+
+
+def warm_state(params: Mapping[str, Any], time: float) -> dict[str, np.ndarray]:
+    """The scaled scene's particles after ``time`` simulated seconds at its own dt, run by the
+    fastest pipeline (counting sort, compute backend: the same physics to float32 rounding)
+    without a surface; domain coordinates."""
+    from fluidbench.pipeline import Simulation
+
+    key = (params["scene"], int(params["N"]), int(params["C"]), params["query"], float(time))
+    if key not in _WARM:
+        scene = scaled_scene(params, {"grid.sort": "counting", "backend": "compute"})
+        sim = Simulation(scene.without_surface())
+        try:
+            sim.step(max(0, round(time / scene.sph.dt)))
+            _WARM[key] = sim.state()
+        finally:
+            sim.release()
+    return _WARM[key]
+
+
 class CoherentSortWorkload(SimulationWorkload):
     """Steps of a scaled scene at ``dt`` times its time step; only the sort stage is recorded.
-    Each repetition is the next step: its keys come in the order of the last sort."""
+    The fluid first runs ``warm_time`` simulated seconds at the scene's own dt (untimed, see
+    :func:`warm_state`): a dam-break that has not started to fall moves no key between cells,
+    whatever the dt.  Then ``warm_steps`` steps with the measured sort give it a previous
+    order; each repetition is the next step, its keys in the order of the last sort.
+    ``moved`` is the median of the keys the repetitions' sorts found changed."""
 
     def __init__(self, params: Mapping[str, Any], sort: str, backend: str) -> None:
+        from fluidbench import accuracy
+
         dt = scaled_scene(params).sph.dt * float(params["dt_scale"])
-        super().__init__(params, {"grid.sort": sort, "backend": backend, "sph.dt": dt})
+        scene = scaled_scene(params, {"grid.sort": sort, "backend": backend, "sph.dt": dt})
+        warm_time = float(params.get("warm_time", 0.0))
+        if warm_time > 0.0:
+            state = warm_state(params, warm_time)
+            scene = accuracy.scene_at(scene, state["position"], state["velocity"])
+        super().__init__(params, scene=scene)
         self.sim.step(int(params["warm_steps"]))
+        self.moved: list[int] = []
 
     def run(self) -> dict[str, float]:
         self.sim.step(1)
-        return {"sort": self.sim.timings["sort"]}
+        timings = {"sort": self.sim.timings["sort"]}
+        if hasattr(self.sim.sorter, "moved"):
+            self.moved.append(self.sim.sorter.moved)  # a read-back, after the timed step
+        return timings
 
     def info(self) -> dict[str, Any]:
         sorter = self.sim.sorter
-        return {**super().info(), "dt": self.scene.sph.dt, "passes": sorter.passes,
-                "moved": getattr(sorter, "moved", "")}
+        return {**super().info(), "dt": self.scene.sph.dt,
+                "passes": sorter.passes,
+                "moved": int(np.median(self.moved)) if self.moved else ""}
 
 
 def _coherent_sort(sort: str, backend: str) -> None:

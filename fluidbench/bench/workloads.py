@@ -283,11 +283,13 @@ class SimulationWorkload:
     #: (only the particle update is measured) and :meth:`run` decides.
     surface_every = 0
 
-    def __init__(self, params: Mapping[str, Any], values: Mapping[str, Any] | None = None) -> None:
+    def __init__(self, params: Mapping[str, Any], values: Mapping[str, Any] | None = None,
+                 scene: Scene | None = None) -> None:
+        """``scene``, when given, replaces the scaled scene of ``params`` and ``values``."""
         from fluidbench.pipeline import Simulation
 
         self.params = dict(params)
-        self.scene = scaled_scene(params, values)
+        self.scene = scene if scene is not None else scaled_scene(params, values)
         self.sim = Simulation(self.scene)
         if self.sim.surface is not None:
             self.sim.surface.every = self.surface_every

@@ -56,6 +56,7 @@ FAMILIES["coherent_sort"] = Family(
                          0, 100000),
      "warm_time": Param("warm_time", float, "simulated seconds (untimed, by the fastest "
                         "pipeline) the fluid runs before that", 0, 10)},
+    # the progress bar's weight: the warm run counted as steps of about 1e-4 s
     ("sort",), lambda p: _sort_cost(p["N"]) * (1 + p["warm_steps"] + p.get("warm_time", 0) / 1e-4),
     "bitonic")
 
@@ -129,8 +130,7 @@ class CoherentSortWorkload(SimulationWorkload):
 
     def info(self) -> dict[str, Any]:
         sorter = self.sim.sorter
-        return {**super().info(), "dt": self.scene.sph.dt,
-                "passes": sorter.passes,
+        return {**super().info(), "dt": self.scene.sph.dt, "passes": sorter.passes,
                 "moved": int(np.median(self.moved)) if self.moved else ""}
 
 

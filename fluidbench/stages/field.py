@@ -108,9 +108,18 @@ def from_volume(values: np.ndarray, spacing: Sequence[float] = (1.0, 1.0, 1.0)) 
 # --------------------------------------------------------------------------- GPU stage
 
 
+#: Values a sample holds in each field layout: (phi, grad phi), or phi alone.
+FIELD_COMPONENTS = (4, 1)
+
+
+def layout_defines(components: int) -> dict[str, object]:
+    """The shader defines of a field layout: ``PHI_ONLY`` for phi alone ([surface] normals =
+    "differences"; field.glsl writes it, mc_inc.glsl reads it)."""
+    return {"PHI_ONLY": 1} if components == 1 else {}
+
+
 def field_components(defines: dict[str, object]) -> int:
-    """Values a sample holds: (phi, grad phi), or phi alone with ``PHI_ONLY`` ([surface]
-    normals = "differences")."""
+    """The layout a field stage compiled with ``defines`` writes (see :func:`layout_defines`)."""
     return 1 if defines.get("PHI_ONLY") else 4
 
 
@@ -273,7 +282,7 @@ def make_field(scene: Scene, defines: dict[str, object]) -> Field | FieldCompute
     (reuse already skips every sample no particle can reach); phi alone with ``normals =
     "differences"``."""
     if scene.surface is not None and scene.surface.normals == "differences":
-        defines = {**defines, "PHI_ONLY": 1}
+        defines = {**defines, **layout_defines(1)}
     if scene.surface is not None and scene.surface.reuse > 0.0:
         return FieldReuse(defines, scene.surface.reuse, GridSpec.of(scene))
     fluid = scene.surface is not None and scene.surface.bounds == "fluid"

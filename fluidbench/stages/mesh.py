@@ -36,7 +36,13 @@ import numpy as np
 from fluidbench.errors import InputError
 from fluidbench.gl import TEX_WIDTH, GpuArray, Kernel, Pass, context, program
 from fluidbench.scan import ExclusiveScan
-from fluidbench.stages.field import SampleGrid, as_volume, from_volume
+from fluidbench.stages.field import (
+    FIELD_COMPONENTS,
+    SampleGrid,
+    as_volume,
+    from_volume,
+    layout_defines,
+)
 from fluidbench.stages.mc_tables import (
     CORNERS,
     MAX_TRIANGLES,
@@ -200,7 +206,7 @@ class MarchingCubes:
     def _program(self, field: GpuArray) -> tuple[moderngl.Program, moderngl.VertexArray]:
         """The form's program (and its attribute-less vertex array) for the field's layout."""
         if field.components not in self._programs:
-            prog = program(self.shader, field_defines(field) or None, VARYINGS)
+            prog = program(self.shader, layout_defines(field.components) or None, VARYINGS)
             self._programs[field.components] = (prog, context().vertex_array(prog, []))
         return self._programs[field.components]
 
@@ -263,14 +269,6 @@ def _check_field(field: GpuArray, grid: SampleGrid) -> None:
         raise ValueError(f"field array must be ({grid.n}, 4) or ({grid.n}, 1) for "
                          f"S = {grid.samples}, got ({field.n}, {field.components})")
 
-
-#: components of a field the forms take: (phi, grad phi), or phi alone
-FIELD_COMPONENTS = (4, 1)
-
-
-def field_defines(field: GpuArray) -> dict[str, object]:
-    """The shader defines for a field's layout: PHI_ONLY for phi alone (mc_inc.glsl)."""
-    return {"PHI_ONLY": 1} if field.components == 1 else {}
 
 
 class ClassicMarchingCubes(MarchingCubes):
@@ -410,9 +408,12 @@ class CompactMarchingCubes(MarchingCubes):
 
     def __init__(self) -> None:
         super().__init__()
-        self.kernels = {stage: Kernel("mc_compact", {stage: 1}) for stage in self.PASSES}
-        # VERTICES alone reads a sample's gradient; INSIDE gathers phi from either layout
-        self.kernels["VERTICES_PHI"] = Kernel("mc_compact", {"VERTICES": 1, "PHI_ONLY": 1})
+        # VERTICES alone reads a sample's gradient, so it is built for each field layout;
+        # INSIDE gathers phi from either
+        self.kernels = {stage: Kernel("mc_compact", {stage: 1}) for stage in self.PASSES
+                        if stage != "VERTICES"}
+        self.vertices = {c: Kernel("mc_compact", {"VERTICES": 1, **layout_defines(c)})
+                         for c in FIELD_COMPONENTS}
         self.program = program("mc_compact")
         self.cells = -1
         self.capacity = 0
@@ -477,8 +478,8 @@ class CompactMarchingCubes(MarchingCubes):
         yield "scan"
         k["LIST"].run(rows, bindings, **uniforms)
         yield "list"
-        for stage in ("VERTICES", "GENERATE"):
-            kernel = k["VERTICES_PHI" if stage == "VERTICES" and field.components == 1 else stage]
+        for stage, kernel in (("VERTICES", self.vertices[field.components]),
+                              ("GENERATE", k["GENERATE"])):
             kernel.run_indirect(b["plan"], self.DISPATCH_OFFSET[stage], bindings, **uniforms)
             yield stage.lower()
 
@@ -572,7 +573,7 @@ def _field_array(field: np.ndarray, grid: SampleGrid) -> np.ndarray:
     field = np.asarray(field)
     if field.shape == (grid.n,):
         field = field[:, None]
-    if field.shape not in ((grid.n, 4), (grid.n, 1)):
+    if field.shape not in {(grid.n, c) for c in FIELD_COMPONENTS}:
         raise InputError(f"field must have shape ({grid.n}, 4), or ({grid.n},) for phi alone, "
                          f"for S = {grid.samples}, got {field.shape}")
     return field

@@ -8,7 +8,8 @@ runs it; :data:`COMMANDS` lists them in the order ``--help`` shows.
 from __future__ import annotations
 
 import argparse
-import os
+import math
+import signal
 import sys
 import warnings
 from collections.abc import Callable, Sequence
@@ -16,14 +17,17 @@ from pathlib import Path
 
 import numpy as np
 
-from fluidbench.errors import FluidbenchError, InputError
+from fluidbench import outputs
+from fluidbench.errors import FluidbenchError, InputError, Interrupted, one_line
+from fluidbench.limits import FLOAT32_SAFE, MAX_FRAME
+from fluidbench.outputs import output_file, output_folder
 
 
 class _Parser(argparse.ArgumentParser):
     """argparse, but a usage error is one line and exit 2 (argparse prints usage first)."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        sys.stderr.write(f"fluidbench: {message}\n")
+        sys.stderr.write(f"fluidbench: {one_line(message)}\n")
         raise SystemExit(2)
 
 
@@ -42,20 +46,28 @@ def positive_int(name: str, minimum: int = 0) -> Callable[[str], int]:
     return parse
 
 
-def writable(path: str) -> Path:
-    """An output path whose folder exists or can be made; checked before any work is done."""
-    out = Path(path)
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"--out {path}: cannot create folder {out.parent} "
-                         f"({exc.strerror})") from exc
-    if out.is_dir():
-        raise InputError(f"--out {path}: is a folder, expected a file path")
-    target = out if out.exists() else out.parent
-    if not os.access(target, os.W_OK):
-        raise InputError(f"--out {path}: not writable")
-    return out
+def number(name: str, limit: float = FLOAT32_SAFE) -> Callable[[str], float]:
+    """A finite number within +-limit (what float32 shaders and matrices can hold)."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        if not math.isfinite(value) or abs(value) > limit:
+            raise argparse.ArgumentTypeError(f"{name} = {text} is out of range: must be a "
+                                             f"finite number within +-{limit:g}")
+        return value
+
+    return parse
+
+
+def device_label(text: str) -> str:
+    """A device label: a line of printable text (it names a figure's line and a CSV cell)."""
+    if not text.strip() or len(text) > 100 or not text.isprintable():
+        raise argparse.ArgumentTypeError(f"--device-label {text!r}: must be 1..100 printable "
+                                         "characters on one line")
+    return text
 
 
 def progress(total: int, desc: str):  # type: ignore[no-untyped-def]
@@ -90,24 +102,19 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from fluidbench.scene import Scene
 
     scene = Scene.load(args.scene)
-    out = writable(args.out)
-    sim = Simulation(scene)
-    if args.steps == 0:
-        sim.prepare()
-    else:
-        chunk = max(1, args.steps // 100)
-        with progress(args.steps, scene.name) as bar:
-            done = 0
-            while done < args.steps:
-                k = min(chunk, args.steps - done)
-                sim.step(k)
-                done += k
-                bar.update(k)
-    # STATE.npz is float32 throughout (the API's positions are float64 for far-away domains)
-    state = {key: value.astype(np.float32) for key, value in sim.state().items()}
-    np.savez(out, **state)
-    _print_timings(sim.timings, gl.renderer(), sim.timer.clock)
-    print(f"wrote {out} ({scene.n} particles, {sim.steps} steps, t = {sim.time:.4g} s)")
+    out = output_file(args.out, suffix=".npz", inputs=[scene.source])
+    with Simulation(scene) as sim:
+        if args.steps == 0:
+            sim.prepare()
+        else:
+            with progress(args.steps, scene.name) as bar:
+                _advance(sim, args.steps, bar)
+        # STATE.npz is float32 throughout (the API's positions are float64 for far domains)
+        state = {key: value.astype(np.float32) for key, value in sim.state().items()}
+        with outputs.atomic(out) as handle:
+            np.savez(handle, **state)
+        _print_timings(sim.timings, gl.renderer(), sim.timer.clock)
+        print(f"wrote {out} ({scene.n} particles, {sim.steps} steps, t = {sim.time:.4g} s)")
     return 0
 
 
@@ -185,32 +192,41 @@ def _args_run(p: argparse.ArgumentParser) -> None:
                    help="change a parameter or replace a sweep axis (N=1024,4096)")
     p.add_argument("--variants", help="comma-separated variants to measure (default: the "
                                       "experiment's)")
-    p.add_argument("--device-label", help="the device column (default: from the renderer)")
+    p.add_argument("--device-label", type=device_label,
+                   help="the device column (default: from the renderer)")
     p.add_argument("--resume", action="store_true",
-                   help="skip points this device already measured in the CSV")
+                   help="skip points this device already measured completely with this "
+                        "profile")
+    p.add_argument("--replace", action="store_true",
+                   help="drop this device's earlier rows of the points to measure first "
+                        "(without it a run adds a new run beside the old ones)")
     p.add_argument("--shard", default="0/1", metavar="K/M",
                    help="run every M-th sweep point starting at K (0 <= K < M)")
     p.add_argument("--out", default="reports", help="output folder (default reports/)")
 
 
-def _run_one(name: str, args: argparse.Namespace) -> None:
+def _run_one(name: str, args: argparse.Namespace, run_id: str | None = None) -> None:
     from fluidbench.bench import experiment, harness
 
     overrides = experiment.parse_set(getattr(args, "set", []))
     variants = args.variants.split(",") if getattr(args, "variants", None) else None
     shard = harness.parse_shard(getattr(args, "shard", "0/1"))
     resume = getattr(args, "resume", False)
+    replace = getattr(args, "replace", False)
+    out = output_folder(args.out)
     if name == "peers":  # three sweeps (grid, step, mesh), defined in experiments/peers/
         from fluidbench.bench.peers import experiment as peers
 
-        runs = peers.run(args.profile, Path(args.out), overrides, variants, args.device_label,
-                         resume, shard)
+        runs = peers.run(args.profile, out, overrides, variants, args.device_label,
+                         resume, shard, replace=replace, run_id=run_id)
     else:
-        runs = [harness.run(experiment.load(name), args.profile, Path(args.out), overrides,
-                            variants, args.device_label, resume, shard)]
+        runs = [harness.run(experiment.load(name), args.profile, out, overrides,
+                            variants, args.device_label, resume, shard, replace=replace,
+                            run_id=run_id)]
     for result in runs:
         skipped = f", {len(result.skipped)} already there" if result.skipped else ""
-        failed = f", {len(result.failed)} skipped (see warnings)" if result.failed else ""
+        failed = (f", {len(result.failed)} without a time (see warnings)"
+                  if result.failed else "")
         print(f"{result.path.stem}: {len(result.measured)} points in {result.seconds:.1f} s"
               f"{skipped}{failed} -> {result.path}")
 
@@ -223,6 +239,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _args_plot(p: argparse.ArgumentParser) -> None:
     p.add_argument("csv", nargs="*", help="results CSVs, merged (default: OUT/data/*.csv)")
     p.add_argument("--out", default="reports", help="output folder (default reports/)")
+    p.add_argument("--pool-runs", action="store_true",
+                   help="pool every run's repetitions of a point (default: its newest run)")
 
 
 def _csvs(args: argparse.Namespace) -> list[Path]:
@@ -237,7 +255,8 @@ def _csvs(args: argparse.Namespace) -> list[Path]:
 def _cmd_plot(args: argparse.Namespace) -> int:
     from fluidbench.bench import report
 
-    written = report.plot(_csvs(args), Path(args.out))
+    paths = _csvs(args)
+    written = report.plot(paths, output_folder(args.out), args.pool_runs)
     print(f"wrote {len(written)} figures and tables under {args.out}")
     return 0
 
@@ -245,15 +264,19 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 def _cmd_report(args: argparse.Namespace) -> int:
     from fluidbench.bench import report
 
-    print(f"wrote {report.build(_csvs(args), Path(args.out))}")
+    paths = _csvs(args)
+    print(f"wrote {report.build(paths, output_folder(args.out), args.pool_runs)}")
     return 0
 
 
 def _args_reproduce(p: argparse.ArgumentParser) -> None:
     _profile_arg(p)
-    p.add_argument("--device-label", help="the device column (default: from the renderer)")
+    p.add_argument("--device-label", type=device_label,
+                   help="the device column (default: from the renderer)")
     p.add_argument("--resume", action="store_true",
-                   help="skip points this device already measured")
+                   help="skip points this device already measured with this profile")
+    p.add_argument("--replace", action="store_true",
+                   help="drop this device's earlier rows of the points measured again")
     p.add_argument("--out", default="reports", help="output folder (default reports/)")
 
 
@@ -262,19 +285,22 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
     from fluidbench.bench import experiment, report
     from fluidbench.bench.peers.experiment import EXTRA_PACKAGES, extra_installed
+    from fluidbench.bench.results import new_run_id
 
+    output_folder(args.out)
     start = time.perf_counter()
+    run_id = new_run_id()  # one run of the whole suite: every experiment's rows share it
     for name in experiment.names():
-        _run_one(name, args)
+        _run_one(name, args, run_id)
     missing = extra_installed()
     if len(missing) == len(EXTRA_PACKAGES):
         print("peers: skipped, the peers extra is not installed (pip install -e '.[peers]')")
     else:
         if missing:
             print(f"peers: {', '.join(missing)} not installed; those tools get a note")
-        _run_one("peers", args)
+        _run_one("peers", args, run_id)
     path = report.build(report.default_csvs(Path(args.out)), Path(args.out))
-    print(f"wrote {path} ({time.perf_counter() - start:.0f} s in all)")
+    print(f"wrote {path} ({time.perf_counter() - start:.0f} s in all, run {run_id})")
     return 0
 
 
@@ -295,8 +321,9 @@ def _size(text: str) -> tuple[int, int]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"--size must be WxH (e.g. 640x480), "
                                          f"got {text!r}") from None
-    if not (1 <= width <= 8192 and 1 <= height <= 8192):
-        raise argparse.ArgumentTypeError(f"--size {text}: width and height must be 1..8192")
+    if not (1 <= width <= MAX_FRAME and 1 <= height <= MAX_FRAME):
+        raise argparse.ArgumentTypeError(f"--size {text}: width and height must be "
+                                         f"1..{MAX_FRAME}")
     return width, height
 
 
@@ -332,6 +359,12 @@ def _advance(sim, steps: int, bar) -> None:  # type: ignore[no-untyped-def]
         bar.update(k)
 
 
+def _scene_source(name: str) -> str:
+    from fluidbench.scene import resolve
+
+    return str(resolve(name))
+
+
 def _args_field(p: argparse.ArgumentParser) -> None:
     _surface_args(p)
     p.add_argument("--out", required=True,
@@ -341,37 +374,37 @@ def _args_field(p: argparse.ArgumentParser) -> None:
 def _cmd_field(args: argparse.Namespace) -> int:
     from fluidbench import gl
 
-    out = writable(args.out)
-    sim = _surface_simulation(args)
-    with progress(args.steps, sim.scene.name) as bar:
-        _advance(sim, args.steps, bar)
-    sim.prepare()
-    values = sim.surface.values()
-    with open(out, "wb") as handle:
-        np.save(handle, values)
-    _print_timings(sim.timings, gl.renderer(), sim.timer.clock)
-    s = values.shape[0]
-    print(f"wrote {out} (S = {s}, phi in [{values.min():.4g}, {values.max():.4g}], "
-          f"{sim.steps} steps)")
+    out = output_file(args.out, suffix=".npy", inputs=[_scene_source(args.scene)])
+    with _surface_simulation(args) as sim:
+        with progress(args.steps, sim.scene.name) as bar:
+            _advance(sim, args.steps, bar)
+        sim.prepare()
+        values = sim.field()
+        with outputs.atomic(out) as handle:
+            np.save(handle, values)
+        _print_timings(sim.timings, gl.renderer(), sim.timer.clock)
+        print(f"wrote {out} (S = {values.shape[0]}, phi in [{values.min():.4g}, "
+              f"{values.max():.4g}], {sim.steps} steps)")
     return 0
 
 
 def _args_mesh(p: argparse.ArgumentParser) -> None:
     _surface_args(p, scene_required=False)
     p.add_argument("--field", help="FIELD.npy: a float (S, S, S) array instead of a scene")
-    p.add_argument("--iso", type=float, default=None,
+    p.add_argument("--iso", type=number("--iso", math.inf), default=None,
                    help="iso value (required with --field; default: the scene's)")
-    p.add_argument("--bounds", type=float, nargs=6, metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
+    p.add_argument("--bounds", type=number("--bounds"), nargs=6,
+                   metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
                    help="with --field: where samples (0,0,0) and (S-1,S-1,S-1) lie "
                         "(default the unit cube)")
     p.add_argument("--method", type=_method, default=None,
-                   help="classic | geometry (default: the scene's, or classic)")
+                   help="classic | geometry | compact (default: the scene's, or classic)")
     p.add_argument("--out", required=True, help="MESH.ply to write")
 
 
 def _cmd_mesh(args: argparse.Namespace) -> int:
     from fluidbench.stages.mesh import check_iso
-    from fluidbench.surface import load_volume, mesh_of_volume, write_mesh
+    from fluidbench.surface import load_volume, mesh_of_volume, warn_if_empty, write_mesh
 
     if (args.scene is None) == (args.field is None):
         raise InputError("mesh: give either SCENE or --field FIELD.npy (exactly one)")
@@ -381,7 +414,7 @@ def _cmd_mesh(args: argparse.Namespace) -> int:
         if args.steps or args.samples:
             raise InputError("--steps and --samples need a SCENE, not --field")
         iso = check_iso(args.iso)
-        out = writable(args.out)
+        out = output_file(args.out, suffix=".ply", inputs=[args.field])
         values = load_volume(args.field)
         bounds = ((args.bounds[:3], args.bounds[3:]) if args.bounds is not None
                   else ((0.0, 0.0, 0.0), (1.0, 1.0, 1.0)))
@@ -391,17 +424,19 @@ def _cmd_mesh(args: argparse.Namespace) -> int:
     else:
         if args.bounds is not None:
             raise InputError("--bounds goes with --field (a scene's surface spans its domain)")
-        out = writable(args.out)
-        sim = _surface_simulation(args, args.method)
-        if args.iso is not None:
-            sim.surface.iso = check_iso(args.iso)
-        with progress(args.steps, sim.scene.name) as bar:
-            _advance(sim, args.steps, bar)
-        sim.prepare()
-        mesh = sim.surface.capture()
-        method = sim.surface.mesher.name
-        source = f"{sim.scene.name} after {sim.steps} steps, S {sim.surface.grid.samples}, " \
-                 f"iso {sim.surface.iso:g}"
+        out = output_file(args.out, suffix=".ply", inputs=[_scene_source(args.scene)])
+        with _surface_simulation(args, args.method) as sim:
+            if args.iso is not None:
+                sim.surface.iso = check_iso(args.iso)
+            with progress(args.steps, sim.scene.name) as bar:
+                _advance(sim, args.steps, bar)
+            sim.prepare()
+            mesh = sim.mesh()
+            values, iso = sim.field(), sim.surface.iso
+            method = sim.surface.mesher.name
+            source = (f"{sim.scene.name} after {sim.steps} steps, S {sim.surface.grid.samples}, "
+                      f"iso {iso:g}")
+    warn_if_empty(mesh, values, iso)
     write_mesh(mesh, out, f"fluidbench marching cubes ({method}): {source}")
     print(f"wrote {out} ({mesh.n_triangles} triangles, {len(mesh.vertices)} vertices, "
           f"method {method})")
@@ -416,9 +451,10 @@ def _args_render(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="folder for frame_STEP.png")
     p.add_argument("--video", help="also write FILE.mp4 (needs the 'video' extra)")
     p.add_argument("--size", type=_size, default=None, help="WxH (default: the scene camera's)")
-    p.add_argument("--eye", type=float, nargs=3, metavar=("X", "Y", "Z"), help="camera position")
-    p.add_argument("--target", type=float, nargs=3, metavar=("X", "Y", "Z"),
-                   help="point the camera looks at")
+    p.add_argument("--eye", type=number("--eye", FLOAT32_SAFE**0.5), nargs=3,
+                   metavar=("X", "Y", "Z"), help="camera position")
+    p.add_argument("--target", type=number("--target", FLOAT32_SAFE**0.5), nargs=3,
+                   metavar=("X", "Y", "Z"), help="point the camera looks at")
     p.add_argument("--particles", action="store_true", help="draw the particles as points too")
     p.add_argument("--method", type=_method, default=None,
                    help="marching-cubes form (default: the scene's)")
@@ -427,36 +463,42 @@ def _args_render(p: argparse.ArgumentParser) -> None:
 def _cmd_render(args: argparse.Namespace) -> int:
     from fluidbench.stages.render import Renderer, save_png, video_writer
 
-    folder = Path(args.out)
-    writable(str(folder / "frame_000000.png"))
+    folder = output_folder(args.out)
     video = None
     if args.video:
-        writable(args.video)
-        video = video_writer(args.video)
-    sim = _surface_simulation(args, args.method)
-    surface = sim.surface
-    if args.size or args.eye or args.target or args.particles:
-        surface.renderer.release()
-        surface.renderer = Renderer(sim.scene, args.size, args.eye, args.target,
-                                    True if args.particles else None)
-    frames = []
-    try:
-        with progress(args.steps, sim.scene.name) as bar:
-            while True:
-                sim.prepare()
-                image = surface.image()
-                path = folder / f"frame_{sim.steps:06d}.png"
-                save_png(image, path)
-                frames.append(path)
-                if video is not None:
-                    video.append_data(image)
-                if sim.steps + args.every > args.steps:
-                    break
-                _advance(sim, args.every, bar)
-    finally:
-        if video is not None:
-            video.close()
-    print(f"wrote {len(frames)} frames to {folder}" + (f" and {args.video}" if video else ""))
+        out_video = output_file(args.video, "--video", suffix=".mp4")
+    with _surface_simulation(args, args.method) as sim:
+        surface = sim.surface
+        if args.size or args.eye or args.target or args.particles:
+            surface.renderer.release()
+            surface.renderer = Renderer(sim.scene, args.size, args.eye, args.target,
+                                        True if args.particles else None)
+        if args.video:
+            width, height = surface.renderer.frame.size
+            if width % 2 or height % 2:
+                raise InputError(f"--video: the frame size {width}x{height} must be even in "
+                                 "both (H.264's 4:2:0 colour); give --size with even numbers")
+            video = video_writer(out_video)
+        frames = []
+        try:
+            with progress(args.steps, sim.scene.name) as bar:
+                while True:
+                    sim.prepare()
+                    image = sim.image()
+                    path = folder / f"frame_{sim.steps:06d}.png"
+                    save_png(image, path)
+                    frames.append(path)
+                    if video is not None:
+                        video.append(image)
+                    if sim.steps + args.every > args.steps:
+                        break
+                    _advance(sim, args.every, bar)
+            if video is not None:
+                video.finish()
+        finally:
+            if video is not None:
+                video.abort()
+    print(f"wrote {len(frames)} frames to {folder}" + (f" and {out_video}" if video else ""))
     return 0
 
 
@@ -491,21 +533,50 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    """Exit codes: 0 done, 2 bad input (or an output that cannot be written), 130 interrupted
+    (SIGINT), 143 terminated (SIGTERM, handled like SIGINT); a message is one line."""
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # a usage error (one line, see _Parser) or --help
+        return exc.code if isinstance(exc.code, int) else 2
     warnings.simplefilter("once")
     warnings.showwarning = _one_line_warning
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    outputs.written.clear()
     try:
         return COMMANDS[args.command][2](args)
     except FluidbenchError as exc:
-        sys.stderr.write(f"fluidbench: {exc}\n")
+        sys.stderr.write(f"fluidbench: {one_line(str(exc))}\n")
         return 2
-    except KeyboardInterrupt:
-        sys.stderr.write("fluidbench: interrupted; results already written are kept\n")
-        return 130
+    except OSError as exc:  # an output the checks could not foresee (a disk filling up)
+        where = f" {exc.filename}" if exc.filename else ""
+        sys.stderr.write(one_line(f"fluidbench: cannot write{where}: {exc.strerror or exc}")
+                         + "\n")
+        return 2
+    except (KeyboardInterrupt, Interrupted) as exc:
+        code = 143 if isinstance(exc, Interrupted) else 130
+        sys.stderr.write(f"fluidbench: interrupted; {one_line(_kept())}\n")
+        return code
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Interrupted(signum)
+
+
+def _kept() -> str:
+    """What an interrupted command leaves: the files it finished writing, whole."""
+    kept = list(dict.fromkeys(str(p) for p in outputs.written))
+    if not kept:
+        return "nothing was written"
+    shown = ", ".join(kept[:3]) + (f" and {len(kept) - 3} more" if len(kept) > 3 else "")
+    return f"kept what was written whole: {shown}"
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None):  # type: ignore
-    sys.stderr.write(f"fluidbench: warning: {message}\n")
+    text = str(message) or category.__name__
+    sys.stderr.write(f"fluidbench: warning: {one_line(text)}\n")
 
 
 if __name__ == "__main__":

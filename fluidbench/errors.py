@@ -1,6 +1,12 @@
 """Typed errors a user can cause.  The CLI is the only place that turns them into exit code 2."""
 
 
+def one_line(text: str) -> str:
+    """A message as one line: whatever a user typed into it (a path, a label) cannot break it,
+    since any character that is not printable is shown escaped."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 class FluidbenchError(Exception):
     """Base class: the message is one line that names the key and the allowed range."""
 
@@ -13,9 +19,28 @@ class InputError(FluidbenchError):
     """A command-line argument or input array is invalid."""
 
 
+class PointError(InputError):
+    """A sweep point whose scene cannot be run (a time step past the CFL bound at rest, more
+    particles than a scene holds): the point gets rows without a time, the sweep goes on."""
+
+
 class DeviceError(FluidbenchError):
     """The GL device cannot do what was asked (no context, a buffer larger than it allows)."""
 
 
 class DivergedError(FluidbenchError):
     """A simulation blew up: a speed beyond what the time step can resolve, or a NaN."""
+
+
+class OutputError(FluidbenchError):
+    """A result cannot be written (a folder in the way, no permission, a full disk); what was
+    already written is kept whole."""
+
+
+class Interrupted(BaseException):
+    """SIGTERM (what schedulers and CI send), handled like SIGINT's KeyboardInterrupt: a
+    BaseException, so no ``except Exception`` on the way swallows it."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum

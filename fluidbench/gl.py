@@ -69,6 +69,9 @@ def context() -> moderngl.Context:
             f"cannot create an OpenGL 4.3 context with backend {backend!r} "
             f"(FLUIDBENCH_GL_BACKEND): {exc}"
         ) from exc
+    # a GL object dropped without release() (a Simulation nobody released) frees its memory
+    # when Python collects it
+    ctx.gc_mode = "auto"
     fbo = ctx.simple_framebuffer((4, 4))
     fbo.use()
     ctx.extra = {"null_fbo": fbo}

@@ -176,10 +176,29 @@ def viscous_dt(h: float, rest_density: float, viscosity: float) -> float:
     return VISCOUS_NUMBER * h * h * rest_density / viscosity if viscosity > 0 else math.inf
 
 
+FORCE_NUMBER = 0.25  # Monaghan 1992's factor of the body-force bound
+
+
+def force_dt(h: float, gravity: tuple[float, float, float]) -> float:
+    """The body-force bound dt <= 0.25 sqrt(h / |g|) (Monaghan 1992; infinite without
+    gravity): a soft fluid (small c) would otherwise take steps in which gravity alone moves a
+    particle many times h."""
+    g = math.sqrt(sum(a * a for a in gravity))
+    return FORCE_NUMBER * math.sqrt(h / g) if g > 0 else math.inf
+
+
+def max_dt(sph: SPH) -> float:
+    """The bounds on an adaptive step that do not depend on the particles' speed: the viscous
+    and the body-force bound (what the GPU clock caps the CFL step with, ``DT_MAX``)."""
+    return min(viscous_dt(sph.smoothing_length, sph.rest_density, sph.viscosity),
+               force_dt(sph.smoothing_length, sph.gravity))
+
+
 def stable_dt(sph: SPH, max_speed: float) -> float:
-    """The adaptive step (``dt = "cfl"``): the smaller of the CFL and the viscous bound."""
+    """The adaptive step (``dt = "cfl"``): the smallest of the CFL, the viscous and the
+    body-force bound."""
     return min(cfl_dt(sph.smoothing_length, sph.speed_of_sound, max_speed, sph.cfl),
-               viscous_dt(sph.smoothing_length, sph.rest_density, sph.viscosity))
+               max_dt(sph))
 
 
 # --------------------------------------------------------------------------- GLSL
@@ -229,7 +248,7 @@ def shader_defines(scene: Scene) -> dict[str, object]:
         "ADAPTIVE_DT": int(sph.adaptive_dt),
         "CFL": sph.cfl,
         "SOUND_SPEED": sph.speed_of_sound,
-        "DT_VISCOUS": min(viscous_dt(h, sph.rest_density, sph.viscosity), 1e30),
+        "DT_MAX": min(max_dt(sph), 1e30),
         "WALLS": ALL_WALLS,
     }
     return defines

@@ -26,13 +26,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from fluidbench import kernels
-from fluidbench.errors import DeviceError
+from fluidbench.errors import DeviceError, SceneError
 from fluidbench.gl import GpuArray, PingPong, StageTimer, max_elements
 from fluidbench.grid import GridSpec
 from fluidbench.scene import Scene
 from fluidbench.stages.density import Density, DensityCompute, NeighbourList
 from fluidbench.stages.force import ForceIntegrate, ForceIntegrateCompute
 from fluidbench.stages.index import CellStart, CellStartCompute
+from fluidbench.stages.mesh import Mesh
 from fluidbench.stages.sort import (
     CellKeys,
     CellKeysCompute,
@@ -116,7 +117,10 @@ def check_capacity(n: int, n_keys: int = 1) -> None:
 
 
 class Simulation:
-    """Runs a scene on the GPU.  ``step(k)`` advances k steps; ``state()`` reads back."""
+    """Runs a scene on the GPU.  ``step(k)`` advances k steps; ``state()`` reads back.
+
+    A context manager: ``with Simulation(scene) as sim: ...`` releases its GPU memory on
+    exit (a simulation dropped without :meth:`release` frees it when Python collects it)."""
 
     def __init__(self, scene: Scene) -> None:
         self.scene = scene
@@ -255,6 +259,14 @@ class Simulation:
         return dict(self.timer.ms)
 
     # ------------------------------------------------------------------ read-back
+    #
+    # Every result that leaves the GPU passes the step check first: a run that broke the CFL
+    # bound raises DivergedError instead of handing out a state, a field, a mesh or a frame.
+
+    def check(self) -> None:
+        """Raise :class:`DivergedError` if any step so far broke the CFL bound (one texel is
+        read back; the steps check it themselves only every CHECK_EVERY steps)."""
+        self.control.check()
 
     def state(self) -> dict[str, np.ndarray]:
         """Arrays in particle-id order, positions in domain coordinates.
@@ -263,7 +275,7 @@ class Simulation:
         a domain far from the origin keeps float32's resolution of its extent.  Raises
         :class:`DivergedError` rather than return a state the CFL bound no longer holds for.
         """
-        self.control.check()
+        self.check()
         b = self.buffers
         ids = b.ids.front.read()
         order = np.empty(self.n, dtype=np.int64)
@@ -274,8 +286,29 @@ class Simulation:
         return {"position": pos, "velocity": vel.astype(np.float32),
                 "density": dens[:, 0].astype(np.float32), "pressure": dens[:, 1].astype(np.float32)}
 
+    def field(self) -> np.ndarray:
+        """The last surface evaluation's phi, float32 (S, S, S) indexed [i, j, k]."""
+        self.check()
+        return self._surface().values()
+
+    def mesh(self) -> Mesh:
+        """The iso surface of the last field, as an indexed mesh."""
+        self.check()
+        return self._surface().capture()
+
+    def image(self) -> np.ndarray:
+        """The last frame drawn, (height, width, 3) uint8."""
+        self.check()
+        return self._surface().image()
+
+    def _surface(self) -> Surface:
+        if self.surface is None:
+            raise SceneError(f"{self.scene.source}: the scene has no [surface] table")
+        return self.surface
+
     def local_state(self) -> dict[str, np.ndarray]:
         """Slot-order arrays as the GPU holds them (positions relative to domain.min)."""
+        self.check()
         b = self.buffers
         return {"position": b.position.front.read()[:, :3],
                 "velocity": b.velocity.front.read()[:, :3], "ids": b.ids.front.read(),
@@ -285,9 +318,13 @@ class Simulation:
         """Every velocity to zero, between steps (dynamic relaxation: the way to a static
         state, as :func:`fluidbench.accuracy.settle_column` settles a column)."""
         velocity = self.buffers.velocity.front
-        values = velocity.read().copy()
-        values[:, :3] = 0.0
-        velocity.upload(values)
+        velocity.upload(np.zeros((self.n, 4)))
+
+    def __enter__(self) -> Simulation:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
 
     def release(self) -> None:
         self.buffers.release()

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from fluidbench.errors import InputError
+from fluidbench.outputs import atomic
 
 _VERTEX = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
                     ("nx", "<f4"), ("ny", "<f4"), ("nz", "<f4")])
@@ -38,13 +39,14 @@ def write_ply(path: str | Path, vertices: np.ndarray, normals: np.ndarray, faces
     lines += [f"element vertex {len(vert)}"]
     lines += [f"property float {name}" for name in _VERTEX.names]
     lines += [f"element face {len(face)}", "property list uchar int vertex_indices", "end_header"]
-    try:
-        with open(path, "wb") as out:
-            out.write(("\n".join(lines) + "\n").encode("ascii"))
-            out.write(vert.tobytes())
-            out.write(face.tobytes())
-    except OSError as exc:
-        raise InputError(f"{path}: cannot write PLY ({exc.strerror})") from exc
+    if not (np.all(np.isfinite(vert["x"])) and np.all(np.isfinite(vert["y"]))
+            and np.all(np.isfinite(vert["z"]))):
+        raise InputError(f"{path}: the mesh's vertices are not finite in float32 (PLY's "
+                         "float); nothing written")
+    with atomic(path) as out:
+        out.write(("\n".join(lines) + "\n").encode("ascii"))
+        out.write(vert.tobytes())
+        out.write(face.tobytes())
 
 
 def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

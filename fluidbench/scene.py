@@ -10,7 +10,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-import tomllib
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -21,6 +20,8 @@ import numpy as np
 
 from fluidbench import kernels
 from fluidbench.errors import SceneError
+from fluidbench.limits import FLOAT32_SAFE, MAX_CELLS, MAX_FRAME, MAX_PARTICLES, MAX_SAMPLES
+from fluidbench.tables import Table, read_toml
 
 SCENE_DIR = Path(__file__).resolve().parent.parent / "experiments" / "scenes"
 
@@ -35,93 +36,25 @@ SURFACE_NORMALS = ("gradient", "differences")
 WALL_TERMS = ("touched", "all")  # which walls' terms the density and force passes evaluate
 
 
+#: The finest h relative to the domain's largest extent: float32 positions over the extent
+#: resolve about extent / 2^24, and h spans at least 2^8 of those steps.
+H_RESOLUTION = 2.0**-16
+#: Particles that start closer than this fraction of the spacing are warned about: the same
+#: particle twice (a point on a lattice site), which starts a density and pressure spike.
+COINCIDENT = 0.01
+
+
+class CoincidentParticlesWarning(UserWarning):
+    """Two particles start (nearly) on top of each other: legal, but rarely what was meant."""
+
+
 class QueryCoverageWarning(UserWarning):
     """The neighbourhood query cannot see the whole kernel support: the report's trade."""
 
 
-# --------------------------------------------------------------------------- typed readers
-
-
-class _Table:
-    """Reads one TOML table, remembering which keys were used so unknown ones are errors."""
-
-    def __init__(self, raw: Any, where: str, source: str) -> None:
-        if not isinstance(raw, Mapping):
-            raise SceneError(f"{source}: {where} must be a table")
-        self.raw, self.where, self.source, self.used = raw, where, source, set()
-
-    def _name(self, key: str) -> str:
-        return f"{self.where}.{key}" if self.where else key
-
-    def fail(self, key: str, message: str) -> SceneError:
-        return SceneError(f"{self.source}: {self._name(key)} {message}")
-
-    def has(self, key: str) -> bool:
-        return key in self.raw
-
-    def get(self, key: str, default: Any = None) -> Any:
-        self.used.add(key)
-        return self.raw.get(key, default)
-
-    def number(self, key: str, default: float | None = None, *, gt: float | None = None,
-               ge: float | None = None, le: float | None = None) -> float:
-        value = self.get(key, default)
-        if value is None:
-            raise self.fail(key, "is required (a number)")
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise self.fail(key, f"must be a number, got {type(value).__name__} {value!r}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise self.fail(key, f"must be finite, got {value}")
-        if gt is not None and not value > gt:
-            raise self.fail(key, f"= {value:g} is out of range: must be > {gt:g}")
-        if ge is not None and not value >= ge:
-            raise self.fail(key, f"= {value:g} is out of range: must be >= {ge:g}")
-        if le is not None and not value <= le:
-            raise self.fail(key, f"= {value:g} is out of range: must be <= {le:g}")
-        return value
-
-    def integer(self, key: str, default: int | None = None, *, ge: int = 1,
-                le: int | None = None) -> int:
-        value = self.get(key, default)
-        if value is None:
-            raise self.fail(key, "is required (an integer)")
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.fail(key, f"must be an integer, got {type(value).__name__} {value!r}")
-        if value < ge or (le is not None and value > le):
-            upper = f" and <= {le}" if le is not None else ""
-            raise self.fail(key, f"= {value} is out of range: must be >= {ge}{upper}")
-        return value
-
-    def vec3(self, key: str, default: Any = None) -> tuple[float, float, float]:
-        value = self.get(key, default)
-        if (not isinstance(value, list | tuple) or len(value) != 3
-                or any(isinstance(v, bool) or not isinstance(v, int | float) for v in value)):
-            raise self.fail(key, f"must be a list of 3 numbers, got {value!r}")
-        if not all(math.isfinite(v) for v in value):
-            raise self.fail(key, f"must be finite, got {value!r}")
-        return (float(value[0]), float(value[1]), float(value[2]))
-
-    def choice(self, key: str, options: tuple[str, ...], default: str) -> str:
-        value = self.get(key, default)
-        if value not in options:
-            raise self.fail(key, f"= {value!r} is not one of {', '.join(options)}")
-        return value
-
-    def boolean(self, key: str, default: bool) -> bool:
-        value = self.get(key, default)
-        if not isinstance(value, bool):
-            raise self.fail(key, f"must be true or false, got {value!r}")
-        return value
-
-    def table(self, key: str) -> _Table:
-        return _Table(self.get(key, {}), self._name(key), self.source)
-
-    def finish(self) -> None:
-        unknown = sorted(set(self.raw) - self.used)
-        if unknown:
-            allowed = ", ".join(sorted(self.used))
-            raise self.fail(unknown[0], f"is not a known key (allowed here: {allowed})")
+def _Table(raw: Any, where: str, source: str) -> Table:
+    """A scene table: its errors are :class:`SceneError`."""
+    return Table(raw, where, source, SceneError)
 
 
 # --------------------------------------------------------------------------- parameters
@@ -173,10 +106,24 @@ class FluidBox:
     spacing: float
     velocity: tuple[float, float, float]
 
+    def counts(self) -> np.ndarray:
+        """Lattice points per axis (float: a count too large for an integer stays a count)."""
+        extent = np.asarray(self.max) - np.asarray(self.min)
+        return np.floor(extent / self.spacing + 1e-9)
+
+    def count(self) -> float:
+        return float(np.prod(self.counts()))
+
+    def overlaps(self, other: FluidBox) -> bool:
+        """Whether the two boxes share a volume (touching faces do not)."""
+        lo = np.maximum(self.min, other.min)
+        hi = np.minimum(self.max, other.max)
+        return bool(np.all(hi > lo))
+
     def lattice(self) -> np.ndarray:
         """Cell-centred cubic lattice: points at min + spacing * (i + 1/2) inside the box."""
-        lo, hi = np.asarray(self.min), np.asarray(self.max)
-        counts = np.floor((hi - lo) / self.spacing + 1e-9).astype(int)
+        lo = np.asarray(self.min)
+        counts = self.counts().astype(int)
         axes = [lo[a] + self.spacing * (0.5 + np.arange(counts[a])) for a in range(3)]
         grid = np.meshgrid(*axes, indexing="ij")
         return np.stack([g.reshape(-1) for g in grid], axis=1)
@@ -234,13 +181,7 @@ class Scene:
     def load(cls, path: str | Path) -> Scene:
         """Load a scene file; a bare name (``dam-break``) means a shipped scene."""
         path = resolve(path)
-        try:
-            raw = tomllib.loads(path.read_text())
-        except OSError as exc:
-            raise SceneError(f"{path}: cannot read scene file ({exc.strerror})") from exc
-        except tomllib.TOMLDecodeError as exc:
-            raise SceneError(f"{path}: not valid TOML ({exc})") from exc
-        return cls.from_dict(raw, source=str(path))
+        return cls.from_dict(read_toml(path, SceneError, "scene file"), source=str(path))
 
     @classmethod
     def from_dict(cls, raw: Mapping[str, Any], source: str = "<scene>") -> Scene:
@@ -321,6 +262,10 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
     if np.any(domain.extent <= 0):
         raise d.fail("max", f"= {list(domain.max)} must exceed domain.min = {list(domain.min)} "
                      "on every axis")
+    for key, corner in (("min", domain.min), ("max", domain.max)):
+        if max(abs(v) for v in corner) > FLOAT32_SAFE:
+            raise d.fail(key, f"= {list(corner)} is out of range: each within "
+                              f"+-{FLOAT32_SAFE:g} (float32 shader arithmetic)")
     d.finish()
 
     s = top.table("sph")
@@ -344,26 +289,29 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
     if sph.smoothing_length > float(np.min(domain.extent)):
         raise s.fail("smoothing_length", f"= {sph.smoothing_length:g} is out of range: must be "
                      f"<= the smallest domain extent {float(np.min(domain.extent)):g}")
+    _check_float32_sph(s, sph, domain)
     s.finish()
 
     g = top.table("grid")
     cells_raw = g.get("cells", 16)
     if isinstance(cells_raw, list):
-        cells = tuple(_Table({"cells": c}, g.where, source).integer("cells", ge=1, le=1024)
+        cells = tuple(_Table({"cells": c}, g.where, source).integer("cells", ge=1, le=MAX_CELLS)
                       for c in cells_raw)
         if len(cells) != 3:
             raise g.fail("cells", f"must be an integer or a list of 3 integers, got {cells_raw!r}")
     else:
-        c = _Table({"cells": cells_raw}, g.where, source).integer("cells", ge=1, le=1024)
+        c = _Table({"cells": cells_raw}, g.where, source).integer("cells", ge=1, le=MAX_CELLS)
         cells = (c, c, c)
     grid = Grid(cells=cells, query=g.choice("query", QUERIES, "corner8"),  # type: ignore[arg-type]
                 keys=g.choice("keys", KEYS, "linear"), sort=g.choice("sort", SORTS, "bitonic"))
     g.finish()
 
     boxes, positions, velocities, spacings = [], [], [], []
+    sources: list[Table] = []  # the table each block of positions came from
     fluid_raw = top.get("fluid", [])
     if not isinstance(fluid_raw, list):
         raise top.fail("fluid", "must be an array of tables ([[fluid]])")
+    total = 0.0
     for index, item in enumerate(fluid_raw):
         f = _Table(item, f"fluid[{index}]", source)
         box = FluidBox(f.vec3("min"), f.vec3("max"), f.number("spacing", gt=0.0),
@@ -373,6 +321,18 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
         if np.any(lo < domain.lo) or np.any(hi > domain.lo + domain.extent):
             raise f.fail("min", f"/max = {list(box.min)}..{list(box.max)} lies outside the domain "
                          f"{list(domain.min)}..{list(domain.max)}")
+        # counted before the lattice is made: a fine spacing in a large box would otherwise
+        # allocate its points before any limit is checked
+        total += box.count()
+        if total > MAX_PARTICLES:
+            raise f.fail("spacing", f"= {box.spacing:g} gives {box.count():.3g} particles in "
+                         f"this box: a scene holds at most {MAX_PARTICLES} in all")
+        for other_index, other in enumerate(boxes):
+            if other.overlaps(box):
+                raise f.fail("min", f"/max = {list(box.min)}..{list(box.max)} overlaps "
+                             f"fluid[{other_index}] ({list(other.min)}..{list(other.max)}): "
+                             "fluid boxes must not overlap (their lattices would put particles "
+                             "on top of each other)")
         points = box.lattice()
         if len(points) == 0:
             raise f.fail("max", f"box {list(box.min)}..{list(box.max)} holds no particle at "
@@ -381,6 +341,7 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
         positions.append(points)
         velocities.append(np.broadcast_to(np.asarray(box.velocity), points.shape))
         spacings.append((f, box.spacing))
+        sources.append(f)
 
     particles_raw = top.get("particles", [])
     if not isinstance(particles_raw, list):
@@ -400,8 +361,13 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
             first = int(np.argmax(outside))
             raise p.fail("position", f"[{first}] = {pos[first].tolist()} lies outside the domain "
                          f"{list(domain.min)}..{list(domain.max)}")
+        total += len(pos)
+        if total > MAX_PARTICLES:
+            raise p.fail("position", f"brings the scene to {int(total)} particles: at most "
+                         f"{MAX_PARTICLES}")
         positions.append(pos)
         velocities.append(vel)
+        sources.append(p)
 
     if not positions:
         raise top.fail("fluid", "is required: at least one [[fluid]] box or [[particles]] table")
@@ -410,15 +376,20 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
         if not math.isclose(other, spacing, rel_tol=1e-12):
             raise table.fail("spacing", f"= {other:g} must equal the first spacing {spacing:g} "
                              "(one particle mass m = rest_density * spacing^3 per scene)")
+    if sph.rest_density * spacing**3 < 1.0 / FLOAT32_SAFE:
+        low = (1.0 / (FLOAT32_SAFE * sph.rest_density)) ** (1.0 / 3.0)
+        raise spacings[0][0].fail("spacing", f"= {spacing:g} is out of range: must be >= "
+                                  f"{low:.3g} (the particle mass rest_density * spacing^3 "
+                                  "within float32)")
 
     surface = None
     if top.has("surface"):
         u = top.table("surface")
         surface = Surface(
-            samples=u.integer("samples", 64, ge=2, le=1024),
-            iso=u.number("iso", 0.5),
+            samples=u.integer("samples", 64, ge=2, le=MAX_SAMPLES),
+            iso=u.number("iso", 0.5, ge=-FLOAT32_SAFE, le=FLOAT32_SAFE),
             method=u.choice("method", MESH_METHODS, "classic"),
-            reuse=u.number("reuse", 0.0, ge=0.0),
+            reuse=u.number("reuse", 0.0, ge=0.0, le=FLOAT32_SAFE),
             bounds=u.choice("bounds", SURFACE_BOUNDS, "domain"),
             every=u.integer("every", 1, ge=1),
             normals=u.choice("normals", SURFACE_NORMALS, "gradient"),
@@ -430,19 +401,21 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
     radius = float(np.linalg.norm(domain.extent))
     size = c.get("size", [640, 480])
     if (not isinstance(size, list) or len(size) != 2
-            or any(isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 8192
+            or any(isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= MAX_FRAME
                    for v in size)):
-        raise c.fail("size", f"must be [width, height], integers 1..8192, got {size!r}")
+        raise c.fail("size", f"must be [width, height], integers 1..{MAX_FRAME}, got {size!r}")
     eye_default = [centre[0] + 0.9 * radius, centre[1] + 0.6 * radius, centre[2] + 1.3 * radius]
     camera = Camera(eye=c.vec3("eye", eye_default), target=c.vec3("target", centre),
                     up=c.vec3("up", [0.0, 1.0, 0.0]),
                     fov=c.number("fov", 40.0, gt=0.0, le=170.0),
                     size=(size[0], size[1]), particles=c.boolean("particles", False))
+    _check_camera(c, camera)
     c.finish()
     top.finish()
 
     pos_all = np.concatenate(positions).astype(np.float64)
     vel_all = np.concatenate(velocities).astype(np.float64)
+    _check_particles(sources, [len(block) for block in positions], pos_all, vel_all, spacing, sph)
     if sph.adaptive_dt:
         max_speed = float(np.max(np.linalg.norm(vel_all, axis=1)))
         sph = dataclasses.replace(sph, dt=kernels.stable_dt(sph, max_speed))
@@ -454,7 +427,106 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
     return scene
 
 
-def _point_list(table: _Table, key: str, default: np.ndarray | None) -> np.ndarray:
+def _check_float32_sph(s: Table, sph: SPH, domain: Domain) -> None:
+    """The physics constants the shaders form from ``[sph]`` stay finite and normal in
+    float32 (kernels.shader_defines), and a fixed step can meet the CFL bound at all."""
+    rho0 = sph.rest_density
+    if not 1.0 / FLOAT32_SAFE**0.5 <= rho0 <= FLOAT32_SAFE**0.5:
+        raise s.fail("rest_density", f"= {rho0:g} is out of range: must lie in "
+                     f"{1.0 / FLOAT32_SAFE**0.5:g} .. {FLOAT32_SAFE**0.5:g} (rho^2 within "
+                     "float32)")
+    h = sph.smoothing_length
+    # the steepest kernel constant is the viscosity Laplacian's, 45 / (pi h^5)
+    h_min = max((45.0 / (math.pi * FLOAT32_SAFE)) ** 0.2,
+                float(np.max(domain.extent)) * H_RESOLUTION)
+    if h < h_min:
+        raise s.fail("smoothing_length", f"= {h:g} is out of range: must be >= {h_min:.3g} "
+                     "(kernel constants such as 45 / (pi h^5) within float32, and h at least "
+                     f"{1 / H_RESOLUTION:g}th of the domain's largest extent, which float32 "
+                     "positions resolve)")
+    c_max = math.sqrt(kernels.GAMMA * FLOAT32_SAFE / rho0)
+    if sph.speed_of_sound > c_max:
+        raise s.fail("speed_of_sound", f"= {sph.speed_of_sound:g} is out of range: must be <= "
+                     f"{c_max:.3g} (the Tait stiffness rho0 c^2 / gamma within float32)")
+    for key, value in (("viscosity", sph.viscosity),
+                       ("gravity", max(abs(g) for g in sph.gravity))):
+        if value > FLOAT32_SAFE**0.5:
+            raise s.fail(key, f"= {value:g} is out of range: must be <= {FLOAT32_SAFE**0.5:g}")
+    if not sph.adaptive_dt:
+        bound = kernels.cfl_dt(h, sph.speed_of_sound, 0.0, sph.cfl)
+        if sph.dt > bound:
+            raise s.fail("dt", f"= {sph.dt:g} is out of range: must be <= lambda h / c = "
+                         f"{bound:.3g} s (the CFL bound of a fluid at rest; a larger step can "
+                         'never meet it), or use dt = "cfl"')
+        if sph.dt < 1.0 / FLOAT32_SAFE:
+            raise s.fail("dt", f"= {sph.dt:g} is out of range: must be >= "
+                         f"{1.0 / FLOAT32_SAFE:g} s (float32)")
+
+
+def _check_particles(sources: list[Table], counts: list[int], positions: np.ndarray,
+                     velocities: np.ndarray, spacing: float, sph: SPH) -> None:
+    """No two particles on top of each other, and no starting speed the step cannot resolve."""
+    first = np.cumsum([0, *counts])
+
+    def where(index: int) -> str:
+        k = int(np.searchsorted(first, index, side="right") - 1)
+        table = sources[k]
+        return table.where if table.where.startswith("fluid") else \
+            f"{table.where}.position[{index - first[k]}]"
+
+    # lattices of boxes that do not overlap lie a spacing apart across any plane between
+    # them: only [[particles]] points can land on another particle
+    if any(t.where.startswith("particles") for t in sources):
+        if len(positions) > 1:
+            from scipy.spatial import cKDTree
+
+            distance, nearest = cKDTree(positions).query(positions, k=2)
+            close = distance[:, 1] < COINCIDENT * spacing
+            if close.any():
+                i = int(np.argmax(close))
+                # of two coincident points either may come first: the other one is j
+                j = int(nearest[i, 1] if nearest[i, 1] != i else nearest[i, 0])
+                i, j = min(i, j), max(i, j)
+                warnings.warn(
+                    f"{sources[0].source}: {where(j)} puts a particle at "
+                    f"{positions[j].tolist()}, {distance[i, 1]:.3g} from one of {where(i)} "
+                    f"(closer than {COINCIDENT:g} spacing; {int(close.sum())} such particles):"
+                    " coincident particles start with a density and pressure spike",
+                    CoincidentParticlesWarning, stacklevel=4)
+    speed = np.linalg.norm(velocities, axis=1)
+    if len(speed) and float(speed.max()) > FLOAT32_SAFE**0.5:
+        k = int(np.argmax(speed))
+        raise sources[0].error(f"{sources[0].source}: {where(k)}.velocity: |v| = "
+                               f"{speed[k]:.3g} m/s is out of range: at most "
+                               f"{FLOAT32_SAFE**0.5:g}")
+    if not sph.adaptive_dt and len(speed):
+        limit = kernels.cfl_speed_limit(sph.smoothing_length, sph.speed_of_sound, sph.dt,
+                                        sph.cfl)
+        if float(speed.max()) > limit:
+            k = int(np.argmax(speed))
+            name = where(k).split(".position")[0]
+            raise sources[0].error(
+                f"{sources[0].source}: {name}.velocity: |v| = {speed[k]:.4g} m/s exceeds "
+                f"what sph.dt = {sph.dt:g} s resolves, lambda h / dt - c = {limit:.4g} m/s "
+                '(the CFL bound); lower sph.dt or use dt = "cfl"')
+
+
+def _check_camera(c: Table, camera: Camera) -> None:
+    eye, target, up = (np.asarray(v, dtype=np.float64) for v in
+                       (camera.eye, camera.target, camera.up))
+    for key, value in (("eye", eye), ("target", target), ("up", up)):
+        if np.max(np.abs(value)) > FLOAT32_SAFE**0.5:
+            raise c.fail(key, f"= {value.tolist()} is out of range: each within "
+                              f"+-{FLOAT32_SAFE**0.5:g}")
+    forward = target - eye
+    if not np.linalg.norm(forward) > 0:
+        raise c.fail("target", f"= {target.tolist()} must differ from camera.eye")
+    if np.linalg.norm(np.cross(forward / np.linalg.norm(forward), up)) < 1e-6 * max(
+            np.linalg.norm(up), 1e-300):
+        raise c.fail("up", f"= {up.tolist()} must not be parallel to the viewing direction")
+
+
+def _point_list(table: Table, key: str, default: np.ndarray | None) -> np.ndarray:
     value = table.get(key, None)
     if value is None:
         if default is None:

@@ -10,6 +10,7 @@ camera asks for them).
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -20,8 +21,14 @@ from fluidbench.errors import InputError, SceneError
 from fluidbench.gl import GpuArray, StageTimer
 from fluidbench.ply import write_ply
 from fluidbench.scene import Scene
-from fluidbench.stages.field import SampleGrid, as_volume, from_volume, make_field
-from fluidbench.stages.mesh import METHODS, Mesh, check_iso, gpu_marching_cubes, make_mesher
+from fluidbench.stages.field import MAX_SAMPLES, SampleGrid, as_volume, from_volume, make_field
+from fluidbench.stages.mesh import (
+    METHODS,
+    Mesh,
+    check_iso,
+    gpu_marching_cubes,
+    make_mesher,
+)
 from fluidbench.stages.render import Renderer
 from fluidbench.stages.step_control import FluidBounds
 
@@ -119,8 +126,9 @@ def load_volume(path: str | Path) -> np.ndarray:
     """A scalar field file: a float (S, S, S) .npy, S >= 2, finite values."""
     try:
         values = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise InputError(f"--field {path}: cannot read a .npy array ({exc})") from exc
+    except (OSError, ValueError, EOFError) as exc:
+        raise InputError(f"--field {path}: cannot read a .npy array "
+                         f"({exc or 'the file is empty'})") from exc
     if not isinstance(values, np.ndarray) or values.ndim != 3:
         raise InputError(f"--field {path}: must be a 3-D array (S, S, S), got shape "
                          f"{np.shape(values)}")
@@ -128,23 +136,51 @@ def load_volume(path: str | Path) -> np.ndarray:
         raise InputError(f"--field {path}: must be cubic (S, S, S), got shape {values.shape}")
     if values.dtype.kind != "f":
         raise InputError(f"--field {path}: dtype must be float32 or float64, got {values.dtype}")
-    if values.shape[0] < 2:
-        raise InputError(f"--field {path}: S = {values.shape[0]} is out of range: must be >= 2")
+    if not 2 <= values.shape[0] <= MAX_SAMPLES:
+        raise InputError(f"--field {path}: S = {values.shape[0]} is out of range: must be "
+                         f"2..{MAX_SAMPLES}")
     if not np.all(np.isfinite(values)):
         raise InputError(f"--field {path}: holds {int(np.sum(~np.isfinite(values)))} non-finite "
                          "values")
     return values
 
 
+class EmptySurfaceWarning(UserWarning):
+    """The iso value does not cross the field: the mesh is empty."""
+
+
+def warn_if_empty(mesh: Mesh, values: np.ndarray, iso: float) -> None:
+    """Say why a mesh came out empty: the iso value outside the field's range, or a constant
+    field (an empty PLY is written either way)."""
+    if mesh.n_triangles:
+        return
+    lo, hi = float(np.min(values)), float(np.max(values))
+    why = (f"the field is constant ({lo:.4g})" if lo == hi else
+           f"iso {iso:.4g} lies outside the field's range [{lo:.4g}, {hi:.4g}]"
+           if not lo <= iso <= hi else f"iso {iso:.4g} crosses no cell's edge")
+    warnings.warn(f"the iso surface is empty: {why}", EmptySurfaceWarning, stacklevel=2)
+
+
 def mesh_of_volume(values: np.ndarray, iso: float, method: str,
                    bounds: tuple[Sequence[float], Sequence[float]] = ((0, 0, 0), (1, 1, 1))
                    ) -> Mesh:
     """Marching cubes (a GPU form) of an (S, S, S) array indexed [i, j, k]; sample (0, 0, 0)
-    at ``bounds[0]``, (S-1, S-1, S-1) at ``bounds[1]``; normals from central differences."""
-    check_iso(iso)
+    at ``bounds[0]``, (S-1, S-1, S-1) at ``bounds[1]``; normals from central differences.
+
+    The field and the iso value are divided by their largest magnitude, and the differences
+    taken in units of the finest sample spacing, before anything reaches float32: marching
+    cubes and unit normals are the same for any positive scale, and a field of 1e300 (or of
+    1e-300) would otherwise overflow (or underflow) there."""
+    iso = check_iso(iso)
     grid = SampleGrid.from_bounds(bounds[0], bounds[1], int(values.shape[0]))
-    return gpu_marching_cubes(from_volume(values, grid.spacing), grid, iso, method)
+    values = np.asarray(values, dtype=np.float64)
+    scale = max(float(np.max(np.abs(values))), abs(iso))
+    if scale > 0.0:
+        values, iso = values / scale, iso / scale
+    spacing = np.asarray(grid.spacing)
+    return gpu_marching_cubes(from_volume(values, spacing / spacing.min()), grid, iso, method)
 
 
 def write_mesh(mesh: Mesh, path: str | Path, comment: str = "") -> None:
+    """The mesh as PLY, written whole or not at all."""
     write_ply(path, mesh.vertices, mesh.normals, mesh.faces, comment)

@@ -44,3 +44,40 @@ def scene_dict(**overrides):
         else:
             node[key] = value
     return raw
+
+
+def write_toml(path, raw):
+    """``raw`` (tables, arrays of tables, numbers, strings, booleans, lists) as a TOML file."""
+    lines = []
+
+    def value(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        if isinstance(v, list | tuple):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + " }"
+        return repr(float(v)) if isinstance(v, float) else str(v)
+
+    def tables(v):
+        return isinstance(v, list) and v and all(isinstance(x, dict) for x in v)
+
+    def emit(table, prefix):
+        for key, v in table.items():
+            if not isinstance(v, dict) and not tables(v):
+                lines.append(f"{key} = {value(v)}")
+        for key, v in table.items():
+            name = f"{prefix}.{key}" if prefix else key
+            if isinstance(v, dict):
+                lines.append(f"[{name}]")
+                emit(v, name)
+            elif tables(v):
+                for item in v:
+                    lines.append(f"[[{name}]]")
+                    emit(item, name)
+
+    emit(raw, "")
+    path.write_text("\n".join(lines) + "\n")
+    return path

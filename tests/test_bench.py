@@ -145,8 +145,11 @@ def test_killed_mid_write_resumes_the_torn_point(synthetic, tmp_path, ctx):
     path.write_bytes(b"".join(lines[:-2]) + lines[-2][: len(lines[-2]) // 2])  # torn last point
     result = harness.run(synthetic, "quick", tmp_path, device="dev", resume=True)
     assert len(result.measured) == 1 and len(result.skipped) == 5
-    keys = keys_of(path)
+    # the torn point's whole rows stay, as every row does; its newest run is the complete one
+    keys = [tuple(k) for k in results.newest_runs(results.read([path]))[
+        ["device", "point", "repeat", "stage"]].itertuples(index=False)]
     assert len(keys) == len(set(keys)) == 6 * 3 * 2
+    assert len(results.read([path])) == (len(lines) - 3) + 6  # 34 whole old rows, 6 new
 
 
 def test_two_shards_equal_the_unsharded_sweep(synthetic, tmp_path, ctx):
@@ -159,13 +162,21 @@ def test_two_shards_equal_the_unsharded_sweep(synthetic, tmp_path, ctx):
     assert len(results.read([p.path for p in parts])) == len(merged)
 
 
-def test_rerun_replaces_own_rows_and_keeps_other_devices(synthetic, tmp_path, ctx):
+def test_rerun_adds_a_run_and_replace_drops_only_the_points_measured(synthetic, tmp_path, ctx):
     harness.run(synthetic, "quick", tmp_path, device="a")
     harness.run(synthetic, "quick", tmp_path, device="b")
-    path = harness.run(synthetic, "quick", tmp_path, device="a",
-                       overrides={"N": [16, 32]}).path
-    frame = pd.read_csv(path)
-    assert (frame["device"] == "b").sum() == 36 and (frame["device"] == "a").sum() == 12
+    path = harness.run(synthetic, "quick", tmp_path, device="a", overrides={"N": [16, 32]}).path
+    frame = results.read([path])
+    assert (frame["device"] == "b").sum() == 36 and (frame["device"] == "a").sum() == 36 + 12
+    assert frame.loc[frame["device"] == "a", "run"].nunique() == 2
+    newest = results.newest_runs(frame)
+    assert (newest["device"] == "a").sum() == 36  # two points from the new run, four older
+    assert newest.loc[newest["device"] == "a", "run"].nunique() == 2
+    harness.run(synthetic, "quick", tmp_path, device="a", overrides={"N": [16, 32]},
+                replace=True)
+    frame = results.read([path])
+    assert (frame["device"] == "b").sum() == 36 and (frame["device"] == "a").sum() == 36
+    assert frame.loc[frame["device"] == "a", "run"].nunique() == 2
 
 
 def test_points_sets_and_variants(synthetic):
@@ -205,10 +216,10 @@ def test_also_sweeps_add_points_the_product_lacks():
         assert [(p.values["N"], p.values["C"]) for p in exp.points("quick", {"C": 2})] == [
             (16, 2), (32, 2), (1024, 2)]
         bad = {**raw, "profiles": {"quick": {"sweep": {"N": [16]}, "also": [{"S": 3}]}}}
-        with pytest.raises(InputError, match="'S' is not one of"):
+        with pytest.raises(InputError, match="also.0..S is not a parameter"):
             experiment.parse(bad, "<test>")
         bad = {**raw, "profiles": {"quick": {"sweep": {"N": [16]}, "also": {"N": 3}}}}
-        with pytest.raises(InputError, match="also must be a list"):
+        with pytest.raises(InputError, match="also must be an array of tables"):
             experiment.parse(bad, "<test>")
 
 

@@ -3,6 +3,7 @@ far-from-origin domains, extreme equations of state and viscosities, the buffer 
 runs, and random valid scenes (hypothesis)."""
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -81,7 +82,9 @@ def test_stable_below_cfl_bound():
 
 
 def test_beyond_cfl_bound_stops_with_clear_error():
-    scene = Scene.from_dict(scene_dict(**{"sph.dt": 20 * kernels.cfl_dt(0.1, 20.0, 0.0)}))
+    # a step the fluid at rest allows, then a gravity that breaks it within the first step
+    scene = Scene.from_dict(scene_dict(**{"sph.dt": 0.5 * kernels.cfl_dt(0.1, 20.0, 0.0),
+                                          "sph.gravity": [0.0, -1e5, 0.0]}))
     sim = Simulation(scene)
     with pytest.raises(DivergedError, match=r"diverged at step 1: max speed .* exceeds the CFL"):
         sim.step(step_control.CHECK_EVERY)
@@ -331,10 +334,45 @@ def test_cli_reports_divergence_in_one_line(tmp_path, capsys):
     scene = tmp_path / "fast.toml"
     scene.write_text(
         "[domain]\nmin = [0.0, 0.0, 0.0]\nmax = [1.0, 1.0, 1.0]\n"
-        "[sph]\nsmoothing_length = 0.1\ndt = 0.05\n[grid]\ncells = 10\nquery = \"cell27\"\n"
+        "[sph]\nsmoothing_length = 0.1\ndt = 1e-3\ngravity = [0.0, -1e5, 0.0]\n"
+        "[grid]\ncells = 10\nquery = \"cell27\"\n"
         "[[fluid]]\nmin = [0.2, 0.0, 0.2]\nmax = [0.6, 0.4, 0.6]\nspacing = 0.05\n")
     assert main(["simulate", str(scene), "--steps", "32", "--out",
                  str(tmp_path / "state.npz")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "diverged at step 1: max speed" in err[0]
     assert not (tmp_path / "state.npz").exists()
+
+
+# --------------------------------------------------------------------------- GPU memory
+
+
+def _resident_mb():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+
+
+def test_a_simulation_releases_on_leaving_its_block():
+    with Simulation(Scene.from_dict(scene_dict())) as sim:
+        sim.step(1)
+        buffer = sim.buffers.position.front.buffer
+        assert "InvalidObject" not in type(buffer.mglo).__name__
+    assert "InvalidObject" in type(buffer.mglo).__name__
+
+
+def test_dropped_simulations_free_their_gpu_memory():
+    """21 dam-break simulations dropped without release() held about 330 MB of llvmpipe's
+    memory when nothing collected them; now Python's collector frees them."""
+    import gc
+
+    scene = Scene.load("dam-break")  # its surface is most of its 16 MB
+    with Simulation(scene) as sim:
+        sim.step(1)
+    gc.collect()
+    before = _resident_mb()
+    for _ in range(21):
+        sim = Simulation(scene)
+        sim.step(1)
+        del sim
+        gc.collect()
+    assert _resident_mb() - before < 100.0

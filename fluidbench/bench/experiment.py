@@ -9,15 +9,15 @@ knows the file format; :mod:`fluidbench.bench.workloads` knows what the paramete
 from __future__ import annotations
 
 import itertools
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from fluidbench.bench import workloads
-from fluidbench.bench.results import STAGES
+from fluidbench.bench.results import COLUMNS, STAGES
 from fluidbench.errors import InputError
+from fluidbench.tables import Table, read_toml
 
 EXPERIMENT_DIR = Path(__file__).resolve().parent.parent.parent / "experiments"
 PROFILES = ("quick", "default", "full")
@@ -154,12 +154,9 @@ def load(name: str) -> Experiment:
     files = experiment_files()
     path = files.get(name) or (Path(name) if Path(name).suffix == ".toml" else None)
     if path is None or not path.is_file():
-        raise InputError(f"unknown experiment {name!r} (known: {', '.join(files)})")
-    try:
-        raw = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML ({exc})") from exc
-    return parse(raw, str(path))
+        raise InputError(f"unknown experiment {name!r} (known: {', '.join(files)}, or a "
+                         ".toml file)")
+    return parse(read_toml(path, InputError, "experiment file"), str(path))
 
 
 def load_all() -> list[Experiment]:
@@ -168,62 +165,146 @@ def load_all() -> list[Experiment]:
                   key=lambda e: (e.order, e.name))
 
 
+#: What each verdict rule of a ``[[checks]]`` table takes (fluidbench/bench/verdicts.py
+#: implements them): argument -> (kind, required).  Every check may also say ``what``.
+CHECK_ARGUMENTS: dict[str, dict[str, tuple[str, bool]]] = {
+    "grows": {"x": ("column", False), "y": ("stages", False), "variant": ("variant", False)},
+    "falls": {"x": ("column", False), "y": ("stages", False), "variant": ("variant", False)},
+    "coverage_falls": {"x": ("column", False), "below": ("number", False)},
+    "cheap": {"stage": ("stages", True), "than": ("stages", True), "ratio": ("number", False),
+              "variant": ("variant", False)},
+    "devices_similar": {"stage": ("stages", True), "max_ratio": ("number", False),
+                        "variant": ("variant", False)},
+    "share_of_frame": {"stage": ("stage", True), "min_share": ("number", False),
+                       "largest": ("boolean", False)},
+    "faster": {"variant": ("variant", True), "than": ("variant", True),
+               "x": ("column", False), "y": ("stages", False)},
+    "scales_better": {"variant": ("variant", True), "than": ("variant", True),
+                      "x": ("column", False), "y": ("stages", False)},
+}
+
+#: Most warm-ups and repetitions a profile may ask for.
+MAX_WARMUP, MAX_REPEATS = 100, 1000
+
+
 def parse(raw: Mapping[str, Any], source: str) -> Experiment:
-    def fail(message: str) -> InputError:
-        return InputError(f"{source}: {message}")
-
-    for key in ("name", "title", "claim", "workload", "stages", "profiles", "figure"):
-        if key not in raw:
-            raise fail(f"{key} is required")
-    family = workloads.FAMILIES.get(raw["workload"])
-    if family is None:
-        raise fail(f"workload = {raw['workload']!r} is not one of {', '.join(workloads.FAMILIES)}")
-    stages = tuple(raw["stages"])
-    for stage in stages:
-        if stage not in STAGES or stage not in family.stages:
-            raise fail(f"stages: {stage!r} is not timed by workload {family.name} "
-                       f"(it times {', '.join(family.stages)})")
-    variants = tuple(raw.get("variants", [family.default_variant]))
-    for variant in variants:
-        if variant not in family.variants:
-            raise fail(f"variants: {variant!r} is not one of {', '.join(family.variants)}")
-    parameters = dict(raw.get("parameters", {}))
+    """An experiment from its TOML table: every key validated (unknown keys named with the
+    allowed ones), every name a plain file name, every parameter in its range."""
+    top = Table(raw, "", source, InputError)
+    name = top.name("name")
+    title = top.string("title")
+    section = top.string("section", "")
+    claim = top.string("claim")
+    order = top.integer("order", 100, ge=0, le=10_000)
+    family = workloads.FAMILIES.get(top.choice("workload", tuple(workloads.FAMILIES)))
+    assert family is not None
+    stages = top.choices("stages", tuple(s for s in STAGES if s in family.stages))
+    variants = top.choices("variants", tuple(family.variants), [family.default_variant])
+    params = top.table("parameters")
+    parameters = {key: _parameter(params, family, key, params.get(key))
+                  for key in list(params.raw)}
+    params.finish()
+    profiles_table = top.table("profiles")
     profiles = {}
-    for name, table in raw["profiles"].items():
-        if name not in PROFILES:
-            raise fail(f"profiles.{name} is not one of {', '.join(PROFILES)}")
-        sweep = _axes(table.get("sweep", {}))
-        also = table.get("also", [])
-        if not isinstance(also, list) or not all(isinstance(a, dict) for a in also):
-            raise fail(f"profiles.{name}.also must be a list of tables (each a smaller sweep)")
-        profiles[name] = Profile(sweep, int(table.get("warmup", 1)), int(table.get("repeats", 3)),
-                                 str(table.get("note", "")), tuple(_axes(a) for a in also))
-    for key in [*parameters, *(k for p in profiles.values()
-                               for sweep in (p.sweep, *p.also) for k in sweep)]:
-        if key not in family.params:
-            raise fail(f"parameter {key!r} is not one of {', '.join(family.params)}")
-    fig = dict(raw["figure"])
-    figure = Figure(x=fig["x"], y=fig["y"], series=tuple(fig.get("series", ())),
-                    logx=bool(fig.get("logx", False)), logy=bool(fig.get("logy", False)),
-                    xlabel=str(fig.get("xlabel", fig["x"])),
-                    ylabel=str(fig.get("ylabel", "time (ms)")))
-    for stage in figure.y.split("+"):
+    for key in list(profiles_table.raw):
+        if key not in PROFILES:
+            profiles_table.get(key)
+            raise profiles_table.fail(key, f"is not a profile: one of {', '.join(PROFILES)}")
+        profiles[key] = _profile(profiles_table.table(key), family, parameters)
+    profiles_table.finish()
+    if not profiles:
+        raise top.fail("profiles", f"needs at least one of {', '.join(PROFILES)}")
+    f = top.table("figure")
+    x = f.choice("x", COLUMNS)
+    figure = Figure(x=x, y=_stages(f, "y", stages), series=_columns(f, "series"),
+                    logx=f.boolean("logx", False), logy=f.boolean("logy", False),
+                    xlabel=f.string("xlabel", x), ylabel=f.string("ylabel", "time (ms)"))
+    f.finish()
+    checks = tuple(_check(t, stages, family) for t in top.tables("checks"))
+    top.finish()
+    return Experiment(name=name, title=title, section=section, claim=claim,
+                      workload=family.name, variants=variants, stages=stages,
+                      parameters=parameters, profiles=profiles, figure=figure, checks=checks,
+                      order=order, source=source)
+
+
+def _parameter(table: Table, family: workloads.Family, key: str, value: Any) -> Any:
+    if key not in family.params:
+        raise table.fail(key, f"is not a parameter of workload {family.name} (its parameters: "
+                              f"{', '.join(family.params)})")
+    return family.params[key].parse(value, f"{table.source}: {table.where}")
+
+
+def _profile(table: Table, family: workloads.Family, parameters: Mapping[str, Any]) -> Profile:
+    sweep = _sweep(table.table("sweep"), family)
+    also = tuple(_sweep(t, family) for t in table.tables("also"))
+    settings = Profile(sweep, table.integer("warmup", 1, ge=0, le=MAX_WARMUP),
+                       table.integer("repeats", 3, ge=1, le=MAX_REPEATS),
+                       table.string("note", ""), also)
+    table.finish()
+    for extra in (sweep, *({**sweep, **a} for a in also)):
+        missing = [k for k in family.params if k not in parameters and k not in extra]
+        if missing:
+            raise table.fail("sweep", f"leaves {', '.join(missing)} without a value (give it "
+                                      "in [parameters] or the sweep)")
+    return settings
+
+
+def _sweep(table: Table, family: workloads.Family) -> dict[str, list[Any]]:
+    axes = {}
+    for key in list(table.raw):
+        value = table.get(key)
+        values = value if isinstance(value, list) else [value]
+        if not values:
+            raise table.fail(key, "is an empty list: a sweep axis needs at least one value")
+        axes[key] = [_parameter(table, family, key, v) for v in values]
+    table.finish()
+    return axes
+
+
+def _stages(table: Table, key: str, stages: tuple[str, ...]) -> str:
+    """A stage, or stages joined by ``+`` (summed per repetition), each among ``stages``."""
+    text = table.string(key, max_length=200)
+    for stage in text.split("+"):
         if stage not in stages:
-            raise fail(f"figure.y: {stage!r} is not among the stages {', '.join(stages)}")
-    from fluidbench.bench.verdicts import RULES
-
-    checks = tuple(dict(c) for c in raw.get("checks", ()))
-    for check in checks:
-        if check.get("rule") not in RULES:
-            raise fail(f"checks: rule {check.get('rule')!r} is not one of {', '.join(RULES)}")
-    return Experiment(name=raw["name"], title=raw["title"], section=str(raw.get("section", "")),
-                      claim=raw["claim"], workload=family.name, variants=variants, stages=stages,
-                      parameters=parameters, profiles=profiles, figure=figure,
-                      checks=checks, order=int(raw.get("order", 100)), source=source)
+            raise table.fail(key, f"= {text!r}: {stage!r} is not among the stages "
+                                  f"{', '.join(stages)}")
+    return text
 
 
-def _axes(table: Mapping[str, Any]) -> dict[str, list[Any]]:
-    return {k: v if isinstance(v, list) else [v] for k, v in table.items()}
+def _columns(table: Table, key: str) -> tuple[str, ...]:
+    value = table.get(key, [])
+    if not isinstance(value, list) or not all(isinstance(v, str) and v in COLUMNS
+                                              for v in value):
+        raise table.fail(key, f"must be a list of results columns ({', '.join(COLUMNS)}), "
+                              f"got {value!r}")
+    return tuple(value)
+
+
+def _check(table: Table, stages: tuple[str, ...], family: workloads.Family) -> dict[str, Any]:
+    rule = table.choice("rule", tuple(CHECK_ARGUMENTS))
+    check: dict[str, Any] = {"rule": rule}
+    if table.has("what"):
+        check["what"] = table.string("what")
+    for arg, (kind, required) in CHECK_ARGUMENTS[rule].items():
+        if not table.has(arg):
+            if required:
+                raise table.fail(arg, f"is required by rule {rule}")
+            continue
+        if kind == "number":
+            check[arg] = table.number(arg)
+        elif kind == "boolean":
+            check[arg] = table.boolean(arg)
+        elif kind == "variant":
+            check[arg] = table.choice(arg, tuple(family.variants))
+        elif kind == "stage":
+            check[arg] = table.choice(arg, STAGES)
+        elif kind == "stages":
+            check[arg] = _stages(table, arg, stages)
+        else:
+            check[arg] = table.string(arg, max_length=40)
+    table.finish()
+    return check
 
 
 def parse_set(items: Sequence[str]) -> dict[str, Any]:
@@ -231,9 +312,11 @@ def parse_set(items: Sequence[str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for item in items:
         key, sep, text = item.partition("=")
-        if not sep or not key:
+        if not sep or not key.strip():
             raise InputError(f"--set {item!r}: expected KEY=VALUE")
         parts = [_scalar(t.strip()) for t in text.split(",")]
+        if any(p == "" for p in parts):
+            raise InputError(f"--set {item!r}: an empty value")
         out[key.strip()] = parts if len(parts) > 1 else parts[0]
     return out
 

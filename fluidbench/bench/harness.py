@@ -2,8 +2,10 @@
 that turns every point of an experiment into rows of its CSV.
 
 A sweep appends the rows of each point as soon as it finishes, so an interrupted sweep keeps
-them; ``resume`` skips points already in the CSV for the same device; ``shard = (K, M)`` runs
-every M-th point starting at K, so M machines can split one sweep and their CSVs concatenate.
+them; every run appends under its own run id (the report reads the newest run of each point);
+``resume`` skips points this device already measured with the same profile; ``shard = (K, M)``
+runs every M-th point starting at K, so M machines can split one sweep and their CSVs
+concatenate.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import numpy as np
 from fluidbench import gl
 from fluidbench.bench import results, workloads
 from fluidbench.bench.experiment import Experiment, Point
-from fluidbench.errors import DeviceError, DivergedError, InputError
+from fluidbench.errors import DeviceError, DivergedError, InputError, PointError
 
 
 @dataclass(frozen=True)
@@ -89,54 +91,70 @@ class SweepResult:
 def run(experiment: Experiment, profile: str = "default", out: Path = Path("reports"),
         overrides: Mapping[str, Any] | None = None, variants: Sequence[str] | None = None,
         device: str | None = None, resume: bool = False, shard: tuple[int, int] = (0, 1),
-        progress: bool | None = None) -> SweepResult:
-    """Measure every point of the experiment's sweep (or of one shard) and append the rows."""
+        progress: bool | None = None, replace: bool = False,
+        run_id: str | None = None) -> SweepResult:
+    """Measure every point of the experiment's sweep (or of one shard) and append the rows,
+    all under one new ``run`` id: earlier runs' rows stay (readers take the newest run of each
+    point).  ``resume`` skips the points this device already measured completely with this
+    profile; ``replace`` first drops this device's earlier rows of the points to measure."""
     points = experiment.points(profile, overrides, variants)
     mine = points[shard[0]::shard[1]]
     device = device or default_device()
     path = results.csv_path(out, experiment.name)
+    run_id = run_id or results.new_run_id()
     result = SweepResult(path)
     settings = experiment.profiles[profile]
+    if replace:
+        keys = {p.key for p in mine}
+        results.drop_rows(path, lambda f: (f["device"] == device) & f["point"].isin(keys)
+                          & (f["experiment"] == experiment.name))
     if resume:
-        done, torn = results.measured_points(path, device, settings.repeats,
-                                             experiment.stages)
-        _forget(path, device, torn)
+        done = results.measured_points(path, device, profile, settings.repeats,
+                                       experiment.stages)
         result.skipped = [p.key for p in mine if p.key in done]
         mine = [p for p in mine if p.key not in done]
-    else:
-        _forget(path, device, None if shard[1] == 1 else {p.key for p in mine})
     family = experiment.family
     start = time.perf_counter()
     with _bar(experiment.name, [family.cost(p.values) for p in mine], progress) as advance:
         for point in mine:
             try:
                 rows = measure_point(experiment, point, profile, settings.warmup,
-                                     settings.repeats, device)
-            except (DeviceError, DivergedError) as exc:
-                # beyond this device's limits, or a scaled scene that blew up: no honest time
-                warnings.warn(f"{experiment.name} {point.key}: skipped, {exc}", stacklevel=1)
+                                     settings.repeats, device, run_id)
+            except (DeviceError, DivergedError, PointError) as exc:
+                # beyond this device's limits, a run that broke the CFL bound, a scene that
+                # cannot run: no honest time, so the point's rows say why instead of one
+                warnings.warn(f"{experiment.name} {point.key}: no time, {exc}", stacklevel=1)
+                rows = unmeasured_rows(experiment, point, profile, device, run_id, str(exc))
                 result.failed.append(point.key)
             else:
-                results.append(path, rows)
                 result.measured.append(point.key)
+            results.append(path, rows)
             advance(family.cost(point.values), point.key)
     result.seconds = time.perf_counter() - start
     return result
 
 
+def _base(experiment: Experiment, point: Point, profile: str, device: str,
+          run_id: str) -> dict[str, Any]:
+    base = {"experiment": experiment.name, "variant": point.variant, "device": device,
+            "renderer": gl.renderer(), "clock": gl.clock_kind(), "commit": results.commit(),
+            "profile": profile, "point": point.key, "run": run_id}
+    base.update({k: v for k, v in point.values.items() if k in results.COLUMNS})
+    return base
+
+
 def measure_point(experiment: Experiment, point: Point, profile: str, warmup: int,
-                  repeats: int, device: str) -> list[dict[str, Any]]:
-    """The rows of one sweep point: one per repetition and recorded stage."""
+                  repeats: int, device: str, run_id: str = "") -> list[dict[str, Any]]:
+    """The rows of one sweep point: one per repetition and recorded stage.  A workload's
+    ``info`` comes after its repetitions and raises :class:`DivergedError` when any of them
+    broke the CFL bound, so no time of a diverged run is written."""
     workload = workloads.make(experiment.workload, point.variant, point.values)
     try:
         samples = measure(workload, warmup, repeats)
         info = workload.info()
     finally:
         workload.close()
-    base = {"experiment": experiment.name, "variant": point.variant, "device": device,
-            "renderer": gl.renderer(), "clock": gl.clock_kind(), "commit": results.commit(),
-            "profile": profile, "point": point.key}
-    base.update({k: v for k, v in point.values.items() if k in results.COLUMNS})
+    base = _base(experiment, point, profile, device, run_id)
     base.update(info)
     rows = []
     for repeat, sample in enumerate(samples):
@@ -150,20 +168,12 @@ def measure_point(experiment: Experiment, point: Point, profile: str, warmup: in
     return rows
 
 
-def _forget(path: Path, device: str, keys: set[str] | None) -> None:
-    """Drop this device's earlier rows: all of them (``keys`` None: a run starts afresh) or
-    those of the points a shard is about to measure again.  Other devices' rows stay."""
-    if not path.exists() or path.stat().st_size == 0 or keys == set():
-        return
-    results.repair(path)
-    frame = results.read([path])
-    stale = frame["device"].astype(str) == device
-    if keys is not None:
-        stale &= frame["point"].astype(str).isin(keys)
-    if stale.any():
-        tmp = path.with_suffix(".csv.tmp")
-        frame.loc[~stale].to_csv(tmp, index=False, columns=list(results.COLUMNS))
-        tmp.replace(path)
+def unmeasured_rows(experiment: Experiment, point: Point, profile: str, device: str,
+                    run_id: str, reason: str) -> list[dict[str, Any]]:
+    """A point that has no honest time: one row per stage, ``ms`` empty, ``note`` why."""
+    base = _base(experiment, point, profile, device, run_id)
+    return [{**base, "stage": stage, "repeat": 0, "ms": "", "note": reason,
+             "timestamp": results.timestamp()} for stage in experiment.stages]
 
 
 class _bar:

@@ -3,6 +3,7 @@ device, variant and series value), and the per-stage breakdown of a whole frame.
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import matplotlib
@@ -12,6 +13,7 @@ matplotlib.use("Agg")  # headless: figures are files, never windows
 import matplotlib.pyplot as plt  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from fluidbench import outputs  # noqa: E402
 from fluidbench.bench.experiment import Experiment  # noqa: E402
 from fluidbench.bench.results import STAGES  # noqa: E402
 from fluidbench.bench.verdicts import summary  # noqa: E402
@@ -20,12 +22,21 @@ FORMATS = ("png", "svg")
 PIPELINE = tuple(s for s in STAGES if s != "frame")
 
 
-def _save(fig: plt.Figure, out: Path, name: str) -> list[Path]:
+#: Unchanged data give byte-identical files: SVG ids from a fixed salt, no dates stamped in.
+plt.rcParams["svg.hashsalt"] = "fluidbench"
+_METADATA = {"svg": {"Date": None}, "png": {}}
+
+
+def save(fig: plt.Figure, out: Path, name: str,
+         formats: tuple[str, ...] = FORMATS) -> list[Path]:
+    """``<out>/<name>.<format>`` for each format, each written whole (then the figure closed)."""
     out.mkdir(parents=True, exist_ok=True)
     paths = []
-    for fmt in FORMATS:
+    for fmt in formats:
         path = out / f"{name}.{fmt}"
-        fig.savefig(path, dpi=130, bbox_inches="tight")
+        image = io.BytesIO()
+        fig.savefig(image, format=fmt, dpi=130, bbox_inches="tight", metadata=_METADATA[fmt])
+        outputs.write_bytes(path, image.getvalue())
         paths.append(path)
     plt.close(fig)
     return paths
@@ -58,7 +69,7 @@ def plot_experiment(exp: Experiment, rows: pd.DataFrame, out: Path) -> list[Path
         lines = len(ax.get_lines())
         ax.legend(fontsize=7, **({} if lines <= 6 else
                                  {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0)}))
-    return _save(fig, out, exp.name)
+    return save(fig, out, exp.name)
 
 
 def _num(value: object) -> str:
@@ -97,4 +108,4 @@ def plot_frame(rows: pd.DataFrame, out: Path, name: str = "frame") -> list[Path]
     fig.suptitle("Where one whole frame goes", fontsize=10)
     fig.subplots_adjust(wspace=0.4)
     axes[1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
-    return _save(fig, out, name)
+    return save(fig, out, name)

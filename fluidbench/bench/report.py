@@ -13,6 +13,7 @@ The slots ``could_have_had`` (variants against the report's methods), ``speed_ac
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -20,6 +21,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from fluidbench import outputs
 from fluidbench.bench import experiment as experiments
 from fluidbench.bench import plots, results, verdicts
 from fluidbench.bench.experiment import Experiment
@@ -30,6 +32,10 @@ from fluidbench.bench.verdicts import Verdict, summary
 REPORT_VARIANTS = {"sort": ("bitonic",), "index": ("binary-search",), "update": ("vertex",),
                    "field": ("full",), "mesh": ("classic", "geometry"), "frame": ("report",),
                    "coherent_sort": ("bitonic",), "field_reuse": ("full",)}
+
+#: Experiments whose rows the report reads though no experiments/*.toml defines them (the
+#: peers experiment's three works, defined in experiments/peers/).
+OTHER_EXPERIMENTS = ("peers_grid", "peers_step", "peers_mesh")
 
 STATUS_MARK = {verdicts.HOLDS: "holds", verdicts.PARTLY: "partly holds",
                verdicts.FAILS: "does not hold", verdicts.UNMEASURED: "not measured"}
@@ -109,6 +115,8 @@ def experiment_table(exp: Experiment, rows: pd.DataFrame) -> pd.DataFrame:
     spec = exp.figure
     keep = list(dict.fromkeys([spec.x, *spec.series, "N", "C", "S"]))
     table = summary(rows, spec.y, keep)
+    if table.empty:
+        return table
     for stage in exp.stages:
         if stage != spec.y:
             part = summary(rows, stage, [])[["device", "variant", "point", "median"]]
@@ -143,7 +151,7 @@ def write_table(exp: Experiment, rows: pd.DataFrame, out: Path) -> Path:
             "approximates the target N).", "", markdown_table(header, body), ""]
     path = Path(out) / "tables" / f"{exp.name}.md"
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(text))
+    outputs.write_text(path, "\n".join(text))
     return path
 
 
@@ -155,10 +163,8 @@ def devices_section(ctx: Context) -> str:
     rows = ctx.rows[ctx.rows["experiment"].isin(list(ctx.experiments))]
     body = []
     for device, part in rows.groupby(rows["device"].astype(str)):
-        body.append([device, ", ".join(sorted(part["renderer"].astype(str).unique())),
-                     ", ".join(sorted(part["clock"].astype(str).unique())),
-                     ", ".join(sorted(part["commit"].astype(str).unique())),
-                     ", ".join(sorted(part["profile"].dropna().astype(str).unique())),
+        body.append([device, *(", ".join(sorted(part[c].dropna().astype(str).unique()))
+                               for c in ("renderer", "clock", "commit", "profile")),
                      str(len(part))])
     return "## Devices\n\n" + markdown_table(
         ["device", "renderer", "clock", "commit", "profile", "rows"], body)
@@ -292,16 +298,25 @@ def against_tools(ctx: Context) -> str | None:
 # --------------------------------------------------------------------------- build
 
 
-def load(paths: Sequence[Path]) -> tuple[pd.DataFrame, dict[str, Experiment]]:
+def load(paths: Sequence[Path], pool: bool = False) -> tuple[pd.DataFrame, dict[str, Experiment]]:
+    """The rows of the CSVs, the newest run of every point unless ``pool`` (every run's
+    repetitions together), and the known experiments among them."""
     rows = results.read(paths)
+    if not pool:
+        rows = results.newest_runs(rows)
     known = {exp.name: exp for exp in experiments.load_all()}
-    present = [n for n in known if n in set(rows["experiment"].astype(str))]
+    found = set(rows["experiment"].astype(str))
+    unknown = sorted(found - set(known) - set(OTHER_EXPERIMENTS))
+    if unknown:
+        warnings.warn(f"rows of unknown experiments left out: {', '.join(unknown)}",
+                      stacklevel=2)
+    present = [n for n in known if n in found]
     return rows, {n: known[n] for n in present}
 
 
-def plot(paths: Sequence[Path], out: Path) -> list[Path]:
+def plot(paths: Sequence[Path], out: Path, pool: bool = False) -> list[Path]:
     """Figures and tables of every experiment found in the CSVs."""
-    rows, exps = load(paths)
+    rows, exps = load(paths, pool)
     written = []
     for name, exp in exps.items():
         mine = rows[rows["experiment"] == name]
@@ -313,21 +328,25 @@ def plot(paths: Sequence[Path], out: Path) -> list[Path]:
     return written
 
 
-def build(paths: Sequence[Path], out: Path) -> Path:
+def build(paths: Sequence[Path], out: Path, pool: bool = False) -> Path:
     """Figures, tables and ``<out>/REPORT.md`` from the given CSVs."""
-    plot(paths, out)
-    rows, exps = load(paths)
+    Path(out).mkdir(parents=True, exist_ok=True)
+    plot(paths, out, pool)
+    rows, exps = load(paths, pool)
     ctx = Context(rows, exps, Path(out), list(paths))
     ctx.verdicts = {name: verdicts.judge(exp, rows) for name, exp in exps.items()
                     if exp.checks}
     stamp = datetime.now(UTC).isoformat(timespec="seconds")
+    runs = "every run of each point pooled" if pool else "the newest run of each point"
     head = "\n".join([
         '# Reproducing "Fluid Simulation on Mobile GPU" (Das & Jangley, 2016)', "",
         f"Generated by `fluidbench report` at {stamp} from {len(paths)} results files "
-        f"({len(rows)} rows). Every number and verdict below is computed from the CSVs under "
-        "`data/` by the rules in `fluidbench/bench/verdicts.py`; regenerate with "
+        f"({len(rows)} rows, {runs}). Every number and verdict below is computed from "
+        "those CSVs by the rules in `fluidbench/bench/verdicts.py`; regenerate with "
         "`fluidbench report` or `make reproduce-figures`."])
+    if not exps:
+        head += "\n\nNo rows of a known experiment: nothing to report yet."
     parts = [head] + [text for fn in SECTIONS.values() if (text := fn(ctx))]
     path = Path(out) / "REPORT.md"
-    path.write_text("\n\n".join(parts) + "\n")
+    outputs.write_text(path, "\n\n".join(parts) + "\n")
     return path

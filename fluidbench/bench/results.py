@@ -1,32 +1,46 @@
 """The CSV schema: one tidy row per measurement (one stage of one repetition of one sweep point).
 
-Files are ``<out>/data/<experiment>.csv``.  Rows of one sweep point are appended together and
-flushed to disk as soon as the point finishes, so an interrupted sweep keeps every finished
-point and ``--resume`` can skip them.  Files from several devices or shards have the same
-columns and simply concatenate (:func:`read`).
+Files are ``<out>/data/<experiment>.csv``.  Rows are only ever appended: each run of a sweep
+carries its own ``run`` id, and a rerun adds a new run beside the old ones instead of deleting
+them (``--replace`` is the explicit way to drop a device's rows).  Readers take the newest run
+of every point (:func:`newest_runs`) unless asked to pool runs.
+
+Every append rewrites the file under a temporary name and renames it over the old one, under a
+lock, so a full disk, a kill or two processes appending at once leave every earlier row whole.
+Files from several devices, runs or shards have the same columns and concatenate
+(:func:`read`), which validates every row and names the file, line and column of a bad one.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import fcntl
 import functools
 import io
+import math
 import os
+import re
+import secrets
 import subprocess
-from collections.abc import Iterable, Mapping, Sequence
+import warnings
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
-from fluidbench.errors import InputError
+from fluidbench import outputs
+from fluidbench.errors import InputError, OutputError, one_line
 
 #: Column order of every results CSV.  ``N``, ``C``, ``S`` are the sweep's sizes (N the actual
 #: particle count, which a scaled scene only approximates); empty where a stage has no such size.
-#: ``point`` names the sweep point (its parameters, not its measured values) for --resume.
+#: ``point`` names the sweep point (its parameters, not its measured values) for --resume;
+#: ``run`` the run of the sweep that measured the row.
 COLUMNS = (
     "experiment", "variant", "device", "renderer", "N", "C", "S", "stage", "repeat", "ms",
-    "clock", "commit", "timestamp", "profile", "scene", "query", "point",
+    "clock", "commit", "timestamp", "profile", "scene", "query", "point", "run",
     "triangles", "passes", "coverage",
     # the peers experiment: what each tool actually computed, and why a tool did not run
     "h", "neighbours", "area", "threads", "config", "note",
@@ -47,8 +61,30 @@ REQUIRED = COLUMNS[:COLUMNS.index("point") + 1]
 #: (one whole particle update) are the peers experiment's units of work.
 STAGES = ("sort", "index", "density", "force", "field", "mesh", "render", "frame", "grid", "step")
 
+#: Columns that hold counts: empty, or an integer >= 0.
+INTEGERS = ("N", "C", "S", "repeat", "triangles", "passes", "threads", "memory", "moved",
+            "updated")
+#: Columns that hold measured numbers: empty, or a finite number.
+NUMBERS = ("ms", "coverage", "h", "neighbours", "area", "dt", "recall", "density_error",
+           "force_error", "dt_error", "surface_error", "eps", "dphi", "mesh_distance",
+           "front_error", "bound_ratio", "slope_ratio", "hydro_error", "speed")
+#: Columns a row must fill.
+FILLED = ("experiment", "variant", "device", "stage", "repeat", "point")
+#: Longest text a cell may hold (a measured curve is the longest, a few KB).
+MAX_TEXT = 1 << 16
+
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+
+
+def safe_name(text: str) -> bool:
+    """A name that is one plain file name (experiments name their CSVs)."""
+    return bool(_NAME.match(text)) and len(text) <= 100 and ".." not in text
+
 
 def csv_path(out: Path, experiment: str) -> Path:
+    if not safe_name(experiment):
+        raise InputError(f"experiment name {experiment!r} is not a plain file name "
+                         "(letters, digits, '_', '-', '.')")
     return Path(out) / "data" / f"{experiment}.csv"
 
 
@@ -72,93 +108,279 @@ def timestamp() -> str:
     return datetime.now(UTC).isoformat(timespec="seconds")
 
 
-def append(path: Path, rows: Sequence[Mapping[str, object]]) -> None:
-    """Append rows (one finished sweep point), writing the header to a new file, and flush
-    them to disk so that an interruption right after loses nothing."""
-    if not rows:
-        return
-    path.parent.mkdir(parents=True, exist_ok=True)
-    new = not path.exists() or path.stat().st_size == 0
-    if not new:
-        with path.open(newline="") as f:
-            header = next(csv.reader(f), [])
-        if tuple(header) != COLUMNS:
-            raise InputError(f"{path}: its columns differ from this version's schema "
-                             f"({', '.join(COLUMNS)}); write to another --out folder")
-    unknown = set().union(*rows) - set(COLUMNS)
+_last_run = [""]
+
+
+def new_run_id() -> str:
+    """A run id that sorts by time, to the microsecond: ``20261216T141329.123456Z-3fa9c1``
+    (the random tail tells apart runs started at once on two machines)."""
+    while True:
+        run = f"{datetime.now(UTC):%Y%m%dT%H%M%S.%fZ}-{secrets.token_hex(3)}"
+        if run[:23] > _last_run[0][:23]:  # a later microsecond than this process's last id
+            _last_run[0] = run
+            return run
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def clean_row(row: Mapping[str, object]) -> dict[str, object]:
+    """A row as it may be written: known columns only, and no NaN or inf: a number that is
+    not finite is left empty and the ``note`` says which."""
+    unknown = set(row) - set(COLUMNS)
     if unknown:
         raise ValueError(f"row has columns outside the schema: {sorted(unknown)}")
+    out = dict(row)
+    blanked = []
+    for key, value in row.items():
+        if key in NUMBERS or key in INTEGERS:
+            if isinstance(value, float | np.floating) and not math.isfinite(float(value)):
+                out[key] = ""
+                if key != "ms":  # an empty ms already says "no time"; its note says why
+                    blanked.append(key)
+    if blanked:
+        note = str(out.get("note") or "")
+        out["note"] = "; ".join(filter(None, [note, f"not finite: {', '.join(blanked)}"]))
+    return out
+
+
+@contextlib.contextmanager
+def locked(path: Path) -> Iterator[None]:
+    """An exclusive lock on the folder of ``path`` while a writer reads and replaces it, so
+    appends from several processes (shards, a server taking posts) are serialised."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
+
+
+def _existing(path: Path) -> tuple[list[str], list[list[str]]]:
+    """Header and rows already in ``path`` (the tail of a torn last line dropped)."""
+    if path.is_dir():
+        raise OutputError(f"cannot write {path}: it is a folder")
+    if not path.exists() or path.stat().st_size == 0:
+        return [], []
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise OutputError(f"cannot read {path}: {exc.strerror}") from exc
+    if not data.endswith(b"\n"):
+        data = data[: data.rfind(b"\n") + 1]  # a run killed mid-write by an older version
+    try:
+        table = list(csv.reader(io.StringIO(data.decode())))
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(f"{path}: not a results CSV ({exc}); write to another --out") from exc
+    if not table:
+        return [], []
+    return table[0], table[1:]
+
+
+def _migrate(path: Path, header: list[str], body: list[list[str]]) -> list[list[str]]:
+    """Rows of an older version's file in this version's columns (added columns empty)."""
+    if tuple(header) == COLUMNS:
+        return body
+    missing = [c for c in REQUIRED if c not in header]
+    unknown = [c for c in header if c not in COLUMNS]
+    if missing or unknown:
+        raise InputError(f"{path}: its columns differ from this version's schema "
+                         f"({', '.join(missing or unknown)}); write to another --out folder")
+    where = [header.index(c) if c in header else -1 for c in COLUMNS]
+    return [[row[i] if 0 <= i < len(row) else "" for i in where] for row in body]
+
+
+def _rewrite(path: Path, body: Iterable[Sequence[object]]) -> None:
     text = io.StringIO()
-    writer = csv.DictWriter(text, fieldnames=COLUMNS, restval="")
-    if new:
-        writer.writeheader()
-    writer.writerows(rows)
-    with path.open("a+b") as f:
-        _drop_torn_line(f)
-        # one write of the whole point, so a killed run leaves whole points behind
-        f.write(text.getvalue().encode())
-        f.flush()
-        os.fsync(f.fileno())
+    writer = csv.writer(text, lineterminator="\n")
+    writer.writerow(COLUMNS)
+    writer.writerows(body)
+    outputs.write_text(path, text.getvalue())
 
 
-def repair(path: Path) -> None:
-    """Drop the torn last line a killed run may have left, before the file is read."""
-    if path.exists():
-        with path.open("r+b") as f:
-            _drop_torn_line(f)
-
-
-def _drop_torn_line(f: io.BufferedRandom) -> None:
-    """Cut a last line without its newline: the tail of a run killed mid-write."""
-    size = f.seek(0, os.SEEK_END)
-    if size == 0:
+def append(path: Path, rows: Sequence[Mapping[str, object]]) -> None:
+    """Append rows (one finished sweep point, or one post) to ``path``: the old rows and the
+    new ones go to a temporary file that replaces ``path``, so the file is whole at every
+    moment; a file written by an older version is brought to this version's columns."""
+    if not rows:
         return
-    f.seek(size - 1)
-    if f.read(1) == b"\n":
-        return
-    f.seek(max(0, size - (1 << 20)))
-    tail = f.read()
-    f.truncate(size - len(tail) + tail.rfind(b"\n") + 1)
-    f.seek(0, os.SEEK_END)
+    cleaned = [clean_row(row) for row in rows]
+    new = [[_cell(row.get(c, "")) for c in COLUMNS] for row in cleaned]
+    with locked(path):
+        header, body = _existing(path)
+        old = _migrate(path, header, body) if header else []
+        _rewrite(path, [*old, *new])
+
+
+def _cell(value: object) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, float | np.floating):
+        return repr(float(value)) if not float(value).is_integer() else str(int(value))
+    return str(value)
+
+
+def drop_rows(path: Path, stale: Callable[[pd.DataFrame], pd.Series]) -> int:
+    """Remove the rows ``stale`` marks (``--replace``), atomically; returns how many."""
+    if not path.exists() or path.stat().st_size == 0:
+        return 0
+    with locked(path):
+        header, body = _existing(path)
+        body = _migrate(path, header, body) if header else []
+        frame = pd.DataFrame(body, columns=list(COLUMNS), dtype=str)
+        drop = stale(frame).to_numpy(dtype=bool)
+        if drop.any():
+            _rewrite(path, [row for row, gone in zip(body, drop, strict=True) if not gone])
+        return int(drop.sum())
+
+
+# --------------------------------------------------------------------------- reading
+
+
+def _bad(path: Path, index: int, column: str, value: str, expected: str) -> InputError:
+    # header on line 1, no field holds a newline: row k is on line k + 2
+    return InputError(f"{path}: line {index + 2}, column {column}: {value[:40]!r} is not "
+                      f"{expected}")
+
+
+def _validate(path: Path, frame: pd.DataFrame) -> pd.DataFrame:
+    """Every cell checked, the numbers converted: a bad cell is an error naming its line."""
+    out = frame.copy()
+    for column in FILLED:
+        empty = frame[column] == ""
+        if empty.any():
+            raise _bad(path, int(np.argmax(empty.to_numpy())), column, "", "filled in")
+    for column in frame.columns:
+        if column in INTEGERS or column in NUMBERS:
+            # older versions wrote "nan" where a tool took no time: read as empty
+            text = frame[column].where(frame[column] != "nan", "")
+            value = pd.to_numeric(text.where(text != "", None), errors="coerce")
+            given = (text != "").to_numpy()
+            bad = given & ~np.isfinite(value.to_numpy(dtype=float, na_value=np.nan))
+            if column in INTEGERS:
+                v = value.to_numpy(dtype=float, na_value=np.nan)
+                with np.errstate(invalid="ignore"):
+                    bad |= given & ((v < 0) | (v != np.floor(v)))
+                expected = "an integer >= 0" + ("" if column in FILLED else ", or empty")
+            elif column == "ms":
+                with np.errstate(invalid="ignore"):
+                    bad |= given & ~(value.to_numpy(dtype=float, na_value=np.nan) > 0)
+                expected = "a time in ms > 0, or empty"
+            else:
+                expected = "a finite number, or empty"
+            if bad.any():
+                k = int(np.argmax(bad))
+                raise _bad(path, k, column, str(text.iloc[k]), expected)
+            if column in INTEGERS and value.notna().all():
+                value = value.astype(np.int64)
+            out[column] = value
+        else:
+            text = frame[column]
+            long = (text.str.len() > MAX_TEXT).to_numpy()
+            if long.any():
+                k = int(np.argmax(long))
+                raise _bad(path, k, column, str(text.iloc[k]), f"at most {MAX_TEXT} characters")
+            # an empty optional text is missing; any other text, "NA" and "None" included, is
+            # itself (a device may be called that)
+            out[column] = text.where(text != "", None)
+    stage = frame["stage"]
+    unknown = ~stage.isin(STAGES).to_numpy()
+    if unknown.any():
+        k = int(np.argmax(unknown))
+        raise _bad(path, k, "stage", str(stage.iloc[k]), f"one of {', '.join(STAGES)}")
+    names = ~frame["experiment"].map(safe_name).to_numpy(dtype=bool)
+    if names.any():
+        k = int(np.argmax(names))
+        raise _bad(path, k, "experiment", str(frame["experiment"].iloc[k]), "a plain name")
+    return out
+
+
+def _whole_lines(path: Path, data: bytes) -> bytes:
+    """The file without a last line cut short (a write killed half-way, by a version that
+    did not yet write whole files): a last line without its newline and with fewer fields
+    than the header is left out, with a warning; a complete one is kept."""
+    if not data or data.endswith(b"\n"):
+        return data
+    head, _, last = data.rpartition(b"\n")
+    header = next(csv.reader(io.StringIO(data[: data.find(b"\n")].decode(errors="replace"))), [])
+    fields = next(csv.reader(io.StringIO(last.decode(errors="replace"))), [])
+    if head and len(fields) < len(header):
+        warnings.warn(f"{path}: its last line is cut short (a write that was killed); left "
+                      "out", stacklevel=3)
+        return head + b"\n"
+    return data
+
+
+def read_one(path: Path | str) -> pd.DataFrame:
+    """The rows of one results CSV, every cell validated."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{one_line(str(path))}: no such results CSV")
+    try:
+        data = path.read_bytes()
+        frame = pd.read_csv(io.BytesIO(_whole_lines(path, data)), dtype=str,
+                            keep_default_na=False, na_filter=False)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError,
+            OSError) as exc:
+        raise InputError(f"{path}: not a results CSV ({exc})") from exc
+    missing = [c for c in REQUIRED if c not in frame.columns]
+    if missing:
+        raise InputError(f"{path}: not a results CSV (missing columns {', '.join(missing)})")
+    # a CSV from an older version lacks later optional columns: they read as empty
+    frame = frame.reindex(columns=[*COLUMNS, *(c for c in frame.columns if c not in COLUMNS)],
+                          fill_value="")
+    return _validate(path, frame)
 
 
 def read(paths: Iterable[Path | str]) -> pd.DataFrame:
-    """All rows of the given CSVs concatenated (several devices, shards or experiments)."""
-    frames = []
+    """All rows of the given CSVs concatenated (several devices, runs, shards or
+    experiments); a file given twice, or a row present in two files, counts once."""
+    frames, seen = [], set()
     for path in paths:
-        path = Path(path)
-        if not path.is_file():
-            raise InputError(f"{path}: no such results CSV")
-        try:
-            frame = pd.read_csv(path, dtype={"commit": str, "device": str, "variant": str,
-                                             "point": str})
-        except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-            raise InputError(f"{path}: not a results CSV ({exc})") from exc
-        missing = [c for c in REQUIRED if c not in frame.columns]
-        if missing:
-            raise InputError(f"{path}: not a results CSV (missing columns {', '.join(missing)})")
-        # a CSV from an older version lacks later optional columns: they read as empty
-        frames.append(frame.reindex(columns=[*COLUMNS, *(c for c in frame.columns
-                                                         if c not in COLUMNS)]))
+        if not Path(path).is_file():
+            raise InputError(f"{one_line(str(path))}: no such results CSV")
+        key = os.path.realpath(path)
+        if key in seen:
+            continue
+        seen.add(key)
+        frames.append(read_one(path))
     if not frames:
         return pd.DataFrame(columns=list(COLUMNS))
-    return pd.concat(frames, ignore_index=True)
+    rows = pd.concat(frames, ignore_index=True)
+    return rows.loc[~rows.duplicated()].reset_index(drop=True)
 
 
-def measured_points(path: Path, device: str, repeats: int,
-                    stages: Sequence[str]) -> tuple[set[str], set[str]]:
-    """Sweep points of ``path`` measured on ``device``: those complete (every stage at every
-    repetition 0..repeats-1: what --resume skips) and the rest (a torn write, or another
-    profile's repetitions: measured again)."""
+#: The rows that make up one measurement of a sweep point.
+POINT_KEYS = ["experiment", "device", "variant", "point"]
+
+
+def newest_runs(rows: pd.DataFrame) -> pd.DataFrame:
+    """For every experiment, device, variant and point, the rows of its newest run alone
+    (run ids sort by time; rows from before runs had ids count as the oldest)."""
+    if rows.empty:
+        return rows
+    run = rows["run"].fillna("").astype(str)
+    keys = [rows[k].astype(str) for k in POINT_KEYS]
+    newest = run.groupby(keys).transform("max")
+    return rows.loc[run == newest].reset_index(drop=True)
+
+
+def measured_points(path: Path, device: str, profile: str, repeats: int,
+                    stages: Sequence[str]) -> set[str]:
+    """Sweep points of ``path`` that one run of this ``profile`` measured completely on
+    ``device``: every stage at every repetition 0..repeats-1, each with a time.  What
+    ``--resume`` skips; any other point (torn, another profile's, diverged) is measured again."""
     if not path.exists() or path.stat().st_size == 0:
-        return set(), set()
-    repair(path)
+        return set()
     frame = read([path])
-    mine = frame[frame["device"].astype(str) == device]
+    mine = frame[(frame["device"].astype(str) == device)
+                 & (frame["profile"].fillna("").astype(str) == profile) & frame["ms"].notna()]
     expected = {(r, s) for r in range(repeats) for s in stages}
-    complete, partial = set(), set()
-    for point, rows in mine.groupby(mine["point"].astype(str)):
-        found = list(zip(rows["repeat"].astype(int), rows["stage"].astype(str), strict=True))
-        (complete if len(found) == len(expected) and set(found) == expected
-         else partial).add(point)
-    return complete, partial
+    complete = set()
+    runs = mine["run"].fillna("").astype(str)
+    for (point, _), rows in mine.groupby([mine["point"].astype(str), runs]):
+        found = set(zip(rows["repeat"].astype(int), rows["stage"].astype(str), strict=True))
+        if found >= expected:
+            complete.add(point)
+    return complete

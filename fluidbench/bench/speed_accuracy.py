@@ -173,7 +173,7 @@ def plot(table: pd.DataFrame, out: Path) -> list[Path]:
             ax.set_yscale("log")
         ax.grid(True, alpha=0.3)
     axes[0][0].legend(fontsize=7)
-    return plots._save(fig, out, NAME)
+    return plots.save(fig, out, NAME)
 
 
 def _setting(row: pd.Series) -> str:

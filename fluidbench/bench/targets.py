@@ -117,7 +117,7 @@ def compact_against_flying_edges(rows: pd.DataFrame) -> list[Outcome]:
 
 def gpu_million(rows: pd.DataFrame) -> list[Outcome]:
     """1M particles under 3 ms a step on an NVIDIA GPU (peers or update rows)."""
-    nvidia = rows[rows["renderer"].astype(str).str.contains("NVIDIA", case=False)
+    nvidia = rows[rows["renderer"].fillna("").astype(str).str.contains("NVIDIA", case=False)
                   & (rows["N"] >= 1_000_000)]
     table = _medians(nvidia, "step", lambda r: r["variant"] == "fluidbench-best")
     return [Outcome(str(row["device"]), f"{row['median']:.3g} ms at N = {int(row['N'])}",

@@ -172,7 +172,7 @@ def plot(runs: pd.DataFrame, out: Any) -> list[Any]:
     for ax in (front_ax, column_ax):
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
-    return plots._save(fig, out, f"{NAME}_physics")
+    return plots.save(fig, out, f"{NAME}_physics")
 
 
 def _front_words(run: pd.Series) -> str:

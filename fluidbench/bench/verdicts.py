@@ -16,8 +16,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from fluidbench.bench.experiment import Experiment
+from fluidbench.bench.experiment import CHECK_ARGUMENTS, Experiment
 from fluidbench.bench.harness import summarize
+from fluidbench.bench.results import STAGES
 
 HOLDS, PARTLY, FAILS, UNMEASURED = "holds", "partly", "fails", "unmeasured"
 
@@ -46,11 +47,15 @@ def summary(rows: pd.DataFrame, y: str, by: list[str]) -> pd.DataFrame:
     """Median, quartiles and repetitions of y (a stage, or stages joined by ``+`` summed per
     repetition) for every sweep point, with the ``by`` columns kept."""
     parts = y.split("+")
-    rows = rows[rows["stage"].isin(parts)]
-    if rows.empty:
-        return pd.DataFrame(columns=[*by, "median", "q1", "q3", "n"])
+    rows = rows[rows["stage"].isin(parts) & rows["ms"].notna()]
     keys = ["device", "variant", "point"]
-    per_repeat = rows.groupby([*keys, "repeat"], dropna=False).agg(
+    if rows.empty:
+        return pd.DataFrame(columns=list(dict.fromkeys([*keys, *by, "median", "q1", "q3", "n"])))
+    # a sample is one repetition of one run: runs pooled by the reader stay apart here, so
+    # two runs' repetition 0 are two samples, never one summed time
+    run = rows["run"].fillna("").astype(str) if "run" in rows else ""
+    rows = rows.assign(run_=run)
+    per_repeat = rows.groupby([*keys, "run_", "repeat"], dropna=False).agg(
         ms=("ms", "sum"), stages=("stage", "nunique")).reset_index()
     per_repeat = per_repeat[per_repeat["stages"] == len(parts)]
     stats = per_repeat.groupby(keys, dropna=False)["ms"].agg(list).reset_index()
@@ -208,8 +213,6 @@ def devices_similar(exp: Experiment, rows: pd.DataFrame, everything: pd.DataFram
 def _frame_stages(everything: pd.DataFrame, device: str) -> pd.Series | None:
     """Median ms per pipeline stage of the ``frame`` experiment's report variant on a device
     (its largest point, the most demanding frame measured)."""
-    from fluidbench.bench.results import STAGES
-
     rows = everything[(everything["experiment"] == "frame")
                       & (everything["device"].astype(str) == device)]
     if rows.empty:
@@ -304,6 +307,9 @@ RULES: dict[str, Rule] = {
     "devices_similar": devices_similar, "share_of_frame": share_of_frame, "faster": faster,
     "scales_better": scales_better,
 }
+
+# every rule an experiment file may name is implemented here, and no other
+assert set(RULES) == set(CHECK_ARGUMENTS), sorted(set(RULES) ^ set(CHECK_ARGUMENTS))
 
 VERDICTS = {HOLDS: "reproduced", FAILS: "not reproduced", PARTLY: "partly",
             UNMEASURED: "not measured"}

@@ -28,9 +28,10 @@ from typing import Any, Protocol
 import numpy as np
 
 from fluidbench import gl
-from fluidbench.errors import InputError, SceneError
+from fluidbench.errors import InputError, PointError, SceneError
 from fluidbench.gl import GpuArray, PingPong, StageTimer
 from fluidbench.grid import GridSpec, query_pairs
+from fluidbench.limits import MAX_CELLS, MAX_SAMPLES
 from fluidbench.scene import QueryCoverageWarning, Scene, shipped_scenes
 from fluidbench.stages.index import CellStart
 from fluidbench.stages.sort import make_sort, next_pow2, pairs_for
@@ -105,14 +106,14 @@ def _sort_cost(n: int) -> float:
 
 
 _N = Param("N", int, "number of particles (a scaled scene gets about N)", 2, 1 << 26)
-_C = Param("C", int, "space cells per axis (C^3 cells)", 1, 1024)
-_S = Param("S", int, "scalar-field samples per axis (S^3 samples)", 2, 1024)
+_C = Param("C", int, "space cells per axis (C^3 cells)", 1, MAX_CELLS)
+_S = Param("S", int, "scalar-field samples per axis (S^3 samples)", 2, MAX_SAMPLES)
 _SCENE = Param("scene", str, "shipped scene scaled to N (spacing, h and dt shrink together)",
                choices=shipped_scenes)
 _QUERY = Param("query", str, "neighbourhood query: the report's corner8 or cell27",
                choices=lambda: ["corner8", "cell27"])
 _C_SIM = Param("C", int, "space cells per axis (C^3 cells); 0 keeps the scene's own grid "
-               "scaled with N", 0, 1024)
+               "scaled with N", 0, MAX_CELLS)
 _SIM = {"scene": _SCENE, "N": _N, "C": _C_SIM, "query": _QUERY}
 
 FAMILIES: dict[str, Family] = {
@@ -244,7 +245,6 @@ def scaled_scene(params: Mapping[str, Any], values: Mapping[str, Any] | None = N
     """
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", QueryCoverageWarning)
-        scene = Scene.load(params["scene"]).scaled(int(params["N"]))
         changes: dict[str, Any] = {"grid.query": params["query"]}
         if params["C"]:
             changes["grid.cells"] = int(params["C"])
@@ -252,9 +252,9 @@ def scaled_scene(params: Mapping[str, Any], values: Mapping[str, Any] | None = N
             changes["surface.samples"] = int(params["S"])
         changes.update(values or {})
         try:
-            return scene.with_values(changes)
+            return Scene.load(params["scene"]).scaled(int(params["N"])).with_values(changes)
         except SceneError as exc:
-            raise InputError(f"parameters {dict(params)}: {exc}") from exc
+            raise PointError(f"parameters {dict(params)}: {exc}") from exc
 
 
 def query_coverage(scene: Scene, sample: int = 1024, seed: int = 0) -> float:
@@ -302,6 +302,7 @@ class SimulationWorkload:
         return self.sim.timings
 
     def info(self) -> dict[str, Any]:
+        self.sim.check()  # no row of a run past the CFL bound
         return {"N": self.scene.n, "C": self.params["C"], "scene": self.params["scene"],
                 "query": self.params["query"], "coverage": round(query_coverage(self.scene), 5)}
 
@@ -350,10 +351,11 @@ class SurfaceWorkload(SimulationWorkload):
         return timer.ms
 
     def info(self) -> dict[str, Any]:
+        self.sim.check()
         info = {"N": self.scene.n, "C": self.params["C"], "S": self.params["S"],
                 "scene": self.params["scene"], "query": self.params["query"]}
         if self.stage == "mesh":
-            info["triangles"] = self.surface.capture().n_triangles
+            info["triangles"] = self.sim.mesh().n_triangles
         return info
 
 
@@ -368,9 +370,10 @@ class FrameWorkload(SimulationWorkload):
         return {**self.sim.timings, "frame": frame}
 
     def info(self) -> dict[str, Any]:
+        self.sim.check()
         return {"N": self.scene.n, "C": self.params["C"], "S": self.params["S"],
                 "scene": self.params["scene"], "query": self.params["query"],
-                "triangles": self.sim.surface.capture().n_triangles if self.sim.surface else ""}
+                "triangles": self.sim.mesh().n_triangles if self.sim.surface else ""}
 
 
 def scene_variant(family: str, variant: str, values: Mapping[str, Any] | None = None) -> None:

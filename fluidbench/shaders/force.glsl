@@ -147,6 +147,9 @@ void main() {
 #endif
     v += dt * a;
     p += dt * v;
+    // the speed before a wall takes the normal velocity away: the step check reads it from w,
+    // so a particle that jumps a wall in one step cannot hide that the step was too long
+    float speed = length(v);
     vec3 clamped = clamp(p, vec3(0.0), EXTENT);
     bvec3 low = lessThan(p, vec3(0.0));
     bvec3 high = greaterThan(p, EXTENT);
@@ -157,10 +160,10 @@ void main() {
     }
 #if defined COMPUTE_SHADER
     new_position[i] = vec4(clamped, 0.0);
-    new_velocity[i] = vec4(v, 0.0);
+    new_velocity[i] = vec4(v, speed);
 #else
     v_position = vec4(clamped, 0.0);
-    v_velocity = vec4(v, 0.0);
+    v_velocity = vec4(v, speed);
 #endif
 }
 #endif

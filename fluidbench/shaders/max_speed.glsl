@@ -10,7 +10,7 @@ precision highp float;
 precision highp int;
 #include "common_inc.glsl"
 #define FAN_IN 16
-uniform highp sampler2D u_source;  // velocities (xyz) on the first level, else (max, bad)
+uniform highp sampler2D u_source;  // velocities on the first level, else (max, bad)
 uniform int u_count;
 uniform int u_first;
 out vec2 v_speed;
@@ -21,8 +21,12 @@ void main() {
     float bad = 0.0;
     for (int k = begin; k < end; ++k) {
         vec4 t = texelFetch(u_source, texel(k), 0);
-        float speed = u_first == 1 ? length(t.xyz) : t.x;
-        float flag = u_first == 1 ? ((isnan(speed) || isinf(speed)) ? 1.0 : 0.0) : t.y;
+        // first level: the velocity's own speed, or the speed before a wall took its normal
+        // component, which the force pass leaves in w (whichever is larger)
+        float own = length(t.xyz);
+        float speed = u_first == 1 ? max(own, t.w) : t.x;
+        bool broken = isnan(own) || isinf(own) || isnan(t.w) || isinf(t.w);
+        float flag = u_first == 1 ? (broken ? 1.0 : 0.0) : t.y;
         if (flag == 0.0) {
             peak = max(peak, speed);
         }

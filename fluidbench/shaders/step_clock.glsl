@@ -4,9 +4,9 @@
 //
 // Fixed dt: a step whose max speed exceeds what dt resolves, lambda h / dt - c, has broken
 // the CFL bound.  dt = "cfl" (ADAPTIVE_DT): the next dt is lambda h / (c + max |v|), capped
-// by the viscous bound, so only a non-finite speed can break it.  The first such step is
-// kept (the run is stopped when the host next reads the clock); a non-finite speed is
-// recorded as -1.
+// by the viscous and the body-force bound (DT_MAX), so only a non-finite speed can break
+// it.  The first such step is kept (the run is stopped when the host next reads the clock);
+// a non-finite speed is recorded as -1.
 #if defined VERTEX_SHADER
 precision highp float;
 precision highp int;
@@ -20,7 +20,7 @@ void main() {
     vec4 clock = texelFetch(u_clock, ivec2(0), 0);
     bool bad = s.y > 0.0;
 #if ADAPTIVE_DT
-    float dt_next = min(CFL * H / (SOUND_SPEED + s.x), DT_VISCOUS);
+    float dt_next = min(CFL * H / (SOUND_SPEED + s.x), DT_MAX);
     bool broken = bad;
 #else
     float dt_next = u_dt;

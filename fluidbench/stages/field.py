@@ -24,6 +24,7 @@ from fluidbench import kernels
 from fluidbench.errors import InputError
 from fluidbench.gl import GpuArray, Kernel, Pass, context
 from fluidbench.grid import GridSpec, cell_start, query_pairs
+from fluidbench.limits import FLOAT32_SAFE, MAX_SAMPLES
 from fluidbench.scene import Domain, Scene
 
 
@@ -56,7 +57,15 @@ class SampleGrid:
         if np.any(hi_ <= lo_):
             raise InputError(f"bounds: the upper corner {hi_.tolist()} must exceed the lower "
                              f"corner {lo_.tolist()} on every axis")
+        if np.max(np.abs(np.concatenate([lo_, hi_]))) > FLOAT32_SAFE:
+            raise InputError(f"bounds {lo_.tolist()}, {hi_.tolist()} are out of range: each "
+                             f"coordinate within +-{FLOAT32_SAFE:g} (float32 vertices)")
         spacing = (hi_ - lo_) / (samples - 1)
+        if np.any(spacing < 1.0 / FLOAT32_SAFE):
+            # vertices are made relative to lo in float32, lo added back in float64
+            raise InputError(f"bounds {lo_.tolist()}, {hi_.tolist()}: the sample spacing "
+                             f"{spacing.tolist()} is out of range: at least "
+                             f"{1.0 / FLOAT32_SAFE:g} (float32)")
         return cls(samples, tuple(lo_.tolist()), tuple(spacing.tolist()))
 
     @property
@@ -82,9 +91,10 @@ class SampleGrid:
 
 
 def check_samples(samples: int) -> None:
-    if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 2:
+    if (isinstance(samples, bool) or not isinstance(samples, int | np.integer)
+            or not 2 <= samples <= MAX_SAMPLES):
         raise InputError(f"S (samples per axis) = {samples!r} is out of range: must be an "
-                         "integer >= 2")
+                         f"integer in 2..{MAX_SAMPLES}")
 
 
 def as_volume(field: np.ndarray, samples: int) -> np.ndarray:

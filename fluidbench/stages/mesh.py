@@ -35,6 +35,7 @@ import numpy as np
 
 from fluidbench.errors import InputError
 from fluidbench.gl import TEX_WIDTH, GpuArray, Kernel, Pass, context, program
+from fluidbench.limits import MAX_SAMPLES
 from fluidbench.scan import ExclusiveScan
 from fluidbench.stages.field import (
     FIELD_COMPONENTS,
@@ -401,7 +402,6 @@ class CompactMarchingCubes(MarchingCubes):
 
     name = "compact"
     VERTEX_FORMAT = "3f 3f 4x"  # the edge id is for capture only
-    MAX_SAMPLES = 1024  # the scene's limit; entries pack x, y, z in 10 bits each
     PASSES = ("INSIDE", "COUNT", "LIST", "VERTICES", "GENERATE")
     #: byte offsets of the dispatches' work groups in the plan (after the draw command)
     DISPATCH_OFFSET = {"GENERATE": 20, "VERTICES": 44}
@@ -428,9 +428,9 @@ class CompactMarchingCubes(MarchingCubes):
         self.capacity = capacity or min(MAX_TRIANGLES * cells, max(1 << 16, cells // 4))
         self.cells = cells
         s = grid.samples
-        if s > self.MAX_SAMPLES:
+        if s > MAX_SAMPLES:
             raise ValueError(f"the compact form packs node coordinates in 10 bits: S = {s} "
-                             f"exceeds {self.MAX_SAMPLES}")
+                             f"exceeds {MAX_SAMPLES}")
         rows = s * s  # of nodes along x
         self.scan = ExclusiveScan(rows + 1)
         self.buffers = {"inside": ctx.buffer(reserve=4 * (_inside_words(grid) + 2)),

@@ -9,7 +9,9 @@ as in the report); frames are written as PNG, and as a video when imageio-ffmpeg
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -18,8 +20,10 @@ from pathlib import Path
 import moderngl
 import numpy as np
 
-from fluidbench.errors import InputError
+from fluidbench import outputs
+from fluidbench.errors import InputError, OutputError
 from fluidbench.gl import GpuArray, context, program
+from fluidbench.limits import MAX_FRAME
 from fluidbench.scene import Camera, Scene
 
 BACKGROUND = (0.93, 0.94, 0.96, 1.0)
@@ -31,8 +35,9 @@ class Frame:
 
     def __init__(self, size: Sequence[int]) -> None:
         width, height = int(size[0]), int(size[1])
-        if not (1 <= width <= 8192 and 1 <= height <= 8192):
-            raise InputError(f"frame size {width}x{height} is out of range: 1..8192 each")
+        if not (1 <= width <= MAX_FRAME and 1 <= height <= MAX_FRAME):
+            raise InputError(f"frame size {width}x{height} is out of range: 1..{MAX_FRAME} "
+                             "each")
         ctx = context()
         self.size = (width, height)
         self.colour = ctx.renderbuffer(self.size, 4)
@@ -114,7 +119,13 @@ class View:
         distance = float(np.linalg.norm(eye_ - target_))
         near = max(distance - 2.0 * radius, 1e-3 * max(distance, radius))
         far = distance + 2.0 * radius
+        if not far > near:
+            raise InputError(f"camera eye {list(eye)} and target {list(target)} are too far "
+                             f"apart for a depth range around a scene of radius {radius:g}")
         mvp = perspective(fov, aspect, near, far) @ look_at(eye_, target_, np.asarray(up, float))
+        if not np.all(np.isfinite(mvp.astype(np.float32))):
+            raise InputError(f"camera eye {list(eye)} and target {list(target)}: the view "
+                             "matrix is not finite in float32")
         # key light over the viewer's shoulder
         to_eye = (eye_ - target_) / max(distance, 1e-12)
         light = to_eye + np.asarray(up, dtype=np.float64) * 0.8
@@ -178,17 +189,62 @@ class Renderer:
 
 
 def save_png(image: np.ndarray, path: str | Path) -> None:
+    """A frame as PNG, written whole or not at all."""
     from PIL import Image
 
-    Image.fromarray(image).save(path)
+    with outputs.atomic(path) as handle:
+        Image.fromarray(image).save(handle, format="png")
 
 
-def video_writer(path: str | Path, fps: int = 30):  # type: ignore[no-untyped-def]
-    """An imageio writer for an mp4; InputError naming the extra when imageio-ffmpeg is missing."""
-    try:
-        import imageio.v2 as imageio
-        import imageio_ffmpeg  # noqa: F401
-    except ImportError as exc:
-        raise InputError(f"--video {path}: needs imageio-ffmpeg (pip install "
-                         "'fluidbench[video]')") from exc
-    return imageio.get_writer(str(path), fps=fps, macro_block_size=1)
+class VideoWriter:
+    """An mp4 written whole or not at all: frames go to a temporary file beside the target
+    (imageio-ffmpeg), which :meth:`finish` checks and renames; :meth:`abort` removes it."""
+
+    def __init__(self, path: str | Path, fps: int = 30) -> None:
+        try:
+            import imageio.v2 as imageio
+            import imageio_ffmpeg  # noqa: F401
+        except ImportError as exc:
+            raise InputError(f"--video {path}: needs imageio-ffmpeg (pip install "
+                             "'fluidbench[video]')") from exc
+        self.path = Path(path)
+        self.part = self.path.with_name(f".{self.path.stem}.part{self.path.suffix}")
+        self.frames = 0
+        self.done = False
+        try:
+            self.writer = imageio.get_writer(str(self.part), fps=fps, macro_block_size=1)
+        except Exception as exc:  # imageio raises what its plugin raises
+            raise OutputError(f"--video {path}: cannot start ffmpeg ({exc})") from exc
+
+    def append(self, image: np.ndarray) -> None:
+        try:
+            self.writer.append_data(image)
+        except Exception as exc:  # a broken pipe, an encoder that refuses the frame
+            raise OutputError(f"--video {self.path}: ffmpeg failed on frame {self.frames} "
+                              f"({str(exc).splitlines()[0] if str(exc) else exc})") from exc
+        self.frames += 1
+
+    def finish(self) -> None:
+        try:
+            self.writer.close()
+        except Exception as exc:
+            raise OutputError(f"--video {self.path}: ffmpeg failed ({exc})") from exc
+        if not self.part.exists() or self.part.stat().st_size == 0:
+            raise OutputError(f"--video {self.path}: ffmpeg wrote nothing")
+        os.replace(self.part, self.path)
+        outputs.written.append(self.path)
+        self.done = True
+
+    def abort(self) -> None:
+        """Remove a video that was not finished (nothing of a failed one is left)."""
+        if self.done:
+            return
+        with contextlib.suppress(Exception):
+            self.writer.close()
+        with contextlib.suppress(OSError):
+            self.part.unlink()
+
+
+def video_writer(path: str | Path, fps: int = 30) -> VideoWriter:
+    """An mp4 writer; InputError naming the extra when imageio-ffmpeg is missing."""
+    return VideoWriter(path, fps)

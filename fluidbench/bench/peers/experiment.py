@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import importlib.util
 import math
-import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -25,6 +24,8 @@ from fluidbench.bench import harness, results, workloads
 from fluidbench.bench.peers import TOOLS, PeerProcess, PeerUnavailable, start, tools_for
 from fluidbench.bench.peers.work import WORKS
 from fluidbench.errors import InputError
+from fluidbench.limits import MAX_SAMPLES
+from fluidbench.tables import read_toml
 
 NAME = "peers"
 DEFINITION = experiments.EXPERIMENT_DIR / "peers" / "peers.toml"
@@ -112,7 +113,8 @@ def schema_info(info: Mapping[str, Any]) -> dict[str, Any]:
 def _register_families() -> None:
     sizes = {"N": workloads.Param("N", int, "number of particles (grid points, or the dam-break "
                                            "scaled to about N)", 2, 1 << 26),
-             "S": workloads.Param("S", int, "field samples per axis (S^3 samples)", 2, 1024)}
+             "S": workloads.Param("S", int, "field samples per axis (S^3 samples)", 2,
+                                   MAX_SAMPLES)}
     helps = {"grid": "neighbour grid build: fluidbench's sorts against NumPy and scipy",
              "step": "one SPH step of the dam-break: fluidbench against SPlisHSPlasH and Taichi",
              "mesh": "marching cubes of one field: fluidbench against scikit-image, VTK, "
@@ -138,12 +140,7 @@ _register_families()
 
 def load(path: Path = DEFINITION) -> dict[str, experiments.Experiment]:
     """The three sweeps of ``peers.toml``, one harness experiment each, keyed by work."""
-    try:
-        raw = tomllib.loads(Path(path).read_text())
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read the peers definition ({exc.strerror})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML ({exc})") from exc
+    raw = read_toml(Path(path), InputError, "peers definition")
     out = {}
     for work in WORKS:
         if work not in raw:
@@ -169,7 +166,8 @@ def extra_installed() -> list[str]:
 def run(profile: str = "default", out: Path = Path("reports"),
         overrides: Mapping[str, Any] | None = None, variants: Sequence[str] | None = None,
         device: str | None = None, resume: bool = False, shard: tuple[int, int] = (0, 1),
-        progress: bool | None = None) -> list[harness.SweepResult]:
+        progress: bool | None = None, replace: bool = False,
+        run_id: str | None = None) -> list[harness.SweepResult]:
     """Every work's sweep into ``<out>/data/peers_<work>.csv``.  ``variants`` may mix works (each
     work measures its own); an override applies to the works that have that parameter."""
     definitions = load()
@@ -183,11 +181,12 @@ def run(profile: str = "default", out: Path = Path("reports"),
         raise InputError(f"--set {foreign[0]}: not a parameter of experiment peers "
                          f"(its parameters: {', '.join(sorted(known))})")
     done = []
+    run_id = run_id or results.new_run_id()  # the three works are one run
     for work, exp in definitions.items():
         mine = [v for v in variants or () if TOOLS[v].work == work]
         if variants and not mine:
             continue
         own = {k: v for k, v in (overrides or {}).items() if k in exp.family.params}
         done.append(harness.run(exp, profile, out, own, mine or None, device, resume, shard,
-                                progress))
+                                progress, replace, run_id))
     return done

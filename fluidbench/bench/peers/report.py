@@ -30,8 +30,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from fluidbench import outputs  # noqa: E402
 from fluidbench.bench.peers import TOOLS  # noqa: E402
 from fluidbench.bench.peers.work import WORKS, same_mesh  # noqa: E402
+from fluidbench.bench.plots import save  # noqa: E402
 
 EXPERIMENTS = {work: f"peers_{work}" for work in WORKS}
 SIZE = {"grid": "N", "step": "N", "mesh": "S"}
@@ -161,10 +163,7 @@ def plot(table: pd.DataFrame, path: Path) -> Path:
             ax.legend(fontsize=7)
     fig.suptitle("Against the tools you know (fluidbench: circles, peers: squares)",
                  fontsize=11)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=130, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return save(fig, path.parent, path.stem, (path.suffix.lstrip("."),))[0]
 
 
 def write_table(table: pd.DataFrame, path: Path) -> Path:
@@ -198,7 +197,7 @@ def write_table(table: pd.DataFrame, path: Path) -> Path:
             lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(lines))
+    outputs.write_text(path, "\n".join(lines))
     return path
 
 

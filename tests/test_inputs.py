@@ -1,0 +1,391 @@
+"""Every input a user controls: one line naming the key and its range, exit 2, nothing lost.
+
+Scene files, experiment files, command-line values, output paths and results CSVs, each bad in
+the ways a user (or a script, or a full disk) makes them bad."""
+
+import errno
+import math
+import os
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import scene_dict, write_toml
+
+from fluidbench import kernels, outputs
+from fluidbench.cli import main
+from fluidbench.errors import OutputError, SceneError
+from fluidbench.scene import CoincidentParticlesWarning, FluidBox, Scene
+
+
+def one_line(capsys, code, *words):
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2, err
+    assert len(err) == 1, err
+    assert "Traceback" not in err[0]
+    for word in words:
+        assert word in err[0], err[0]
+    return err[0]
+
+
+# --------------------------------------------------------------------------- scenes
+
+
+@pytest.mark.parametrize("overrides, words", [
+    ({"sph.smoothing_length": 1e-300}, ["sph.smoothing_length", ">="]),
+    ({"sph.speed_of_sound": 1e300}, ["sph.speed_of_sound", "<="]),
+    ({"sph.rest_density": 1e300}, ["sph.rest_density", "out of range"]),
+    ({"sph.gravity": [0.0, -1e300, 0.0]}, ["sph.gravity", "<="]),
+    ({"sph.dt": 0.05}, ["sph.dt", "lambda h / c", "never meet it"]),
+    ({"sph.dt": 1e-300}, ["sph.dt", ">="]),
+    ({"domain.max": [1e39, 1.0, 1.0]}, ["domain.max", "out of range"]),
+    ({"camera.eye": [0.5, 0.5, 0.5], "camera.target": [0.5, 0.5, 0.5]}, ["camera.target"]),
+    ({"camera.up": [0.0, 0.0, 1.0], "camera.eye": [0.5, 0.5, 3.0],
+      "camera.target": [0.5, 0.5, 0.5]}, ["camera.up", "parallel"]),
+])
+def test_scene_values_beyond_float32_or_the_bound(overrides, words):
+    with pytest.raises(SceneError) as err:
+        Scene.from_dict(scene_dict(**overrides))
+    for word in words:
+        assert word in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_particle_count_is_checked_before_the_lattice_is_made(monkeypatch):
+    def never(self):
+        raise AssertionError("the lattice was made before the count was checked")
+
+    monkeypatch.setattr(FluidBox, "lattice", never)
+    with pytest.raises(SceneError, match=r"fluid\[0\]\.spacing = 0\.0001 gives 1\.25e\+11 "
+                                         r"particles .* at most 33554432"):
+        Scene.from_dict(scene_dict(**{"domain.max": [0.5, 0.5, 0.5], "fluid": [
+            {"min": [0, 0, 0], "max": [0.5, 0.5, 0.5], "spacing": 1e-4}]}))
+
+
+def test_a_soft_fluid_takes_a_step_gravity_can_resolve():
+    scene = Scene.from_dict(scene_dict(**{"sph.speed_of_sound": 1e-30, "sph.dt": "cfl"}))
+    assert scene.sph.dt == pytest.approx(kernels.FORCE_NUMBER * math.sqrt(0.1 / 9.81))
+    assert kernels.force_dt(0.1, (0.0, 0.0, 0.0)) == math.inf
+
+
+def test_overlapping_boxes_are_refused_and_coincident_points_warned():
+    boxes = [{"min": [0.1, 0.0, 0.1], "max": [0.5, 0.4, 0.5], "spacing": 0.05},
+             {"min": [0.3, 0.2, 0.3], "max": [0.7, 0.6, 0.7], "spacing": 0.05}]
+    with pytest.raises(SceneError, match=r"fluid\[1\].* overlaps fluid\[0\]"):
+        Scene.from_dict(scene_dict(fluid=boxes))
+    touching = [boxes[0], {**boxes[1], "min": [0.5, 0.0, 0.1]}]
+    Scene.from_dict(scene_dict(fluid=touching))  # sharing a face is not overlapping
+    raw = scene_dict()
+    raw["particles"] = [{"position": [[0.225, 0.025, 0.225]]}]  # a site of fluid[0]'s lattice
+    with pytest.warns(CoincidentParticlesWarning, match=r"particles\[0\]\.position\[0\] .* "
+                                                        r"fluid\[0\]"):
+        Scene.from_dict(raw)
+
+
+@pytest.mark.parametrize("text, words", [
+    (b"[sph]\nsmoothing_length = 0.1\n\xff\xfe\n", ["not UTF-8"]),
+    (b"x = " + b"[" * 2000 + b"]" * 2000 + b"\n", ["nested too deeply"]),
+    (b"[sph\n", ["not valid TOML"]),
+])
+def test_unreadable_scene_files(tmp_path, capsys, text, words):
+    path = tmp_path / "bad.toml"
+    path.write_bytes(text)
+    one_line(capsys, main(["simulate", str(path), "--out", str(tmp_path / "s.npz")]), *words)
+    assert not (tmp_path / "s.npz").exists()
+
+
+# --------------------------------------------------------------------------- experiment files
+
+GOOD = {"name": "tiny", "title": "t", "claim": "c", "workload": "sort",
+        "variants": ["bitonic"], "stages": ["sort"], "parameters": {"C": 4},
+        "profiles": {"quick": {"sweep": {"N": [16]}, "warmup": 0, "repeats": 1}},
+        "figure": {"x": "N", "y": "sort"}}
+
+
+def edited(**changes):
+    raw = {k: (dict(v) if isinstance(v, dict) else v) for k, v in GOOD.items()}
+    raw["profiles"] = {"quick": dict(GOOD["profiles"]["quick"])}
+    for dotted, value in changes.items():
+        *tables, key = dotted.split(".")
+        node = raw
+        for t in tables:
+            node = node[t]
+        if value is None:
+            node.pop(key)
+        else:
+            node[key] = value
+    return raw
+
+
+@pytest.mark.parametrize("changes, words", [
+    ({"profiles": [{"quick": 1}]}, ["profiles must be a table"]),
+    ({"profiles.quick.warmup": "abc"}, ["profiles.quick.warmup must be an integer"]),
+    ({"order": "first"}, ["order must be an integer"]),
+    ({"parameters": [1]}, ["parameters must be a table"]),
+    ({"stages": 5}, ["stages must be a non-empty list"]),
+    ({"stages": "sort"}, ["stages must be a non-empty list"]),
+    ({"workload": ["sort"]}, ["workload = ['sort'] is not one of"]),
+    ({"figure.x": None}, ["figure.x is required"]),
+    ({"profiles.quick.sweep": 5}, ["profiles.quick.sweep must be a table"]),
+    ({"checks": {"x": {"rule": "grows"}}}, ["checks must be an array of tables"]),
+    ({"parameters": {}}, ["leaves C without a value"]),
+    ({"profiles.quick.warmups": 1}, ["profiles.quick.warmups is not a known key", "warmup"]),
+    ({"profiles.quick.repeats": 2.7}, ["profiles.quick.repeats must be an integer"]),
+    ({"name": "../../evil"}, ["name = '../../evil' must be a plain name"]),
+    ({"checks": [{"rule": "cheap", "stage": "sort"}]}, ["checks[0].than is required"]),
+    ({"checks": [{"rule": "grows", "y": "warp"}]}, ["'warp' is not among the stages"]),
+])
+def test_bad_experiment_files(tmp_path, capsys, changes, words):
+    path = write_toml(tmp_path / "exp.toml", edited(**changes))
+    out = tmp_path / "out"
+    one_line(capsys, main(["run", str(path), "--profile", "quick", "--out", str(out)]), *words)
+    assert not (out / "data").exists() and not (tmp_path.parent / "evil.csv").exists()
+
+
+def test_good_experiment_file_runs(tmp_path, capsys, ctx):
+    path = write_toml(tmp_path / "exp.toml", GOOD)
+    assert main(["run", str(path), "--profile", "quick", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "data" / "tiny.csv").is_file()
+
+
+def test_non_utf8_experiment_file(tmp_path, capsys):
+    path = tmp_path / "exp.toml"
+    path.write_bytes(b'name = "\xff"\n')
+    one_line(capsys, main(["run", str(path), "--out", str(tmp_path)]), "not UTF-8")
+
+
+# --------------------------------------------------------------------------- output paths
+
+
+def test_run_out_is_a_file(tmp_path, capsys):
+    (tmp_path / "file").write_text("x")
+    one_line(capsys, main(["run", "sorting", "--quick", "--out", str(tmp_path / "file")]),
+             "is a file, expected a folder")
+
+
+def test_results_csv_is_a_folder(tmp_path, capsys):
+    (tmp_path / "data" / "sorting.csv").mkdir(parents=True)
+    one_line(capsys, main(["run", "sorting", "--quick", "--set", "N=16", "--variants",
+                           "bitonic", "--out", str(tmp_path)]), "sorting.csv", "folder")
+
+
+def test_out_under_proc(capsys):
+    one_line(capsys, main(["run", "sorting", "--quick", "--out", "/proc/x"]), "--out /proc/x")
+
+
+def test_simulate_out_names_the_file_it_writes(tmp_path, capsys):
+    (tmp_path / "isdir.npz").mkdir()
+    one_line(capsys, main(["simulate", "column", "--steps", "1", "--out",
+                           str(tmp_path / "isdir")]), "isdir.npz is a folder")
+    assert main(["simulate", "column", "--steps", "1", "--out", str(tmp_path / "x")]) == 0
+    assert f"wrote {tmp_path / 'x.npz'} " in capsys.readouterr().out
+    assert (tmp_path / "x.npz").is_file() and not (tmp_path / "x").exists()
+
+
+def test_field_never_overwrites_its_scene(tmp_path, capsys):
+    scene = write_toml(tmp_path / "victim.toml", {**scene_dict(), "surface": {"samples": 8}})
+    before = scene.read_bytes()
+    one_line(capsys, main(["field", str(scene), "--out", str(scene)]), "is the input")
+    assert scene.read_bytes() == before
+
+
+def test_report_out_is_one_of_its_csvs(tmp_path, capsys):
+    csv = tmp_path / "good.csv"
+    csv.write_text(",".join(__import__("fluidbench.bench.results",
+                                       fromlist=["COLUMNS"]).COLUMNS) + "\n")
+    one_line(capsys, main(["report", str(csv), "--out", str(csv)]), "is a file")
+
+
+def test_full_disk_keeps_the_old_file_whole(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "state.npz"
+    out.write_bytes(b"the previous state")
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(outputs.os, "fsync", full)
+    one_line(capsys, main(["simulate", "column", "--steps", "1", "--out", str(out)]),
+             "cannot write", "No space left on device")
+    assert out.read_bytes() == b"the previous state"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["state.npz"]
+    with pytest.raises(OutputError):
+        outputs.write_text(tmp_path / "other.txt", "x")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["state.npz"]
+
+
+def test_empty_npy_for_mesh(tmp_path, capsys):
+    (tmp_path / "e.npy").write_bytes(b"")
+    one_line(capsys, main(["mesh", "--field", str(tmp_path / "e.npy"), "--iso", "0.5",
+                           "--out", str(tmp_path / "m.ply")]), "cannot read a .npy")
+
+
+# --------------------------------------------------------------------------- numbers into float32
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--eye", "nan", "0", "0"], ["--eye", "finite"]),
+    (["--eye", "inf", "0", "0"], ["--eye", "finite"]),
+    (["--target", "1e39", "0", "0"], ["--target", "out of range"]),
+])
+def test_render_camera_values(tmp_path, capsys, args, words):
+    code = main(["render", "drop", "--steps", "0", "--out", str(tmp_path / "f"), *args])
+    one_line(capsys, code, *words)
+    assert not (tmp_path / "f").exists() or not list((tmp_path / "f").iterdir())
+
+
+def sphere(s, scale=1.0):
+    x = np.linspace(-1, 1, s)
+    g = np.meshgrid(x, x, x, indexing="ij")
+    return scale * (1.0 - np.sqrt(sum(a * a for a in g)))
+
+
+@pytest.mark.parametrize("scale", [1e300, 1e38, 1e-300])
+def test_mesh_of_fields_at_the_ends_of_float64(tmp_path, capsys, scale):
+    from fluidbench.ply import read_ply
+
+    field = tmp_path / "f.npy"
+    np.save(field, sphere(24, scale))
+    out = tmp_path / "m.ply"
+    assert main(["mesh", "--field", str(field), "--iso", str(0.5 * scale), "--out",
+                 str(out)]) == 0
+    vertices, normals, faces = read_ply(out)
+    assert len(faces) > 100 and np.all(np.isfinite(vertices)) and np.all(np.isfinite(normals))
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-4)
+    # the sphere of radius 1/2 about the centre of the unit cube
+    np.testing.assert_allclose(np.linalg.norm(vertices - 0.5, axis=1), 0.25, atol=0.02)
+
+
+def test_mesh_bounds_beyond_float32(tmp_path, capsys):
+    np.save(tmp_path / "f.npy", sphere(8))
+    one_line(capsys, main(["mesh", "--field", str(tmp_path / "f.npy"), "--iso", "0.5",
+                           "--bounds", "0", "0", "0", "1e39", "1", "1", "--out",
+                           str(tmp_path / "m.ply")]), "--bounds", "out of range")
+
+
+@pytest.mark.parametrize("iso, words", [("5", "outside the field's range"),
+                                        ("0.5", "constant")])
+def test_an_empty_surface_is_said(tmp_path, capsys, iso, words):
+    field = sphere(8) if words != "constant" else np.full((8, 8, 8), 0.25)
+    np.save(tmp_path / "f.npy", field)
+    assert main(["mesh", "--field", str(tmp_path / "f.npy"), "--iso", iso, "--out",
+                 str(tmp_path / "m.ply")]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "the iso surface is empty" in err[0] and words in err[0]
+
+
+def test_an_odd_frame_is_refused_for_a_video_up_front(tmp_path, capsys):
+    one_line(capsys, main(["render", "drop", "--steps", "0", "--size", "65x48", "--video",
+                           str(tmp_path / "v.mp4"), "--out", str(tmp_path / "f")]),
+             "65x48", "even")
+    assert not (tmp_path / "v.mp4").exists()
+
+
+# --------------------------------------------------------------------------- results CSVs
+
+
+def results_csv(tmp_path, name="rows.csv", **cells):
+    from fluidbench.bench.results import COLUMNS
+
+    row = {"experiment": "sorting", "variant": "bitonic", "device": "d", "renderer": "r",
+           "N": "16", "C": "4", "stage": "sort", "repeat": "0", "ms": "1.5", "point": "p",
+           "profile": "quick", **cells}
+    path = tmp_path / name
+    path.write_text(",".join(COLUMNS) + "\n" + ",".join(row.get(c, "") for c in COLUMNS)
+                    + "\n")
+    return path
+
+
+@pytest.mark.parametrize("cells, words", [
+    ({"ms": "abc"}, ["line 2, column ms", "'abc'"]),
+    ({"ms": "inf"}, ["column ms", "> 0"]),
+    ({"ms": "-1"}, ["column ms"]),
+    ({"N": "big"}, ["column N", "integer"]),
+    ({"N": "1.5"}, ["column N", "integer"]),
+    ({"stage": "warp"}, ["column stage", "'warp'", "one of"]),
+    ({"repeat": "x"}, ["column repeat"]),
+    ({"device": ""}, ["column device", "filled in"]),
+])
+def test_bad_rows_name_file_line_and_column(tmp_path, capsys, cells, words):
+    path = results_csv(tmp_path, **cells)
+    for command in ("report", "plot"):
+        one_line(capsys, main([command, str(path), "--out", str(tmp_path / "r")]),
+                 str(path), *words)
+
+
+def test_resume_over_a_bad_row(tmp_path, capsys):
+    (tmp_path / "data").mkdir()
+    results_csv(tmp_path / "data", "sorting.csv", repeat="x")
+    one_line(capsys, main(["run", "sorting", "--quick", "--resume", "--out", str(tmp_path)]),
+             "column repeat")
+
+
+def test_header_only_and_unknown_experiment_csvs_still_report(tmp_path, capsys):
+    from fluidbench.bench.results import COLUMNS
+
+    empty = tmp_path / "empty.csv"
+    empty.write_text(",".join(COLUMNS) + "\n")
+    other = results_csv(tmp_path, "other.csv", experiment="nobody")
+    out = tmp_path / "r"
+    assert main(["report", str(empty), str(other), "--out", str(out)]) == 0
+    text = (out / "REPORT.md").read_text()
+    assert "No rows of a known experiment" in text
+    assert "unknown experiments left out: nobody" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- interrupts
+
+
+def run_cli_until(args, signum, cwd, wait_for):
+    """Start the CLI, send ``signum`` once ``wait_for`` exists, return (code, stderr)."""
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "fluidbench.cli", *args], cwd=cwd,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not wait_for() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=120)
+    return proc.returncode, err
+
+
+@pytest.mark.parametrize("signum, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_interrupted_run_keeps_its_points_and_says_so(tmp_path, signum, code):
+    csv = tmp_path / "data" / "sorting.csv"
+    got, err = run_cli_until(["run", "sorting", "--profile", "default", "--variants",
+                              "bitonic", "--out", str(tmp_path)], signum, tmp_path,
+                             lambda: csv.exists())
+    assert got == code, err
+    lines = err.strip().splitlines()
+    assert lines[-1].startswith("fluidbench: interrupted; kept what was written whole: ")
+    assert str(csv) in lines[-1]
+    from fluidbench.bench import results
+
+    assert len(results.read([csv])) >= 3
+
+
+def test_interrupted_simulate_says_nothing_was_written(tmp_path):
+    started = tmp_path / "started"
+    scene = write_toml(tmp_path / "slow.toml", scene_dict())
+    env_code = ("import sys, pathlib; from fluidbench import cli, pipeline\n"
+                "step = pipeline.Simulation.step\n"
+                "def slow(self, k=1):\n"
+                f"    pathlib.Path({str(started)!r}).touch()\n"
+                "    return step(self, k)\n"
+                "pipeline.Simulation.step = slow\n"
+                "sys.exit(cli.main(sys.argv[1:]))\n")
+    proc = subprocess.Popen([sys.executable, "-c", env_code, "simulate", str(scene), "--steps",
+                             "100000", "--out", str(tmp_path / "s.npz")],
+                            stderr=subprocess.PIPE, text=True)
+    import time
+
+    while not started.exists() and proc.poll() is None:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143
+    assert err.strip().splitlines()[-1] == "fluidbench: interrupted; nothing was written"
+    assert not (tmp_path / "s.npz").exists()
+    assert not [p for p in os.listdir(tmp_path) if p.endswith(".part")]

@@ -1,0 +1,65 @@
+"""The record a browser page replays: what the Python pipeline issued, pass by pass.
+
+The page is not a second implementation of the pipeline.  A job's record is taken while the
+native pipeline runs the job's warm-ups and repetitions through :mod:`fluidbench.gl` (the
+vertex-shader backend, the one WebGL2 has), so changing a shader or a stage changes both.
+The page's executor (``static/executor.js``) knows nothing of SPH: it compiles programs,
+makes arrays, and runs the ops below in order.
+
+Format (JSON; ``"format": "fluidbench-record/1"``)::
+
+    {
+      "format": "fluidbench-record/1",
+      "texWidth": 2048,                  # every array is a texture this wide (or one row of n)
+      "programs": [                      # GLSL ES 3.00 sources, complete (defines expanded)
+        {"vertex": "...", "fragment": "..." | null,
+         "varyings": ["v_pair", ...],    # transform-feedback outputs, in order ([] to draw)
+         "capture": "separate" | "interleaved"}
+      ],
+      "arrays": [                        # a buffer (what a pass writes) + a texture (what
+        {"n": 16384, "components": 1 | 2 | 4, "dtype": "f4" | "i4" | "u4",   #  passes read)
+         "width": 2048, "height": 8, "label": "position.front"}
+      ],
+      "textures": [                      # constant textures (the marching-cubes case table)
+        {"width": 16, "height": 256, "components": 1, "dtype": "i4", "data": "<base64>"}
+      ],
+      "frames": [{"width": 640, "height": 480}],     # offscreen colour + depth framebuffers
+      "setup": [op, ...],                # once, untimed (the initial particles)
+      "repetitions": [[op, ...], ...],   # the job's warm-ups, then its timed repetitions
+      "results": {"pairs": 3, ...}       # arrays holding the final state, by name
+    }
+
+Ops (each an object with ``"op"``):
+
+``upload``    ``{"array": i, "data": "<base64>"}``: the array's buffer and texture get the
+              bytes (little-endian, n x components values of dtype).
+``random_pairs``  ``{"array": i, "n": n, "keys": k}``: fresh input of a sort: element
+              s < n is (a key drawn uniformly from 0 .. k-1, s), element s >= n is
+              (0xFFFFFFFF, s).  The page draws the keys (a repetition's fresh inputs).
+``stage``     ``{"name": "sort" | null}``: the ops up to the next ``stage`` op (or the end of
+              the repetition) belong to this stage; the page times each stage with the wall
+              clock from a sync point (all earlier GL work finished) to the next.  ``null``
+              is untimed work.
+``pass``      ``{"program": p, "count": n, "inputs": {"u_pairs": {"array": i} |
+              {"texture": t}}, "outputs": [i, ...], "uniforms": {"u_k": ["int", 4]}}``:
+              rasteriser off, each input's texture on a unit and its sampler uniform set to
+              that unit, uniforms set, the outputs' buffers bound as transform-feedback
+              buffers (separate: one each, in order; interleaved: the first), then
+              ``drawArrays(POINTS, 0, count)``.
+``sync``      ``{"array": i}``: the array's buffer copied into its texture (a pixel-unpack
+              copy), as after every pass that wrote it.
+``clear``     ``{"frame": f, "colour": [r, g, b, a]}``: colour and depth (1.0) cleared.
+``draw``      ``{"program": p, "frame": f, "mode": "TRIANGLES" | "POINTS", "count": n,
+              "inputs": {...}, "uniforms": {...}}``: like ``pass`` with the rasteriser on,
+              into the frame, depth test on (points take their size from the shader).
+``check``     ``{"clock": i}``: the step control's check: element 0 of the array is (dt, t,
+              first bad step, its speed); a first bad step >= 0 stops the job with
+              "diverged at step K" (a NaN speed is recorded as -1).
+``present``   ``{"frame": f}``: the frame is shown (the page draws it to its canvas).
+
+Uniform values are ``[type, value]`` with type one of ``int``, ``uint``, ``float``, ``bool``,
+``vec3``, ``ivec3``, ``mat4`` (16 floats, column-major).  Texture formats follow the array:
+f4 -> R32F / RG32F / RGBA32F, i4 -> R32I ..., u4 -> R32UI ...; filtering NEAREST.
+"""
+
+FORMAT = "fluidbench-record/1"

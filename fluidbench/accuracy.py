@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from fluidbench import registry
 from fluidbench.scene import QueryCoverageWarning, Scene
 from fluidbench.stages.density import density_reference, neighbour_pairs
 from fluidbench.stages.force import step_reference
@@ -385,7 +386,8 @@ def sphere_surface_error(samples: int, method: str = "classic", radius: float = 
     c = np.asarray(centre)
     r = np.linalg.norm(grid.local_points() - c, axis=1)
     volume = (1.0 - r / radius).reshape((samples,) * 3, order="F")
-    mesh = gpu_marching_cubes(from_volume(volume, grid.spacing), grid, 0.0, method)
+    mesh = gpu_marching_cubes(from_volume(volume, grid.spacing), grid, 0.0,
+                              registry.MESH_METHODS[method].vertex)
     points = mesh_points(mesh)
     to_sphere = np.abs(np.linalg.norm(points - c, axis=1) - radius)
     sphere = c + radius * _fibonacci_sphere(1000)
@@ -417,7 +419,7 @@ def simulation_surface_distance(scene: Scene, positions: np.ndarray, density: np
     for s in (samples, fine):
         field = gpu_field(scene, positions, density, s)
         meshes.append(gpu_marching_cubes(field, SampleGrid.of_domain(scene.domain, s), iso,
-                                         method))
+                                         registry.MESH_METHODS[method].vertex))
     return mesh_distance(*meshes) / scene.sph.smoothing_length
 
 

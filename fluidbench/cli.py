@@ -21,6 +21,7 @@ from fluidbench import outputs
 from fluidbench.errors import FluidbenchError, InputError, Interrupted, one_line
 from fluidbench.limits import FLOAT32_SAFE, MAX_FRAME
 from fluidbench.outputs import output_file, output_folder
+from fluidbench.registry import PROFILES
 
 
 class _Parser(argparse.ArgumentParser):
@@ -142,16 +143,16 @@ def _cmd_device(args: argparse.Namespace) -> int:
 
 
 def _profile_arg(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--profile", choices=("quick", "default", "full"), default="default",
-                   help="sweep sizes: quick (about 2 min in all), default (20 min on a 2-core "
-                        "CPU with llvmpipe), full (for GPUs)")
+    p.add_argument("--profile", choices=tuple(PROFILES), default="default",
+                   help="sweep sizes: " + "; ".join(f"{c.name}, {c.help}"
+                                                    for c in PROFILES.values()))
     for name in ("quick", "full"):
         p.add_argument(f"--{name}", dest="profile", action="store_const", const=name,
                        help=f"the same as --profile {name}")
 
 
 def _args_list(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--profile", choices=("quick", "default", "full"), default="default",
+    p.add_argument("--profile", choices=tuple(PROFILES), default="default",
                    help="the profile whose sweeps are listed")
 
 
@@ -308,10 +309,11 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _method(text: str) -> str:
-    from fluidbench.stages.mesh import METHODS
+    from fluidbench.registry import MESH_METHODS
 
-    if text not in METHODS:
-        raise argparse.ArgumentTypeError(f"--method {text!r} is not one of {', '.join(METHODS)}")
+    if text not in MESH_METHODS:
+        raise argparse.ArgumentTypeError(f"--method {text!r} is not one of "
+                                         f"{', '.join(MESH_METHODS)}")
     return text
 
 
@@ -433,8 +435,8 @@ def _cmd_mesh(args: argparse.Namespace) -> int:
             sim.prepare()
             mesh = sim.mesh()
             values, iso = sim.field(), sim.surface.iso
-            method = sim.surface.mesher.name
-            source = (f"{sim.scene.name} after {sim.steps} steps, S {sim.surface.grid.samples}, "
+            method = sim.scene.surface.method
+            source = (f"{sim.scene.name} after {sim.steps} steps, S {sim.gpu.grid.samples}, "
                       f"iso {iso:g}")
     warn_if_empty(mesh, values, iso)
     write_mesh(mesh, out, f"fluidbench marching cubes ({method}): {source}")
@@ -470,9 +472,8 @@ def _cmd_render(args: argparse.Namespace) -> int:
     with _surface_simulation(args, args.method) as sim:
         surface = sim.surface
         if args.size or args.eye or args.target or args.particles:
-            surface.renderer.release()
-            surface.renderer = Renderer(sim.scene, args.size, args.eye, args.target,
-                                        True if args.particles else None)
+            surface.use_renderer(sim.gpu, Renderer(sim.scene, args.size, args.eye, args.target,
+                                                   True if args.particles else None))
         if args.video:
             width, height = surface.renderer.frame.size
             if width % 2 or height % 2:

@@ -11,34 +11,18 @@ pair is a :class:`GpuArray`; two of them that alternate are a :class:`PingPong`.
 from __future__ import annotations
 
 import os
-import re
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cache
-from pathlib import Path
 
 import moderngl
 import numpy as np
 
+from fluidbench import glsl
 from fluidbench.errors import DeviceError
-
-SHADER_DIR = Path(__file__).with_name("shaders")
-
-#: Texture width of every particle/cell/sample array.  2048 is the GLES 3.x minimum of
-#: GL_MAX_TEXTURE_SIZE, so an array of N elements needs ceil(N / 2048) rows.
-TEX_WIDTH = 2048
-TEX_SHIFT = 11
-
-_STAGE_DEFINES = {
-    "vertex": "VERTEX_SHADER",
-    "geometry": "GEOMETRY_SHADER",
-    "fragment": "FRAGMENT_SHADER",
-    "compute": "COMPUTE_SHADER",
-}
-_INCLUDE = re.compile(r'^\s*#include\s+"([^"]+)"\s*$', re.MULTILINE)
-_VERSION = re.compile(r"^\s*#version\s+\d+\s+es\s*$", re.MULTILINE)
+from fluidbench.glsl import TEX_WIDTH
 
 _DTYPES = {"f4": np.float32, "i4": np.int32, "u4": np.uint32}
 
@@ -93,83 +77,90 @@ def max_elements(ctx: moderngl.Context | None = None) -> int:
     return min(by_texture, by_memory)
 
 
-# --------------------------------------------------------------------------- shaders
+# --------------------------------------------------------------------------- programs
 
 
-def _expand_includes(text: str, seen: tuple[str, ...] = ()) -> str:
-    def repl(match: re.Match[str]) -> str:
-        name = match.group(1)
-        if name in seen:
-            raise ValueError(f"shader include cycle: {' -> '.join((*seen, name))}")
-        return _expand_includes((SHADER_DIR / name).read_text(), (*seen, name))
-
-    return _INCLUDE.sub(repl, text)
-
-
-def shader_stages(name: str) -> list[str]:
-    """The stages a program file defines (``vertex``, ``geometry``, ...)."""
-    text = (SHADER_DIR / f"{name}.glsl").read_text()
-    return [stage for stage, macro in _STAGE_DEFINES.items() if macro in text]
+def set_uniforms(program: moderngl.Program | moderngl.ComputeShader,
+                 uniforms: Mapping[str, object]) -> None:
+    """Set the uniforms the compiled program has (the compiler drops unused ones); a matrix
+    given as a (4, 4) row-major array is written column-major, as GLSL reads it."""
+    for key, value in uniforms.items():
+        if key not in program:
+            continue
+        if isinstance(value, np.ndarray) and value.ndim == 2:
+            program[key].write(np.ascontiguousarray(value.T, dtype="f4").tobytes())
+        else:
+            program[key].value = value
 
 
-def shader_source(name: str, stage: str, defines: Mapping[str, object] | None = None) -> str:
-    """The full source of one stage of ``shaders/<name>.glsl``.
+class Program:
+    """``shaders/<name>.glsl`` compiled for a backend (``vertex``: its graphics stages, their
+    outputs captured by transform feedback; ``compute``: its compute stage) under ``defines``,
+    with its declared interface (:mod:`fluidbench.glsl`): :meth:`bind` takes the arrays by the
+    names the shader declares them under and puts each on its unit or binding."""
 
-    One program per file, its stages selected by ``#if defined VERTEX_SHADER`` and so on (the
-    moderngl-window convention); ``#include "x_inc.glsl"`` is expanded textually and the
-    defines are inserted right after the ``#version`` line.
-    """
-    text = _expand_includes((SHADER_DIR / f"{name}.glsl").read_text())
-    match = _VERSION.search(text)
-    if match is None:
-        raise ValueError(f"shaders/{name}.glsl has no GLSL ES #version line")
-    lines = [f"#define {_STAGE_DEFINES[stage]} 1", f"#define TEX_WIDTH {TEX_WIDTH}",
-             f"#define TEX_SHIFT {TEX_SHIFT}"]
-    for key, value in (defines or {}).items():
-        lines.append(f"#define {key} {_glsl_literal(value)}")
-    head, tail = text[: match.end()], text[match.end():]
-    return head + "\n" + "\n".join(lines) + "\n#line 2\n" + tail.lstrip("\n")
+    def __init__(self, name: str, defines: Mapping[str, object] | None, backend: str,
+                 capture: str = "separate") -> None:
+        self.name, self.backend, self.capture = name, backend, capture
+        self.defines = dict(defines or {})
+        self.file = glsl.load(name)
+        self.declared = {d.name: d for d in self.file.interface.on(backend)}
+        stages = (["compute"] if backend == "compute" else
+                  [s for s in self.file.stages if s != "compute"])
+        if not stages:
+            raise glsl.ShaderError(f"shaders/{name}.glsl has no {backend} stage")
+        self.sources = {s: glsl.source(name, s, self.defines) for s in stages}
+        self.varyings = self.file.interface.varyings() if backend == "vertex" else []
+        self.glsl = _compiled(name, tuple(self.sources.items()), tuple(self.varyings), capture)
+    def bind(self, arrays: Mapping[str, Array], capture: bool = False) -> list[GpuArray]:
+        """Put every array on its unit or binding; returns the outputs transform feedback
+        captures (``capture``: then every output must be given), in order.  An array the
+        program does not declare is an error: nothing is bound by position."""
+        unknown = set(arrays) - set(self.declared)
+        if unknown:
+            raise KeyError(f"{self.name}: {sorted(unknown)} not declared (declares "
+                           f"{', '.join(self.declared)})")
+        if capture:
+            missing = [d.name for d in self.file.interface.outputs(self.backend)
+                       if d.name not in arrays]
+            if missing:
+                raise KeyError(f"{self.name}: needs its outputs {', '.join(missing)}")
+        captured = []
+        for name, array in arrays.items():
+            decl = self.declared[name]
+            kind = decl.kind(self.backend)
+            slot = self.file.interface.slot(self.backend, name)
+            if kind == "varying":
+                captured.append(array)
+            elif kind == "texture":
+                (array.texture if isinstance(array, GpuArray) else array).use(slot)
+                if name in self.glsl:
+                    self.glsl[name].value = slot
+            elif kind == "image":
+                array.texture.bind_to_image(slot, read=True, write=False)
+            else:
+                (array.buffer if isinstance(array, GpuArray) else array).bind_to_storage_buffer(
+                    slot)
+        order = {d.name: k for k, d in enumerate(self.file.interface.outputs(self.backend))}
+        return [arrays[n] for n in sorted((n for n in arrays if n in order), key=order.get)]
 
-
-def _glsl_literal(value: object) -> str:
-    if isinstance(value, bool):
-        return "1" if value else "0"
-    if isinstance(value, int | np.integer):
-        return str(int(value))
-    if isinstance(value, float | np.floating):
-        return f"{float(value):.9e}"
-    return str(value)
-
-
-def program(
-    name: str,
-    defines: Mapping[str, object] | None = None,
-    varyings: Sequence[str] = (),
-    capture: str = "interleaved",
-    compute: bool = False,
-) -> moderngl.Program | moderngl.ComputeShader:
-    """Compile (once per distinct set of defines) the program in ``shaders/<name>.glsl``.
-
-    A file may hold a vertex-shader pass and its compute-shader twin (the compute backend):
-    ``compute`` picks the compute stage, otherwise the graphics stages are compiled.  A file
-    with only a compute stage is a compute program either way.
-    """
-    key = (name, tuple(sorted((defines or {}).items())), tuple(varyings), capture, compute)
-    return _compiled(key)
+    def set(self, **uniforms: object) -> None:
+        set_uniforms(self.glsl, uniforms)
 
 
 @cache
-def _compiled(key: tuple) -> moderngl.Program | moderngl.ComputeShader:
-    name, defines, varyings, capture, compute = key
-    defines = dict(defines)
-    stages = shader_stages(name)
-    if compute or stages == ["compute"]:
-        return context().compute_shader(shader_source(name, "compute", defines))
-    sources = {f"{stage}_shader": shader_source(name, stage, defines)
-               for stage in stages if stage != "compute"}
-    return context().program(
-        **sources, varyings=list(varyings), varyings_capture_mode=capture
-    )
+def _compiled(name: str, sources: tuple[tuple[str, str], ...], varyings: tuple[str, ...],
+              capture: str) -> moderngl.Program | moderngl.ComputeShader:
+    """The program compiled and linked once per distinct source; a compiler error names the
+    file and line where the code is written."""
+    ctx = context()
+    try:
+        if sources[0][0] == "compute":
+            return ctx.compute_shader(sources[0][1])
+        return ctx.program(**{f"{stage}_shader": text for stage, text in sources},
+                           varyings=list(varyings), varyings_capture_mode=capture)
+    except moderngl.Error as exc:
+        raise glsl.ShaderError(f"shaders/{name}.glsl: {glsl.where(name, str(exc))}") from exc
 
 
 # --------------------------------------------------------------------------- arrays
@@ -251,42 +242,162 @@ class PingPong:
         self.back.release()
 
 
+#: What a program binds by name: an array (its texture, or its buffer), a texture, a buffer.
+Array = GpuArray | moderngl.Texture | moderngl.Buffer
+
+
 class Pass:
     """One vertex-shader-per-element pass written through transform feedback.
 
-    ``run`` binds the named input arrays as textures, sets uniforms, draws ``count`` points
-    with the rasteriser off and copies each output buffer into its texture.
+    ``run`` binds the program's declared inputs as textures and its outputs as
+    transform-feedback buffers (separate, in declaration order), sets uniforms, draws
+    ``count`` points with the rasteriser off and copies each output buffer into its texture.
     """
 
-    def __init__(self, name: str, defines: Mapping[str, object] | None, varyings: Sequence[str],
-                 capture: str = "interleaved") -> None:
-        self.name = name
-        self.program = program(name, defines, varyings, capture)
-        self.vao = context().vertex_array(self.program, [])
-        self.capture = capture
+    def __init__(self, name: str, defines: Mapping[str, object] | None = None) -> None:
+        self.program = Program(name, defines, "vertex")
+        self.vao = context().vertex_array(self.program.glsl, [])
 
-    def set(self, **uniforms: object) -> None:
-        for key, value in uniforms.items():
-            if key in self.program:
-                self.program[key].value = value
+    @property
+    def name(self) -> str:
+        return self.program.name
 
-    def run(self, count: int, outputs: GpuArray | Sequence[GpuArray],
-            inputs: Mapping[str, GpuArray | moderngl.Texture] | None = None,
-            **uniforms: object) -> None:
+    def run(self, count: int, arrays: Mapping[str, Array], **uniforms: object) -> None:
         ctx = context()
-        for unit, (uniform, array) in enumerate((inputs or {}).items()):
-            texture = array.texture if isinstance(array, GpuArray) else array
-            texture.use(unit)
-            if uniform in self.program:
-                self.program[uniform].value = unit
-        self.set(**uniforms)
-        outs = [outputs] if isinstance(outputs, GpuArray) else list(outputs)
+        outputs = self.program.bind(arrays, capture=True)
+        self.program.set(**uniforms)
         ctx.enable_only(moderngl.RASTERIZER_DISCARD)
-        target = outs[0].buffer if self.capture == "interleaved" else [o.buffer for o in outs]
-        self.vao.transform(target, mode=moderngl.POINTS, vertices=count)
+        self.vao.transform([o.buffer for o in outputs], mode=moderngl.POINTS, vertices=count)
         ctx.disable(moderngl.RASTERIZER_DISCARD)
-        for out in outs:
+        for out in outputs:
             out.sync()
+
+
+class Draw:
+    """A program that draws with the rasteriser on (the marching-cubes forms, the particles),
+    or captures what it would draw (its declared outputs, interleaved into one buffer)."""
+
+    def __init__(self, name: str, defines: Mapping[str, object] | None = None,
+                 content: Sequence[tuple[moderngl.Buffer, str, str, str]] = (),
+                 index_buffer: moderngl.Buffer | None = None) -> None:
+        """``content``: vertex buffers with their format and attributes, for a program that
+        draws stored vertices (``index_buffer``: indexed) rather than one per invocation."""
+        self.program = Program(name, defines, "vertex", capture="interleaved")
+        ctx = context()
+        self.vao = ctx.vertex_array(self.program.glsl, list(content), index_buffer=index_buffer,
+                                    index_element_size=4)
+
+    def draw(self, mode: int, vertices: int, arrays: Mapping[str, Array], first: int = 0,
+             **uniforms: object) -> None:
+        """Draw into the bound frame."""
+        self.program.bind(arrays)
+        self.program.set(**uniforms)
+        self.vao.render(mode, vertices=vertices, first=first)
+
+    def draw_indirect(self, plan: Plan, command: str, mode: int,
+                      arrays: Mapping[str, Array], **uniforms: object) -> None:
+        """Draw with the counts the GPU wrote into ``plan``'s ``command`` field."""
+        self.program.bind(arrays)
+        self.program.set(**uniforms)
+        self.vao.render_indirect(plan.buffer, mode, count=1, first=plan.struct.command(command))
+
+    def capture(self, target: moderngl.Buffer, mode: int, vertices: int,
+                arrays: Mapping[str, Array], first: int = 0, **uniforms: object) -> int:
+        """Write the vertices the draw would make into ``target`` (the rasteriser off);
+        returns the primitives written (a geometry stage decides how many)."""
+        ctx = context()
+        self.program.bind(arrays)
+        self.program.set(**uniforms)
+        query = ctx.query(primitives=True)
+        ctx.enable_only(moderngl.RASTERIZER_DISCARD)
+        with query:
+            self.vao.transform(target, mode=mode, vertices=vertices, first=first)
+        ctx.disable(moderngl.RASTERIZER_DISCARD)
+        return int(query.primitives)
+
+    def release(self) -> None:
+        self.vao.release()  # the program is the shared cache's
+
+
+# --------------------------------------------------------------------------- plans
+
+
+@dataclass(frozen=True)
+class Field:
+    """One field of a :class:`Struct`: ``words`` uints, ``count`` times, its offset a multiple
+    of ``align`` words."""
+
+    name: str
+    words: int = 1
+    count: int = 1
+    align: int = 1
+
+
+def dispatch(name: str) -> Field:
+    """An indirect dispatch's work-group counts (x, y, z)."""
+    return Field(name, 3)
+
+
+def draw_elements(name: str) -> Field:
+    """An indexed indirect draw (count, instances, first index, base vertex, base instance),
+    where moderngl's render_indirect can address it (a multiple of its 20 bytes)."""
+    return Field(name, 5, align=5)
+
+
+class Struct:
+    """A control buffer the GPU writes (indirect draw and dispatch arguments, counters),
+    declared once with named fields: the shaders get each field's word offset as a
+    ``#define <PREFIX>_<FIELD>`` (:meth:`defines`), Python reads fields by name."""
+
+    def __init__(self, prefix: str, *fields: Field) -> None:
+        self.prefix, self.fields = prefix, fields
+        self.offsets: dict[str, int] = {}
+        words = 0
+        for f in fields:
+            words += -words % f.align
+            self.offsets[f.name] = words
+            words += f.words * f.count
+        self.words = words
+
+    def defines(self) -> dict[str, int]:
+        return {f"{self.prefix}_{f.name.upper()}": self.offsets[f.name] for f in self.fields}
+
+    def offset(self, name: str, index: int = 0) -> int:
+        """Byte offset of a field (of its ``index``-th element)."""
+        f = next(f for f in self.fields if f.name == name)
+        return 4 * (self.offsets[name] + index * f.words)
+
+    def command(self, name: str) -> int:
+        """A draw command's index in units of its own size (how moderngl addresses it)."""
+        f = next(f for f in self.fields if f.name == name)
+        return self.offsets[name] // f.words
+
+    def values(self, words: np.ndarray) -> dict[str, np.ndarray | int]:
+        out: dict[str, np.ndarray | int] = {}
+        for f in self.fields:
+            part = words[self.offsets[f.name]:self.offsets[f.name] + f.words * f.count]
+            out[f.name] = int(part[0]) if f.words * f.count == 1 else part.reshape(
+                f.count, f.words).squeeze()
+        return out
+
+
+class Plan:
+    """A :class:`Struct` in a GPU buffer (bound by name like any array)."""
+
+    def __init__(self, struct: Struct) -> None:
+        self.struct = struct
+        self.buffer = context().buffer(reserve=4 * struct.words)
+
+    def read(self) -> dict[str, np.ndarray | int]:
+        """The fields' values (a read-back: for after a step)."""
+        return self.struct.values(np.frombuffer(self.buffer.read(), dtype=np.uint32))
+
+    @property
+    def nbytes(self) -> int:
+        return self.buffer.size
+
+    def release(self) -> None:
+        self.buffer.release()
 
 
 # --------------------------------------------------------------------------- timing
@@ -305,13 +416,13 @@ def clock_kind() -> str:
     if any(soft in name for soft in ("llvmpipe", "softpipe", "swrast", "lavapipe")):
         return "wall"
     out = GpuArray(1 << 20, 4)
-    calib = Pass("calibrate", None, ["v_out"])
+    calib = Pass("calibrate")
     query = ctx.query(time=True)
     ctx.finish()
     start = time.perf_counter()
     with query:
         for _ in range(8):
-            calib.run(1 << 20, out)
+            calib.run(1 << 20, {"value": out})
     ctx.finish()
     wall_ns = (time.perf_counter() - start) * 1e9
     out.release()
@@ -361,55 +472,42 @@ class StageTimer:
 LOCAL_SIZE = 256
 _MAX_GROUPS_X = 65535  # the GLES 3.1 minimum of MAX_COMPUTE_WORK_GROUP_COUNT[0]
 
-Storage = GpuArray | moderngl.Buffer
-
 
 class Kernel:
     """One compute-shader pass over ``count`` invocations (the beyond-the-report variants only).
 
-    Arrays are bound as shader storage blocks at the given bindings; a :class:`GpuArray`'s
-    buffer is bound directly (its texture is not updated: call ``sync`` where a vertex pass
-    reads it next).  ``images`` binds arrays' textures as read-only images at the given units
-    instead (``FETCH`` in common_inc.glsl: the reads of a neighbour loop).  Every dispatch ends
-    with a memory barrier, so the next pass, compute or transform feedback, sees what this one
-    wrote.  Invocations beyond ``count`` run when it is not a multiple of LOCAL_SIZE: shaders
-    compare ``invocation()`` with ``u_count``.
+    Arrays are bound by the names the shader declares them under: storage buffers (a
+    :class:`GpuArray`'s buffer: its texture is not updated, call ``sync`` where a vertex pass
+    reads it next), read-only images (``fetch``: the reads of a neighbour loop) or textures.
+    Every dispatch ends with a memory barrier, so the next pass, compute or transform
+    feedback, sees what this one wrote.  Invocations beyond ``count`` run when it is not a
+    multiple of LOCAL_SIZE: shaders compare ``invocation()`` with ``u_count``.
     """
 
     def __init__(self, name: str, defines: Mapping[str, object] | None = None) -> None:
-        self.name = name
-        self.program = program(name, {"LOCAL_SIZE": LOCAL_SIZE, **(defines or {})}, compute=True)
+        self.program = Program(name, {"LOCAL_SIZE": LOCAL_SIZE, **(defines or {})}, "compute")
 
-    def set(self, **uniforms: object) -> None:
-        for key, value in uniforms.items():
-            if key in self.program:
-                self.program[key].value = value
+    @property
+    def name(self) -> str:
+        return self.program.name
 
-    def _bind(self, buffers: Mapping[int, Storage],
-              images: Mapping[int, GpuArray] | None = None) -> None:
-        for binding, array in buffers.items():
-            buf = array.buffer if isinstance(array, GpuArray) else array
-            buf.bind_to_storage_buffer(binding)
-        for unit, image in (images or {}).items():
-            image.texture.bind_to_image(unit, read=True, write=False)
-
-    def run(self, count: int, buffers: Mapping[int, Storage], groups: int | None = None,
-            images: Mapping[int, GpuArray] | None = None, **uniforms: object) -> None:
+    def run(self, count: int, arrays: Mapping[str, Array], groups: int | None = None,
+            **uniforms: object) -> None:
         """``count`` invocations, or exactly ``groups`` work groups; ``u_count`` is set to
         ``count`` unless the uniforms name it."""
-        self._bind(buffers, images)
-        self.set(**{"u_count": count, **uniforms})
+        self.program.bind(arrays)
+        self.program.set(**{"u_count": count, **uniforms})
         total = -(-count // LOCAL_SIZE) if groups is None else groups
         if total > 0:
             x = min(total, _MAX_GROUPS_X)
-            self.program.run(x, -(-total // x))
+            self.program.glsl.run(x, -(-total // x))
         context().memory_barrier()
 
-    def run_indirect(self, args: moderngl.Buffer, offset: int, buffers: Mapping[int, Storage],
-                     **uniforms: object) -> None:
-        """Work-group counts read on the GPU from ``args`` at ``offset`` (three uints): the
-        size of the work follows a count the GPU computed, with no read-back."""
-        self._bind(buffers)
-        self.set(**uniforms)
-        self.program.run_indirect(args, offset)
+    def run_indirect(self, plan: Plan, field: str, arrays: Mapping[str, Array],
+                     index: int = 0, **uniforms: object) -> None:
+        """Work-group counts read on the GPU from ``plan``'s dispatch ``field`` (its
+        ``index``-th): the size of the work follows a count the GPU computed, no read-back."""
+        self.program.bind(arrays)
+        self.program.set(**uniforms)
+        self.program.glsl.run_indirect(plan.buffer, plan.struct.offset(field, index))
         context().memory_barrier()

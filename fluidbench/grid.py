@@ -7,10 +7,12 @@ Points are relative to ``domain.min`` here exactly as on the GPU.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from fluidbench.scene import Scene
+if TYPE_CHECKING:
+    from fluidbench.scene import Scene
 
 
 @dataclass(frozen=True)

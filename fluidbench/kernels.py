@@ -18,7 +18,6 @@ if TYPE_CHECKING:
     from fluidbench.scene import SPH, Scene
 
 GAMMA = 7.0  # Tait exponent for water (Becker & Teschner 2007)
-QUERIES = ("corner8", "cell27")
 
 
 def poly6_coef(h: float) -> float:

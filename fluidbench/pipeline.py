@@ -21,83 +21,21 @@ coherence); ``ids`` maps slots back to particle ids for :meth:`Simulation.state`
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from fluidbench import kernels
+from fluidbench import kernels, registry
 from fluidbench.errors import DeviceError, SceneError
 from fluidbench.gl import GpuArray, PingPong, StageTimer, max_elements
 from fluidbench.grid import GridSpec
 from fluidbench.scene import Scene
-from fluidbench.stages.density import Density, DensityCompute, NeighbourList
-from fluidbench.stages.force import ForceIntegrate, ForceIntegrateCompute
-from fluidbench.stages.index import CellStart, CellStartCompute
+from fluidbench.stages import State
+from fluidbench.stages.density import NeighbourList
 from fluidbench.stages.mesh import Mesh
-from fluidbench.stages.sort import (
-    CellKeys,
-    CellKeysCompute,
-    Reorder,
-    ReorderCompute,
-    make_sort,
-    next_pow2,
-)
+from fluidbench.stages.sort import next_pow2
 from fluidbench.stages.step_control import CHECK_EVERY, FluidBounds, StepControl
 from fluidbench.surface import Surface
 
 STAGES = ("sort", "index", "density", "force", "field", "mesh", "render")
-
-
-@dataclass
-class ParticleBuffers:
-    """The GPU state of the particles and their grid."""
-
-    position: PingPong  # (N, 4) xyz relative to domain.min
-    velocity: PingPong  # (N, 4)
-    ids: PingPong  # (N,) particle id of each slot
-    pairs: PingPong  # (P, 2) (cell key, slot), P = next power of two >= N
-    cell_start: GpuArray  # (keys + 1,)
-    density: GpuArray  # (N, 2) rho, pressure
-    neighbours: NeighbourList | None  # the compute backend's, from density to force
-
-    @classmethod
-    def allocate(cls, n: int, n_keys: int, neighbour_list: bool = False) -> ParticleBuffers:
-        return cls(PingPong.like(n, 4), PingPong.like(n, 4), PingPong.like(n, 1, "i4"),
-                   PingPong.like(next_pow2(n), 2, "u4"), GpuArray(n_keys + 1, 1, "i4"),
-                   GpuArray(n, 2), NeighbourList(n) if neighbour_list else None)
-
-    def arrays(self) -> list[GpuArray | PingPong | NeighbourList]:
-        arrays = [self.position, self.velocity, self.ids, self.pairs, self.cell_start,
-                  self.density]
-        return arrays + ([self.neighbours] if self.neighbours is not None else [])
-
-    @property
-    def nbytes(self) -> int:
-        return sum(a.nbytes for a in self.arrays())
-
-    def release(self) -> None:
-        for array in self.arrays():
-            array.release()
-
-
-@dataclass(frozen=True)
-class Backend:
-    """The implementations of the particle stages for one ``backend`` of the scene: the
-    report's vertex shaders with transform feedback, or their compute-shader twins."""
-
-    cell_keys: type[CellKeys] | type[CellKeysCompute]
-    reorder: type[Reorder] | type[ReorderCompute]
-    index: type[CellStart] | type[CellStartCompute]
-    density: type[Density] | type[DensityCompute]
-    force: type[ForceIntegrate] | type[ForceIntegrateCompute]
-    neighbour_list: bool = False  # density hands force a NeighbourList
-
-
-BACKENDS = {
-    "vertex": Backend(CellKeys, Reorder, CellStart, Density, ForceIntegrate),
-    "compute": Backend(CellKeysCompute, ReorderCompute, CellStartCompute, DensityCompute,
-                       ForceIntegrateCompute, neighbour_list=True),
-}
 
 
 def variant_name(name: str, backend: str) -> str:
@@ -116,6 +54,16 @@ def check_capacity(n: int, n_keys: int = 1) -> None:
                           f"of {limit - 1} (cell_start holds one entry per key plus one)")
 
 
+def allocate_state(scene: Scene, n_keys: int, neighbour_list: bool, bounds: bool) -> State:
+    """The particle arrays of a scene on the GPU (the surface adds its own)."""
+    n = scene.n
+    return State(n=n, pairs=PingPong.like(next_pow2(n), 2, "u4"), position=PingPong.like(n, 4),
+                 velocity=PingPong.like(n, 4), ids=PingPong.like(n, 1, "i4"),
+                 cell_start=GpuArray(n_keys + 1, 1, "i4"), density=GpuArray(n, 2),
+                 neighbours=NeighbourList(n) if neighbour_list else None,
+                 clock=PingPong.like(1, 4), bounds=GpuArray(2, 4) if bounds else None)
+
+
 class Simulation:
     """Runs a scene on the GPU.  ``step(k)`` advances k steps; ``state()`` reads back.
 
@@ -128,23 +76,28 @@ class Simulation:
         self.spec = GridSpec.of(scene)
         check_capacity(self.n, self.spec.n_keys)
         defines = kernels.shader_defines(scene)
-        stages = BACKENDS[scene.backend]
-        self.buffers = ParticleBuffers.allocate(self.n, self.spec.n_keys, stages.neighbour_list)
-        self.cell_keys = stages.cell_keys(defines)
-        self.sorter = make_sort(scene.grid.sort, self.spec.n_keys, scene.backend)
-        self.reorder = stages.reorder()
-        self.index = stages.index()
+        backend = registry.BACKENDS[scene.backend]
+        surface = scene.surface
+        fluid_bounds = surface is not None and surface.bounds == "fluid" and surface.reuse == 0
+        self.walls_touched = scene.sph.walls == "touched"
+        # one box of the particles serves both: the walls the fluid can reach, the field's
+        self.fluid_bounds = (FluidBounds(scene) if self.walls_touched or fluid_bounds
+                             else None)
+        self.gpu = allocate_state(scene, self.spec.n_keys, backend.neighbour_list,
+                                  self.fluid_bounds is not None)
+        self.cell_keys = backend.keys(scene, defines)
+        self.sorter = registry.sort_stage(scene, defines)
+        self.reorder = backend.reorder(scene, defines)
+        self.index = registry.index_stage(scene, self.sorter)
         # the density and force passes for each mask of walls the fluid can reach (WALLS)
-        self._wall_stages: dict[int, tuple[Density | DensityCompute,
-                                           ForceIntegrate | ForceIntegrateCompute]] = {}
-        self._defines, self._stages = defines, stages
-        self.bounds = FluidBounds() if scene.sph.walls == "touched" else None
+        self._wall_stages: dict[int, tuple[object, object]] = {}
+        self._defines, self._backend = defines, backend
         local = scene.positions - scene.domain.lo
         self._use_walls(self._reachable_walls(local.min(axis=0), local.max(axis=0)))
-        self.control = StepControl(scene, defines, self.n)
+        self.control = StepControl(scene, defines)
         self.timer = StageTimer()
-        self.surface = Surface(scene, defines) if scene.surface is not None else None
-        self.steps = 0
+        self.surface = (Surface(scene, defines, self.gpu, self.fluid_bounds
+                                if fluid_bounds else None) if surface is not None else None)
         self._upload(scene.positions, scene.velocities)
 
     def _upload(self, positions: np.ndarray, velocities: np.ndarray) -> None:
@@ -152,40 +105,33 @@ class Simulation:
         local[:, :3] = positions - self.scene.domain.lo
         vel = np.zeros((self.n, 4), dtype=np.float64)
         vel[:, :3] = velocities
-        b = self.buffers
-        b.position.front.upload(local)
-        b.velocity.front.upload(vel)
-        b.ids.front.upload(np.arange(self.n, dtype=np.int32))
+        g = self.gpu
+        g.position.front.upload(local)
+        g.velocity.front.upload(vel)
+        g.ids.front.upload(np.arange(self.n, dtype=np.int32))
+        StepControl.start(self.scene, g.clock)
 
     # ------------------------------------------------------------------ stages
 
     def bin(self) -> None:
         """Sort and index: the spatial data structure (report section 2.1)."""
-        b, n = self.buffers, self.n
         with self.timer.stage("sort"):
-            self.cell_keys.run(b.position.front, b.pairs.front, n)
-            self.sorter.sort(b.pairs, n, b.cell_start)
-            self.reorder.run(b.pairs.front, b.position, b.velocity, b.ids, n)
+            self.cell_keys.run(self.gpu)
+            self.sorter.run(self.gpu)
+            self.reorder.run(self.gpu)
         with self.timer.stage("index"):
-            if self.sorter.writes_cell_start:
-                # the counting sort's scan is cell_start: what is left is its texture copy
-                b.cell_start.sync()
-            else:
-                self.index.run(b.pairs.front, b.cell_start, n)
+            self.index.run(self.gpu)
 
     def update_density(self) -> None:
-        b = self.buffers
         with self.timer.stage("density"):
-            self.density.run(b.position.front, b.cell_start, b.density, self.n, b.neighbours)
+            self.density.run(self.gpu)
 
-    def integrate(self, dt: float) -> None:
+    def integrate(self) -> None:
         """Forces and integration, then the step control's speed reduction (timed with it)."""
-        b = self.buffers
         with self.timer.stage("force"):
-            clock = self.control.clock.front if self.scene.sph.adaptive_dt else None
-            self.force.run(b.position, b.velocity, b.density, b.cell_start, self.n, dt, clock,
-                           b.neighbours)
-            self.control.after_step(b.velocity.front, self.steps + 1)
+            self.force.run(self.gpu)
+            self.gpu.step = self.steps + 1
+            self.control.run(self.gpu)
 
     def step(self, k: int = 1) -> None:
         """Advance k steps; the per-stage timings (``timings``) are those of the last one."""
@@ -196,19 +142,23 @@ class Simulation:
             self.bin()
             self.update_density()
             if self.surface is not None and self.surface.due(self.steps):
-                self.surface.run(self.buffers, self.n, self.timer)
-            self.integrate(self.scene.sph.dt)
-            self.steps += 1
+                self.surface.run(self.gpu, self.timer)
+            self.integrate()
             if self.steps % CHECK_EVERY == 0:
-                self.control.check()
+                self.check()
                 self._narrow_walls()
         self.timer.enabled = False
+
+    @property
+    def steps(self) -> int:
+        """Steps taken."""
+        return self.gpu.step
 
     # ------------------------------------------------------------------ walls
 
     def _reachable_walls(self, lo: np.ndarray, hi: np.ndarray) -> int:
         """The walls the particles in [lo, hi] can reach in the next CHECK_EVERY steps."""
-        if self.bounds is None:
+        if not self.walls_touched:
             return kernels.ALL_WALLS
         sph = self.scene.sph
         reach = kernels.wall_reach(sph.smoothing_length, sph.cfl, CHECK_EVERY)
@@ -218,30 +168,33 @@ class Simulation:
         """Density and force compiled with only the walls in ``mask`` (``sph.walls``)."""
         if mask not in self._wall_stages:
             defines = {**self._defines, "WALLS": mask}
-            self._wall_stages[mask] = (self._stages.density(defines), self._stages.force(defines))
+            self._wall_stages[mask] = (self._backend.density(self.scene, defines),
+                                       self._backend.force(self.scene, defines))
         self.walls = mask
         self.density, self.force = self._wall_stages[mask]
 
     def _narrow_walls(self) -> None:
         """At a check, where the host reads the GPU anyway: the fluid's box decides the walls
         of the next CHECK_EVERY steps (a wall beyond h of every particle adds nothing)."""
-        if self.bounds is not None:
-            self.bounds.run(self.buffers.position.front, self.n)
-            self._use_walls(self._reachable_walls(*self.bounds.read()))
+        if self.walls_touched:
+            self.fluid_bounds.run(self.gpu)
+            self._use_walls(self._reachable_walls(*FluidBounds.read(self.gpu)))
 
     @property
     def time(self) -> float:
         """Simulated time: steps x dt, or the GPU clock's sum of the adaptive steps."""
         if self.scene.sph.adaptive_dt:
-            return float(self.control.read()[1])
+            return float(StepControl.read(self.gpu)[1])
         return self.steps * self.scene.sph.dt
 
     def memory(self) -> dict[str, int]:
         """Bytes of GPU memory allocated, by owner (buffer plus texture of every array)."""
-        memory = {"particles": self.buffers.nbytes, "step_control": self.control.nbytes
-                  + (self.bounds.nbytes if self.bounds is not None else 0)}
+        g = self.gpu
+        memory = {"particles": g.nbytes("position", "velocity", "ids", "pairs", "cell_start",
+                                        "density", "neighbours"),
+                  "step_control": self.control.nbytes + g.nbytes("clock", "bounds")}
         if self.surface is not None:
-            memory["surface"] = self.surface.nbytes
+            memory["surface"] = g.nbytes("field")
         return memory
 
     def prepare(self) -> None:
@@ -251,7 +204,7 @@ class Simulation:
         self.bin()
         self.update_density()
         if self.surface is not None:
-            self.surface.run(self.buffers, self.n, self.timer)
+            self.surface.run(self.gpu, self.timer)
         self.timer.enabled = False
 
     @property
@@ -266,7 +219,7 @@ class Simulation:
     def check(self) -> None:
         """Raise :class:`DivergedError` if any step so far broke the CFL bound (one texel is
         read back; the steps check it themselves only every CHECK_EVERY steps)."""
-        self.control.check()
+        self.control.check(self.gpu)
 
     def state(self) -> dict[str, np.ndarray]:
         """Arrays in particle-id order, positions in domain coordinates.
@@ -276,25 +229,25 @@ class Simulation:
         :class:`DivergedError` rather than return a state the CFL bound no longer holds for.
         """
         self.check()
-        b = self.buffers
-        ids = b.ids.front.read()
+        g = self.gpu
+        ids = g.ids.front.read()
         order = np.empty(self.n, dtype=np.int64)
         order[ids] = np.arange(self.n)
-        pos = b.position.front.read()[order, :3].astype(np.float64) + self.scene.domain.lo
-        vel = b.velocity.front.read()[order, :3]
-        dens = b.density.read()[order]
+        pos = g.position.front.read()[order, :3].astype(np.float64) + self.scene.domain.lo
+        vel = g.velocity.front.read()[order, :3]
+        dens = g.density.read()[order]
         return {"position": pos, "velocity": vel.astype(np.float32),
                 "density": dens[:, 0].astype(np.float32), "pressure": dens[:, 1].astype(np.float32)}
 
     def field(self) -> np.ndarray:
         """The last surface evaluation's phi, float32 (S, S, S) indexed [i, j, k]."""
         self.check()
-        return self._surface().values()
+        return self._surface().values(self.gpu)
 
     def mesh(self) -> Mesh:
         """The iso surface of the last field, as an indexed mesh."""
         self.check()
-        return self._surface().capture()
+        return self._surface().capture(self.gpu)
 
     def image(self) -> np.ndarray:
         """The last frame drawn, (height, width, 3) uint8."""
@@ -309,16 +262,15 @@ class Simulation:
     def local_state(self) -> dict[str, np.ndarray]:
         """Slot-order arrays as the GPU holds them (positions relative to domain.min)."""
         self.check()
-        b = self.buffers
-        return {"position": b.position.front.read()[:, :3],
-                "velocity": b.velocity.front.read()[:, :3], "ids": b.ids.front.read(),
-                "density": b.density.read()}
+        g = self.gpu
+        return {"position": g.position.front.read()[:, :3],
+                "velocity": g.velocity.front.read()[:, :3], "ids": g.ids.front.read(),
+                "density": g.density.read()}
 
     def damp(self) -> None:
         """Every velocity to zero, between steps (dynamic relaxation: the way to a static
         state, as :func:`fluidbench.accuracy.settle_column` settles a column)."""
-        velocity = self.buffers.velocity.front
-        velocity.upload(np.zeros((self.n, 4)))
+        self.gpu.velocity.front.upload(np.zeros((self.n, 4)))
 
     def __enter__(self) -> Simulation:
         return self
@@ -327,10 +279,13 @@ class Simulation:
         self.release()
 
     def release(self) -> None:
-        self.buffers.release()
-        self.sorter.release()
-        self.control.release()
-        if self.bounds is not None:
-            self.bounds.release()
+        for density, force in self._wall_stages.values():
+            density.release()
+            force.release()
+        for stage in (self.cell_keys, self.sorter, self.reorder, self.index, self.control):
+            stage.release()
+        if self.fluid_bounds is not None:
+            self.fluid_bounds.release()
         if self.surface is not None:
             self.surface.release()
+        self.gpu.release()

@@ -45,10 +45,10 @@ class ExclusiveScan:
     def _level(self, data: moderngl.Buffer, n: int, level: int) -> None:
         blocks = -(-n // BLOCK)
         sums = self.sums[level]
-        self.block.run(n, {0: data, 1: sums}, groups=blocks)
+        self.block.run(n, {"data": data, "block_sum": sums}, groups=blocks)
         if blocks > 1:
             self._level(sums, blocks, level + 1)
-            self.add.run(n, {0: data, 1: sums}, groups=blocks)
+            self.add.run(n, {"data": data, "block_sum": sums}, groups=blocks)
 
     def release(self) -> None:
         for buf in self.sums:

@@ -18,22 +18,14 @@ from typing import Any
 
 import numpy as np
 
-from fluidbench import kernels
+from fluidbench import kernels, registry
 from fluidbench.errors import SceneError
 from fluidbench.limits import FLOAT32_SAFE, MAX_CELLS, MAX_FRAME, MAX_PARTICLES, MAX_SAMPLES
+from fluidbench.registry import names
 from fluidbench.tables import Table, read_toml
 
 SCENE_DIR = Path(__file__).resolve().parent.parent / "experiments" / "scenes"
 
-QUERIES = ("corner8", "cell27")
-KEYS = ("linear", "morton")
-SORTS = ("bitonic", "incremental", "counting")
-MESH_METHODS = ("classic", "geometry", "compact")
-BACKENDS = ("vertex", "compute")
-SURFACE_BOUNDS = ("domain", "fluid")
-#: where mesh normals come from: the field stage's SPH gradient, or differences of phi
-SURFACE_NORMALS = ("gradient", "differences")
-WALL_TERMS = ("touched", "all")  # which walls' terms the density and force passes evaluate
 
 
 #: The finest h relative to the domain's largest extent: float32 positions over the extent
@@ -255,7 +247,7 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
     name = top.get("name", Path(source).stem)
     if not isinstance(name, str) or not name:
         raise top.fail("name", f"must be a non-empty string, got {name!r}")
-    backend = top.choice("backend", BACKENDS, "vertex")
+    backend = top.choice("backend", names(registry.BACKENDS), "vertex")
 
     d = top.table("domain")
     domain = Domain(d.vec3("min", [0.0, 0.0, 0.0]), d.vec3("max", [1.0, 1.0, 1.0]))
@@ -284,7 +276,7 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
         wall_restitution=s.number("wall_restitution", 0.0, ge=0.0, le=1.0),
         cfl=s.number("cfl", kernels.CFL_NUMBER, gt=0.0, le=1.0),
         adaptive_dt=dt_raw == "cfl",
-        walls=s.choice("walls", WALL_TERMS, "touched"),
+        walls=s.choice("walls", names(registry.WALL_TERMS), "touched"),
     )
     if sph.smoothing_length > float(np.min(domain.extent)):
         raise s.fail("smoothing_length", f"= {sph.smoothing_length:g} is out of range: must be "
@@ -302,8 +294,9 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
     else:
         c = _Table({"cells": cells_raw}, g.where, source).integer("cells", ge=1, le=MAX_CELLS)
         cells = (c, c, c)
-    grid = Grid(cells=cells, query=g.choice("query", QUERIES, "corner8"),  # type: ignore[arg-type]
-                keys=g.choice("keys", KEYS, "linear"), sort=g.choice("sort", SORTS, "bitonic"))
+    grid = Grid(cells=cells, query=g.choice("query", names(registry.QUERIES), "corner8"),  # type: ignore[arg-type]
+                keys=g.choice("keys", names(registry.KEYS), "linear"),
+                sort=g.choice("sort", names(registry.SORTS), "bitonic"))
     g.finish()
 
     boxes, positions, velocities, spacings = [], [], [], []
@@ -388,11 +381,11 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
         surface = Surface(
             samples=u.integer("samples", 64, ge=2, le=MAX_SAMPLES),
             iso=u.number("iso", 0.5, ge=-FLOAT32_SAFE, le=FLOAT32_SAFE),
-            method=u.choice("method", MESH_METHODS, "classic"),
+            method=u.choice("method", names(registry.MESH_METHODS), "classic"),
             reuse=u.number("reuse", 0.0, ge=0.0, le=FLOAT32_SAFE),
-            bounds=u.choice("bounds", SURFACE_BOUNDS, "domain"),
+            bounds=u.choice("bounds", names(registry.SURFACE_BOUNDS), "domain"),
             every=u.integer("every", 1, ge=1),
-            normals=u.choice("normals", SURFACE_NORMALS, "gradient"),
+            normals=u.choice("normals", names(registry.SURFACE_NORMALS), "gradient"),
         )
         u.finish()
 

@@ -13,93 +13,102 @@ from __future__ import annotations
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from fluidbench import registry
 from fluidbench.errors import InputError, SceneError
 from fluidbench.gl import GpuArray, StageTimer
 from fluidbench.ply import write_ply
 from fluidbench.scene import Scene
-from fluidbench.stages.field import MAX_SAMPLES, SampleGrid, as_volume, from_volume, make_field
-from fluidbench.stages.mesh import (
-    METHODS,
-    Mesh,
-    check_iso,
-    gpu_marching_cubes,
-    make_mesher,
+from fluidbench.stages import State
+from fluidbench.stages.field import (
+    MAX_SAMPLES,
+    SampleGrid,
+    as_volume,
+    field_components,
+    from_volume,
 )
+from fluidbench.stages.mesh import Mesh, check_iso, gpu_marching_cubes
 from fluidbench.stages.render import Renderer
 from fluidbench.stages.step_control import FluidBounds
 
-if TYPE_CHECKING:
-    from fluidbench.pipeline import ParticleBuffers
-
 
 class Surface:
-    """``every``: run inside every E-th step; 0 runs it only when asked (``Simulation.prepare``)."""
+    """The field, mesh and render stages of a scene with a ``[surface]`` table, on the
+    simulation's state: ``run`` inside every E-th step (``every``; 0 runs it only when asked,
+    ``Simulation.prepare``).  It adds the field, its sample grid and the frame to the state."""
 
-    def __init__(self, scene: Scene, defines: dict[str, object],
-                 renderer: Renderer | None = None) -> None:
+    def __init__(self, scene: Scene, defines: dict[str, object], state: State,
+                 bounds: FluidBounds | None = None, renderer: Renderer | None = None) -> None:
+        """``bounds``: the stage that fills ``state.bounds`` first, for a field that skips the
+        samples beyond h of the fluid's box (``[surface] bounds = "fluid"``)."""
         surface = scene.surface
         if surface is None:
             raise SceneError(f"{scene.source}: the scene has no [surface] table")
-        if surface.method not in METHODS:
-            raise SceneError(f"{scene.source}: surface.method = {surface.method!r} is not built "
-                             f"yet; available: {', '.join(METHODS)}")
-        self.grid = SampleGrid.of_domain(scene.domain, surface.samples)
-        self.iso = surface.iso
         self.every = surface.every
-        self.field_stage = make_field(scene, defines)
-        # bounds = "fluid": the field skips the samples beyond h of the particles' box
-        self.bounds = FluidBounds() if self.field_stage.fluid_bounds else None
-        # (phi, grad phi), or phi alone with normals = "differences"
-        self.field = GpuArray(self.grid.n, self.field_stage.components)
-        # the domain's walls bound the fluid: its surface closes along them
-        self.mesher = make_mesher(surface.method, closed=True)
+        self.field_stage = registry.field_stage(scene, defines)
+        self.mesher = registry.mesh_stage(scene, defines)
         self.renderer = renderer or Renderer(scene)
+        self.bounds = bounds
+        state.grid = SampleGrid.of_domain(scene.domain, surface.samples)
+        # (phi, grad phi), or phi alone with normals = "differences"
+        state.field = GpuArray(state.grid.n, field_components(scene))
+        self.use_renderer(state, self.renderer)
+
+    def use_renderer(self, state: State, renderer: Renderer) -> None:
+        """Draw into another frame (a size or camera of the command line's)."""
+        if renderer is not self.renderer:
+            self.renderer.release()
+            self.renderer = renderer
+        state.frame, state.view = renderer.frame, renderer.view
+
+    @property
+    def iso(self) -> float:
+        return self.mesher.iso
+
+    @iso.setter
+    def iso(self, value: float) -> None:
+        self.mesher.iso = check_iso(value)
 
     def due(self, step: int) -> bool:
         return self.every > 0 and step % self.every == 0
 
-    def run(self, buffers: ParticleBuffers, n: int, timer: StageTimer) -> None:
+    def run(self, state: State, timer: StageTimer) -> None:
         with timer.stage("field"):
-            box = None
-            if self.bounds is not None:
-                self.bounds.run(buffers.position.front, n)
-                box = self.bounds.box
-            self.field_stage.run(buffers.position.front, buffers.density, buffers.cell_start,
-                                 self.field, self.grid, ids=buffers.ids.front, bounds=box)
-        r = self.renderer
+            self.run_field(state)
         with timer.stage("mesh"):
-            r.clear()
-            self.mesher.draw(self.field, self.grid, self.iso, r.frame, r.view)
+            self.run_mesh(state)
         with timer.stage("render"):
-            if r.particles:
-                r.draw_particles(buffers.position.front, n)
+            self.renderer.run(state)
+
+    def run_field(self, state: State) -> None:
+        """The field of the state's particles (their box first, where the field needs it)."""
+        if self.bounds is not None:
+            self.bounds.run(state)
+        self.field_stage.run(state)
+
+    def run_mesh(self, state: State) -> None:
+        """The frame cleared and the iso surface drawn into it."""
+        self.renderer.clear()
+        self.mesher.run(state)
 
     # ------------------------------------------------------------------ read-back
 
-    def values(self) -> np.ndarray:
+    @staticmethod
+    def values(state: State) -> np.ndarray:
         """phi as float32 (S, S, S), indexed [i, j, k] = (x, y, z)."""
-        field = self.field.read()
+        field = state.field.read()
         phi = field if field.ndim == 1 else field[:, 0]
-        return as_volume(phi, self.grid.samples).astype(np.float32)
+        return as_volume(phi, state.grid.samples).astype(np.float32)
 
-    def capture(self) -> Mesh:
-        return self.mesher.capture(self.field, self.grid, self.iso)
+    def capture(self, state: State) -> Mesh:
+        return self.mesher.capture(state.field, state.grid, self.iso)
 
     def image(self) -> np.ndarray:
         return self.renderer.image()
 
-    @property
-    def nbytes(self) -> int:
-        return self.field.nbytes + (self.bounds.nbytes if self.bounds is not None else 0)
-
     def release(self) -> None:
-        self.field.release()
-        if self.bounds is not None:
-            self.bounds.release()
         self.field_stage.release()
         self.mesher.release()
         self.renderer.release()
@@ -178,7 +187,8 @@ def mesh_of_volume(values: np.ndarray, iso: float, method: str,
     if scale > 0.0:
         values, iso = values / scale, iso / scale
     spacing = np.asarray(grid.spacing)
-    return gpu_marching_cubes(from_volume(values, spacing / spacing.min()), grid, iso, method)
+    return gpu_marching_cubes(from_volume(values, spacing / spacing.min()), grid, iso,
+                              registry.MESH_METHODS[method].on("vertex"))
 
 
 def write_mesh(mesh: Mesh, path: str | Path, comment: str = "") -> None:

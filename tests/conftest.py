@@ -1,8 +1,19 @@
+import contextlib
 import os
 import secrets
 
 import numpy as np
 import pytest
+
+from fluidbench.pipeline import Simulation
+from fluidbench.registry import MESH_METHODS, sort_class
+from fluidbench.scene import Scene
+from fluidbench.stages import State
+from fluidbench.stages.density import density_reference
+from fluidbench.stages.field import SampleGrid, from_volume
+from fluidbench.stages.force import step_reference
+from fluidbench.stages.mesh import gpu_marching_cubes as gpu_form
+from fluidbench.stages.sort import gpu_sort
 
 os.environ.setdefault("FLUIDBENCH_GL_BACKEND", "egl")
 
@@ -81,3 +92,98 @@ def write_toml(path, raw):
     emit(raw, "")
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+def sort_keys(keys, method="bitonic", backend="vertex", **options):
+    """Sort keys on the GPU with the sort a scene names ``method`` on ``backend``."""
+    return gpu_sort(keys, sort_class(method, backend), **options)
+
+
+def sort_state(pairs, n, cell_start=None):
+    """The state a sort runs on: the (key, slot) pairs of n particles (and an index)."""
+    return State(n=n, pairs=pairs, cell_start=cell_start)
+
+
+
+# --------------------------------------------------------------------------- shared checks
+
+
+def random_scene(rng, n, query, h, cells, **extra):
+    """n particles scattered over the unit cube with random velocities."""
+    pts = rng.uniform(0.0, 1.0, size=(n, 3))
+    raw = scene_dict(**{"grid.query": query, "grid.cells": cells, "sph.smoothing_length": h,
+                        "fluid": None, **extra})
+    raw["particles"] = [{"position": pts.tolist(), "spacing": 0.04,
+                         "velocity": rng.normal(0.0, 0.5, size=(n, 3)).tolist()}]
+    return Scene.from_dict(raw)
+
+
+@contextlib.contextmanager
+def density_checked(scene):
+    """A simulation whose initial density and pressure on the GPU were checked against
+    float64 (released when the block ends)."""
+    with Simulation(scene) as sim:
+        sim.prepare()
+        got = sim.state()
+        rho, p = density_reference(scene, scene.positions - scene.domain.lo)
+        np.testing.assert_allclose(got["density"], rho, rtol=1e-4, atol=1e-4 * rho.max())
+        np.testing.assert_allclose(got["pressure"], p, rtol=1e-3,
+                                   atol=1e-4 * max(p.max(), 1.0))
+        yield sim
+
+
+def assert_step_matches_reference(scene):
+    """One GPU step against the float64 step: positions within 1e-5 of the domain size."""
+    with Simulation(scene) as sim:
+        sim.step(1)
+        got = sim.state()
+    ref = step_reference(scene, scene.positions - scene.domain.lo, scene.velocities)
+    size = float(np.max(scene.domain.extent))
+    np.testing.assert_allclose(got["position"], ref["position"] + scene.domain.lo, rtol=0,
+                               atol=1e-5 * size)
+    vscale = max(1.0, float(np.abs(ref["velocity"]).max()))
+    np.testing.assert_allclose(got["velocity"], ref["velocity"], rtol=0, atol=1e-5 * vscale)
+    np.testing.assert_allclose(got["density"], ref["density"], rtol=1e-4)
+
+
+def analytic_field(kind, samples, rng):
+    """(grid, (phi, grad phi), facts) of a sphere, a torus, blobs or noise over [-1, 1]^3."""
+    grid = SampleGrid.from_bounds((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0), samples)
+    x = np.linspace(-1.0, 1.0, samples)
+    X, Y, Z = np.meshgrid(x, x, x, indexing="ij")
+    if kind == "sphere":
+        centre = rng.uniform(-0.05, 0.05, size=3)
+        radius = rng.uniform(0.55, 0.65)
+        values = radius - np.sqrt((X - centre[0]) ** 2 + (Y - centre[1]) ** 2
+                                  + (Z - centre[2]) ** 2)
+        return grid, from_volume(values, grid.spacing), {"radius": radius}
+    if kind == "torus":
+        big, small = rng.uniform(0.5, 0.6), rng.uniform(0.18, 0.25)
+        values = small - np.sqrt((np.sqrt(X**2 + Z**2) - big) ** 2 + Y**2)
+        return grid, from_volume(values, grid.spacing), {}
+    if kind == "blob":
+        values = np.zeros_like(X)
+        for _ in range(6):
+            c = rng.uniform(-0.5, 0.5, size=3)
+            w = rng.uniform(0.15, 0.35)
+            values += np.exp(-((X - c[0]) ** 2 + (Y - c[1]) ** 2 + (Z - c[2]) ** 2) / w**2)
+        return grid, from_volume(values - 0.4, grid.spacing), {}
+    if kind == "noise":
+        # every case, ambiguous faces included; the zero border keeps the surface inside
+        values = rng.normal(size=X.shape)
+        values[[0, -1], :, :] = values[:, [0, -1], :] = values[:, :, [0, -1]] = -1.0
+        return grid, from_volume(values, grid.spacing), {}
+    raise ValueError(kind)
+
+
+def assert_same_mesh(got, want, spacing):
+    """The same triangles on the same grid edges, at the same places to float32."""
+    np.testing.assert_array_equal(got.triangle_set(), want.triangle_set())
+    np.testing.assert_array_equal(got.edges, want.edges)
+    np.testing.assert_allclose(got.vertices, want.vertices, rtol=0, atol=1e-5 * max(spacing))
+    np.testing.assert_allclose(got.normals, want.normals, rtol=0, atol=1e-4)
+
+
+def gpu_marching_cubes(field, grid, iso, form="geometry", closed=False):
+    """One form's mesh of a field, the form by name."""
+    return gpu_form(field, grid, iso, MESH_METHODS[form].vertex, closed)

@@ -91,8 +91,8 @@ def test_pipeline_field_matches_reference_after_steps(ctx):
     sim.prepare()
     state = sim.local_state()
     want = field_reference(scene, state["position"], state["density"][:, 0], 20)
-    assert_field_close(sim.surface.field.read(), want)
-    np.testing.assert_allclose(sim.surface.values(), as_volume(want[:, 0], 20), atol=1e-4)
+    assert_field_close(sim.gpu.field.read(), want)
+    np.testing.assert_allclose(sim.field(), as_volume(want[:, 0], 20), atol=1e-4)
     sim.release()
 
 
@@ -130,9 +130,8 @@ def test_normals_by_differences_keep_phi_and_the_mesh(ctx, backend, method, reus
         try:
             sim.step(4)
             sim.prepare()
-            surface = sim.surface
-            out[normals] = (surface.values(), surface.capture(), surface.field.components,
-                            sim.memory()["surface"], surface.grid, surface.iso)
+            out[normals] = (sim.field(), sim.mesh(), sim.gpu.field.components,
+                            sim.memory()["surface"], sim.gpu.grid, sim.surface.iso)
         finally:
             sim.release()
     phi, mesh, components, memory, grid, iso = out["differences"]

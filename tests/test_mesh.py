@@ -5,9 +5,12 @@ from collections import Counter
 
 import numpy as np
 import pytest
+from conftest import analytic_field, assert_same_mesh, gpu_marching_cubes
 
 from fluidbench.errors import InputError
 from fluidbench.ply import read_ply, write_ply
+from fluidbench.registry import MESH_METHODS
+from fluidbench.registry import mesher as make_mesher
 from fluidbench.stages import mesh as mesh_module
 from fluidbench.stages.field import SampleGrid, from_volume
 from fluidbench.stages.mc_tables import (
@@ -19,14 +22,9 @@ from fluidbench.stages.mc_tables import (
     triangle_table,
 )
 from fluidbench.stages.mc_tables import face_segments as face_segments_of
-from fluidbench.stages.mesh import (
-    METHODS,
-    gpu_marching_cubes,
-    make_mesher,
-    marching_cubes_reference,
-)
+from fluidbench.stages.mesh import marching_cubes_reference
 
-FORMS = sorted(METHODS)
+FORMS = sorted(MESH_METHODS)
 
 
 # --------------------------------------------------------------------------- the table
@@ -113,42 +111,6 @@ def test_table_shape_and_complements():
 
 
 # --------------------------------------------------------------------------- fields
-
-
-def analytic_field(kind, samples, rng):
-    grid = SampleGrid.from_bounds((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0), samples)
-    x = np.linspace(-1.0, 1.0, samples)
-    X, Y, Z = np.meshgrid(x, x, x, indexing="ij")
-    if kind == "sphere":
-        centre = rng.uniform(-0.05, 0.05, size=3)
-        radius = rng.uniform(0.55, 0.65)
-        values = radius - np.sqrt((X - centre[0]) ** 2 + (Y - centre[1]) ** 2
-                                  + (Z - centre[2]) ** 2)
-        return grid, from_volume(values, grid.spacing), {"radius": radius}
-    if kind == "torus":
-        big, small = rng.uniform(0.5, 0.6), rng.uniform(0.18, 0.25)
-        values = small - np.sqrt((np.sqrt(X**2 + Z**2) - big) ** 2 + Y**2)
-        return grid, from_volume(values, grid.spacing), {}
-    if kind == "blob":
-        values = np.zeros_like(X)
-        for _ in range(6):
-            c = rng.uniform(-0.5, 0.5, size=3)
-            w = rng.uniform(0.15, 0.35)
-            values += np.exp(-((X - c[0]) ** 2 + (Y - c[1]) ** 2 + (Z - c[2]) ** 2) / w**2)
-        return grid, from_volume(values - 0.4, grid.spacing), {}
-    if kind == "noise":
-        # every case, ambiguous faces included; the zero border keeps the surface inside
-        values = rng.normal(size=X.shape)
-        values[[0, -1], :, :] = values[:, [0, -1], :] = values[:, :, [0, -1]] = -1.0
-        return grid, from_volume(values, grid.spacing), {}
-    raise ValueError(kind)
-
-
-def assert_same_mesh(got, want, spacing):
-    np.testing.assert_array_equal(got.triangle_set(), want.triangle_set())
-    np.testing.assert_array_equal(got.edges, want.edges)
-    np.testing.assert_allclose(got.vertices, want.vertices, rtol=0, atol=1e-5 * max(spacing))
-    np.testing.assert_allclose(got.normals, want.normals, rtol=0, atol=1e-4)
 
 
 @pytest.mark.parametrize("form", FORMS)
@@ -243,7 +205,7 @@ def test_bad_inputs(ctx):
         marching_cubes_reference(field, grid, float("inf"))
     with pytest.raises(InputError, match="shape"):
         gpu_marching_cubes(field[:-1], grid, 0.0)
-    with pytest.raises(InputError, match="available"):
+    with pytest.raises(InputError, match="is not one of classic, geometry, compact"):
         make_mesher("dual")
     with pytest.raises(InputError, match="upper corner"):
         SampleGrid.from_bounds((0, 0, 0), (1, 0, 1), 4)

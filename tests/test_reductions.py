@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 from conftest import scene_dict
 
-from fluidbench import gl, kernels
+from fluidbench import glsl, kernels
 from fluidbench.errors import SceneError
-from fluidbench.gl import GpuArray
+from fluidbench.gl import GpuArray, PingPong
 from fluidbench.pipeline import Simulation
 from fluidbench.scene import Scene
+from fluidbench.stages import State
 from fluidbench.stages.step_control import CHECK_EVERY, FluidBounds, bounds_reference
 
 
@@ -21,7 +22,7 @@ def preprocessed(name, scene, **defines):
     glslang = shutil.which("glslangValidator")
     if glslang is None:
         pytest.skip("glslangValidator not installed")
-    source = gl.shader_source(name, "vertex", {**kernels.shader_defines(scene), **defines})
+    source = glsl.source(name, "vertex", {**kernels.shader_defines(scene), **defines})
     out = subprocess.run([glslang, "-E", "--stdin", "-S", "vert"], input=source,
                          capture_output=True, text=True, check=True)
     return out.stdout
@@ -46,7 +47,8 @@ def test_memory_report_counts_the_allocation(ctx):
     large = Simulation(Scene.from_dict(raw))
     for sim in (small, large):
         memory = sim.memory()
-        assert memory["particles"] == sim.buffers.nbytes > 16 * sim.n * 2
+        assert memory["particles"] == sum(a.nbytes for name, a in sim.gpu.arrays().items()
+                                          if name not in ("clock", "bounds")) > 16 * sim.n * 2
         assert "surface" not in memory  # no [surface] table: no field or mesh buffers
     assert large.memory()["particles"] > 8 * small.memory()["particles"]
     small.release()
@@ -71,7 +73,7 @@ def test_scene_cost_variants(ctx):
             workload.close()
     assert measured["physics"][0] < measured["everything"][0] == measured["inviscid"][0]
     # phi alone: the field's two copies (buffer and texture) a quarter as large
-    field_bytes = measured["fluid-bounds"][1].surface.grid.n * 2 * 4
+    field_bytes = measured["fluid-bounds"][1].gpu.grid.n * 2 * 4
     assert measured["fluid-bounds"][0] - measured["phi-alone"][0] == 3 * field_bytes
 
 
@@ -108,20 +110,20 @@ def test_fluid_bounds_match_reference(ctx, rng):
         if n > 2:  # particles on the walls, and a -0.0 from a clamp
             p[0, :3], p[1, :3] = 0.0, extent
             p[2, 0] = -0.0
-        array, bounds = GpuArray(n, 4), FluidBounds()
+        state = State(n=n, pairs=None, position=PingPong.like(n, 4), bounds=GpuArray(2, 4))
+        bounds = FluidBounds()
         try:
-            array.upload(p)
-            bounds.run(array, n)
-            lo, hi = bounds.read()
+            state.position.front.upload(p)
+            bounds.run(state)
+            lo, hi = FluidBounds.read(state)
             ref_lo, ref_hi = bounds_reference(p)
             np.testing.assert_array_equal(lo, ref_lo.astype(np.float32))
             np.testing.assert_array_equal(hi, ref_hi.astype(np.float32))
             # the box texture is what the field pass reads
-            texels = np.frombuffer(bounds.box.texture.read(), np.float32).reshape(-1, 4)
+            texels = np.frombuffer(state.bounds.texture.read(), np.float32).reshape(-1, 4)
             np.testing.assert_array_equal(texels[1, :3], ref_hi.astype(np.float32))
         finally:
-            array.release()
-            bounds.release()
+            state.release()
 
 
 def _free_drop(**overrides):
@@ -218,10 +220,10 @@ def test_fluid_bounds_field_is_the_full_field(ctx, backend):
             sims.append(sim)
             sim.step(3)
             sim.prepare()
-            fields[bounds] = sim.surface.values()
+            fields[bounds] = sim.field()
         np.testing.assert_array_equal(fields["fluid"], fields["domain"])
         p = sims[1].local_state()["position"]
-        grid = sims[1].surface.grid
+        grid = sims[1].gpu.grid
         nodes = [np.arange(grid.samples) * grid.spacing[a] for a in range(3)]
         h = sims[1].scene.sph.smoothing_length
         beyond = [(x < p[:, a].min() - h) | (x > p[:, a].max() + h) for a, x in enumerate(nodes)]
@@ -229,7 +231,8 @@ def test_fluid_bounds_field_is_the_full_field(ctx, backend):
         assert outside.mean() > 0.3  # the case the option is for: most samples skipped
         assert np.all(fields["fluid"][outside] == 0.0)
         assert np.any(fields["fluid"][~outside] > 0.0)
-        assert sims[1].memory()["surface"] > sims[0].memory()["surface"]  # the box's texel
+        # one box of the particles serves the walls' narrowing and the field
+        assert sims[1].memory() == sims[0].memory()
     finally:
         for sim in sims:
             sim.release()

@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 
 from fluidbench.pipeline import Simulation
+from fluidbench.registry import MESH_METHODS
 from fluidbench.scene import Scene
 from fluidbench.stages.field import SampleGrid, from_volume
-from fluidbench.stages.mesh import METHODS, upload_field
-from fluidbench.stages.render import BACKGROUND, Frame, View, save_png
+from fluidbench.stages.mesh import draw_surface, upload_field
+from fluidbench.stages.render import BACKGROUND, Frame, save_png
 
 
 def background_share(image):
@@ -67,11 +68,10 @@ def test_both_forms_draw_the_same_picture(ctx):
     field = upload_field(from_volume(0.45 - np.sqrt((X - .5)**2 + (Y - .4)**2 + (Z - .5)**2),
                                      grid.spacing), grid)
     frame = Frame((200, 150))
-    view = View.of_box((0, 0, 0), (1, 1, 1), frame.aspect, origin=(0, 0, 0))
     images = {}
-    for name, cls in METHODS.items():
-        mesher = cls()
-        mesher.run(field, grid, 0.0, frame, view)
+    for name, choice in MESH_METHODS.items():
+        mesher = choice.vertex()
+        draw_surface(mesher, field, grid, 0.0, frame)
         images[name] = frame.image()
         mesher.release()
     for image in images.values():

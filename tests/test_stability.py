@@ -95,7 +95,7 @@ def test_divergence_is_checked_every_k_steps_not_every_step(monkeypatch):
     reads = []
     original = step_control.StepControl.read
     monkeypatch.setattr(step_control.StepControl, "read",
-                        lambda self: reads.append(1) or original(self))
+                        staticmethod(lambda state: reads.append(1) or original(state)))
     scene = Scene.from_dict(scene_dict())
     sim = Simulation(scene)
     sim.step(3 * step_control.CHECK_EVERY + 5)
@@ -107,9 +107,9 @@ def test_nan_is_caught_at_its_step():
     scene = Scene.from_dict(scene_dict())
     sim = Simulation(scene)
     sim.step(5)
-    v = sim.buffers.velocity.front.read().copy()
+    v = sim.gpu.velocity.front.read().copy()
     v[7, 1] = np.nan
-    sim.buffers.velocity.front.upload(v)
+    sim.gpu.velocity.front.upload(v)
     sim.step(2)
     with pytest.raises(DivergedError, match=r"diverged at step 6: .*not finite"):
         sim.state()
@@ -122,13 +122,13 @@ def test_adaptive_dt_follows_the_cfl_bound(rng):
     sim = Simulation(scene)
     total = 0.0
     for _ in range(6):
-        dt, time, first, _ = sim.control.read()
+        dt, time, first, _ = step_control.StepControl.read(sim.gpu)
         assert first < 0
         sim.step(1)
         total += dt
         vmax = float(np.linalg.norm(sim.state()["velocity"], axis=1).max())
-        assert sim.control.read()[0] == pytest.approx(kernels.stable_dt(scene.sph, vmax),
-                                                      rel=1e-5)
+        next_dt = step_control.StepControl.read(sim.gpu)[0]
+        assert next_dt == pytest.approx(kernels.stable_dt(scene.sph, vmax), rel=1e-5)
     assert sim.time == pytest.approx(total, rel=1e-5)
     sim.release()
 
@@ -170,7 +170,7 @@ def test_domain_far_from_origin(rng):
     slots = sim.local_state()
     # the GPU's keys, from its own domain-local float32 positions, against float64 keys
     # (on a cell face float32 and float64 may round to either side: not compared)
-    pairs = sim.buffers.pairs.front.read()[: far.n]
+    pairs = sim.gpu.pairs.front.read()[: far.n]
     interior = slots["ids"] >= 50
     np.testing.assert_array_equal(pairs[interior, 0],
                                   spec.keys_of(local[slots["ids"][interior]]))
@@ -323,7 +323,7 @@ def test_random_scenes_stay_in_domain_positive_and_sorted(scene):
     assert_sane(scene, state)
     ids = sim.local_state()["ids"]
     np.testing.assert_array_equal(np.sort(ids), np.arange(scene.n))
-    keys = sim.buffers.pairs.front.read()[: scene.n, 0]
+    keys = sim.gpu.pairs.front.read()[: scene.n, 0]
     assert np.all(np.diff(keys.astype(np.int64)) >= 0)
     sim.release()
 
@@ -355,7 +355,7 @@ def _resident_mb():
 def test_a_simulation_releases_on_leaving_its_block():
     with Simulation(Scene.from_dict(scene_dict())) as sim:
         sim.step(1)
-        buffer = sim.buffers.position.front.buffer
+        buffer = sim.gpu.position.front.buffer
         assert "InvalidObject" not in type(buffer.mglo).__name__
     assert "InvalidObject" in type(buffer.mglo).__name__
 

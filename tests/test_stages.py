@@ -2,13 +2,18 @@
 
 import numpy as np
 import pytest
-from conftest import scene_dict
+from conftest import (
+    assert_step_matches_reference,
+    density_checked,
+    random_scene,
+    scene_dict,
+    sort_state,
+)
 
 from fluidbench.grid import GridSpec
 from fluidbench.pipeline import Simulation
 from fluidbench.scene import Scene
 from fluidbench.stages.density import density_reference
-from fluidbench.stages.force import step_reference
 from fluidbench.stages.index import cell_start_reference, gpu_cell_start
 from fluidbench.stages.sort import bitonic_passes, gpu_sort, sort_reference
 
@@ -57,7 +62,7 @@ def test_bitonic_sort_runs_the_counted_passes(ctx, rng):
     buffers = PingPong.like(4096, 2, "u4")
     buffers.front.upload(pairs_for(keys))
     sorter = BitonicSort(fuse=2)
-    sorter.sort(buffers, len(keys))
+    sorter.run(sort_state(buffers, len(keys)))
     assert sorter.passes == bitonic_passes(len(keys), fuse=2)
     np.testing.assert_array_equal(buffers.front.read()[:3000, 0], np.sort(keys))
     buffers.release()
@@ -73,58 +78,25 @@ def test_cell_start_matches_searchsorted(ctx, rng, n, n_keys):
     np.testing.assert_array_equal(counts, np.bincount(keys, minlength=n_keys))
 
 
-def random_scene(rng, n, query, h, cells, **extra):
-    pts = rng.uniform(0.0, 1.0, size=(n, 3))
-    raw = scene_dict(**{"grid.query": query, "grid.cells": cells, "sph.smoothing_length": h,
-                        "fluid": None, **extra})
-    raw["particles"] = [{"position": pts.tolist(), "spacing": 0.04,
-                         "velocity": rng.normal(0.0, 0.5, size=(n, 3)).tolist()}]
-    return Scene.from_dict(raw)
-
-
 @pytest.mark.parametrize("query, h, cells", [("cell27", 0.08, 12), ("corner8", 0.06, 8)])
 def test_density_matches_reference(ctx, rng, query, h, cells):
     # cell27 with cell >= h, corner8 with cell >= 2h: the query sees the whole support
-    assert_density_matches_reference(random_scene(rng, 3000, query, h, cells))
-
-
-def assert_density_matches_reference(scene):
-    """Initial density and pressure on the GPU against float64; returns the simulation."""
-    sim = Simulation(scene)
-    sim.prepare()
-    got = sim.state()
-    rho, p = density_reference(scene, scene.positions - scene.domain.lo)
-    np.testing.assert_allclose(got["density"], rho, rtol=1e-4, atol=1e-4 * rho.max())
-    np.testing.assert_allclose(got["pressure"], p, rtol=1e-3, atol=1e-4 * max(p.max(), 1.0))
-    return sim
+    with density_checked(random_scene(rng, 3000, query, h, cells)):
+        pass
 
 
 def test_density_of_lattice_particle_is_near_rest_density(ctx):
     scene = Scene.load("column")
-    sim = Simulation(scene)
-    sim.prepare()
-    rho = sim.state()["density"]
-    assert abs(np.median(rho) / scene.sph.rest_density - 1.0) < 0.05
+    with Simulation(scene) as sim:
+        sim.prepare()
+        rho = sim.state()["density"]
+        assert abs(np.median(rho) / scene.sph.rest_density - 1.0) < 0.05
 
 
 @pytest.mark.parametrize("query", ["cell27", "corner8"])
 def test_one_step_matches_reference(ctx, rng, query):
     assert_step_matches_reference(random_scene(rng, 2000, query, 0.07,
                                                 14 if query == "cell27" else 7))
-
-
-def assert_step_matches_reference(scene):
-    """One GPU step against the float64 step: positions within 1e-5 of the domain size."""
-    sim = Simulation(scene)
-    sim.step(1)
-    got = sim.state()
-    ref = step_reference(scene, scene.positions - scene.domain.lo, scene.velocities)
-    size = float(np.max(scene.domain.extent))
-    np.testing.assert_allclose(got["position"], ref["position"] + scene.domain.lo, rtol=0,
-                               atol=1e-5 * size)
-    vscale = max(1.0, float(np.abs(ref["velocity"]).max()))
-    np.testing.assert_allclose(got["velocity"], ref["velocity"], rtol=0, atol=1e-5 * vscale)
-    np.testing.assert_allclose(got["density"], ref["density"], rtol=1e-4)
 
 
 @pytest.mark.parametrize("backend", ["vertex", "compute"])
@@ -144,53 +116,53 @@ def test_particles_on_cell_and_domain_boundaries(ctx):
     spec = GridSpec.of(scene)
     keys = spec.keys_of(pts)
     assert keys.min() >= 0 and keys.max() < spec.n_keys
-    sim = Simulation(scene)
-    sim.prepare()
-    rho, _ = density_reference(scene, pts)
-    np.testing.assert_allclose(sim.state()["density"], rho, rtol=1e-4)
-    sim.step(3)
-    pos = sim.state()["position"]
-    assert np.all(pos >= 0.0) and np.all(pos <= 1.0)
+    with Simulation(scene) as sim:
+        sim.prepare()
+        rho, _ = density_reference(scene, pts)
+        np.testing.assert_allclose(sim.state()["density"], rho, rtol=1e-4)
+        sim.step(3)
+        pos = sim.state()["position"]
+        assert np.all(pos >= 0.0) and np.all(pos <= 1.0)
 
 
 def test_single_particle(ctx):
     raw = scene_dict(**{"fluid": None})
     raw["particles"] = [{"position": [[0.5, 0.5, 0.5]], "spacing": 0.05}]
     scene = Scene.from_dict(raw)
-    sim = Simulation(scene)
-    sim.step(5)
-    st = sim.state()
-    assert st["position"].shape == (1, 3)
-    np.testing.assert_allclose(st["density"], scene.particle_mass * 315 / (64 * np.pi * 0.1**3),
-                               rtol=1e-5)
-    # free fall: v = g t (semi-implicit Euler: x gains g dt^2 k(k+1)/2)
-    np.testing.assert_allclose(st["velocity"][0, 1], -9.81 * 5 * 2e-4, rtol=1e-5)
+    with Simulation(scene) as sim:
+        sim.step(5)
+        st = sim.state()
+        assert st["position"].shape == (1, 3)
+        np.testing.assert_allclose(st["density"], scene.particle_mass * 315 / (64 * np.pi * 0.1**3),
+                                   rtol=1e-5)
+        # free fall: v = g t (semi-implicit Euler: x gains g dt^2 k(k+1)/2)
+        np.testing.assert_allclose(st["velocity"][0, 1], -9.81 * 5 * 2e-4, rtol=1e-5)
 
 
 def test_state_is_in_particle_id_order(ctx, rng):
     scene = random_scene(rng, 500, "cell27", 0.1, 10)
-    sim = Simulation(scene)
-    sim.prepare()
-    np.testing.assert_allclose(sim.state()["position"], scene.positions, atol=1e-6)
-    sim.step(2)
-    moved = sim.state()["position"]
-    assert np.abs(moved - scene.positions).max() < 0.01  # ids did not get shuffled
+    with Simulation(scene) as sim:
+        sim.prepare()
+        np.testing.assert_allclose(sim.state()["position"], scene.positions, atol=1e-6)
+        sim.step(2)
+        moved = sim.state()["position"]
+        assert np.abs(moved - scene.positions).max() < 0.01  # ids did not get shuffled
 
 
 def test_column_500_steps_stays_finite_inside_and_slows_down(ctx):
     scene = Scene.load("column")
-    sim = Simulation(scene)
-    lo, hi = scene.domain.lo, scene.domain.lo + scene.domain.extent
-    peaks = []
-    for _ in range(5):
-        block = []
-        for _ in range(10):
-            sim.step(10)
-            st = sim.state()
-            assert all(np.all(np.isfinite(v)) for v in st.values())
-            assert np.all(st["position"] >= lo) and np.all(st["position"] <= hi)
-            block.append(float(np.linalg.norm(st["velocity"], axis=1).max()))
-        peaks.append(max(block))
-    assert sim.steps == 500
-    # the start-up transient (lattice over-density, gravity) is the fastest the column moves
-    assert peaks[-1] < peaks[0], peaks
+    with Simulation(scene) as sim:
+        lo, hi = scene.domain.lo, scene.domain.lo + scene.domain.extent
+        peaks = []
+        for _ in range(5):
+            block = []
+            for _ in range(10):
+                sim.step(10)
+                st = sim.state()
+                assert all(np.all(np.isfinite(v)) for v in st.values())
+                assert np.all(st["position"] >= lo) and np.all(st["position"] <= hi)
+                block.append(float(np.linalg.norm(st["velocity"], axis=1).max()))
+            peaks.append(max(block))
+        assert sim.steps == 500
+        # the start-up transient (lattice over-density, gravity) is the fastest the column moves
+        assert peaks[-1] < peaks[0], peaks

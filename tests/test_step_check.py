@@ -59,7 +59,7 @@ def test_a_wall_cannot_hide_a_jump(backend):
         with pytest.raises(DivergedError, match="diverged at step 1: max speed 100"):
             sim.state()
         # what it would have handed out: the particle at rest on the wall
-        v = sim.buffers.velocity.front.read()
+        v = sim.gpu.velocity.front.read()
         assert v[0, 0] == 0.0 and v[0, 3] == pytest.approx(100.0, rel=1e-5)
 
 

@@ -1,20 +1,28 @@
-"""The beyond-the-report variants (issue 5) against the same references as the report's stages:
+"""The variants beyond the report against the same references as the report's stages:
 counting and incremental sorts, the compute-shader backend, Z-order keys."""
+
+import dataclasses
 
 import numpy as np
 import pytest
-from conftest import scene_dict
-from test_mesh import analytic_field, assert_same_mesh
-from test_stages import (
-    assert_density_matches_reference,
+from conftest import (
+    analytic_field,
+    assert_same_mesh,
     assert_step_matches_reference,
+    density_checked,
+    gpu_marching_cubes,
     random_scene,
+    scene_dict,
+    sort_keys,
+    sort_state,
 )
 
 from fluidbench import kernels
 from fluidbench.gl import GpuArray, PingPong
 from fluidbench.grid import GridSpec
 from fluidbench.pipeline import Simulation
+from fluidbench.registry import mesher as make_mesher
+from fluidbench.registry import sort_class
 from fluidbench.scan import gpu_exclusive_scan
 from fluidbench.scene import Scene
 from fluidbench.stages.density import NEAR_CAP, neighbour_pairs
@@ -31,8 +39,7 @@ from fluidbench.stages.mc_tables import triangle_counts
 from fluidbench.stages.mesh import (
     CompactMarchingCubes,
     cube_indices,
-    gpu_marching_cubes,
-    make_mesher,
+    draw_surface,
     marching_cubes_reference,
     upload_field,
 )
@@ -40,8 +47,6 @@ from fluidbench.stages.render import Frame
 from fluidbench.stages.sort import (
     CountingSort,
     IncrementalSort,
-    gpu_sort,
-    make_sort,
     pairs_for,
     sort_reference,
 )
@@ -66,7 +71,7 @@ def test_exclusive_scan(ctx, rng, n):
 @pytest.mark.parametrize("n", [1, 2, 3, 511, 512, 513, 1023, 1025, 4096, 5000])
 def test_sort_variants_random_keys(ctx, rng, method, backend, n):
     keys = rng.integers(0, max(2, n // 3), size=n)
-    check_sorted(*gpu_sort(keys, method, backend), keys)
+    check_sorted(*sort_keys(keys, method, backend), keys)
 
 
 @pytest.mark.parametrize("method, backend", VARIANT_SORTS)
@@ -75,19 +80,20 @@ def test_sort_variants_edge_cases(ctx, rng, method, backend, kind):
     n = 2**12 + 1
     keys = {"equal": np.full(n, 7), "reversed": np.arange(n)[::-1].copy(),
             "sorted": np.arange(n), "sparse": rng.integers(0, 2**20, size=n)}[kind]
-    check_sorted(*gpu_sort(keys, method, backend), keys)
+    check_sorted(*sort_keys(keys, method, backend), keys)
 
 
 def test_counting_sort_writes_cell_start(ctx, rng):
     n, n_keys = 3000, 500
     keys = rng.integers(0, n_keys, size=n)
     pairs = PingPong.like(len(pairs_for(keys)), 2, "u4")
-    sorter = CountingSort(n_keys)
+    start = GpuArray(n_keys + 1, 1, "i4")
+    sorter = CountingSort(keys=n_keys)
     pairs.front.upload(pairs_for(keys))
-    sorter.sort(pairs, n, sorter.own_start)
-    np.testing.assert_array_equal(sorter.own_start.read(),
-                                  cell_start_reference(np.sort(keys), n_keys))
-    pairs.release()
+    sorter.run(sort_state(pairs, n, start))
+    np.testing.assert_array_equal(start.read(), cell_start_reference(np.sort(keys), n_keys))
+    for thing in (pairs, start, sorter):
+        thing.release()
 
 
 def coherent_steps(rng, sorter, n, n_keys, steps, move):
@@ -98,7 +104,7 @@ def coherent_steps(rng, sorter, n, n_keys, steps, move):
     try:
         for _ in range(steps):
             pairs.front.upload(pairs_for(keys))
-            sorter.sort(pairs, n)
+            sorter.run(sort_state(pairs, n))
             out = pairs.front.read()[:n]
             check_sorted(out[:, 0].astype(np.int64), out[:, 1].astype(np.int64), keys)
             keys = move(keys[out[:, 1]])  # reorder: slot i now holds the i-th sorted particle
@@ -139,7 +145,7 @@ def test_coherent_sort_workload_starts_from_a_fluid_in_motion(ctx, monkeypatch):
                                   {**params, "warm_time": warm_time})
         try:
             for _ in range(3):
-                assert workload.run()["sort"] > 0
+                assert list(workload.run()) == ["sort"]  # the sort stage alone is recorded
             moved[warm_time] = workload.info()["moved"]
         finally:
             workload.close()
@@ -185,13 +191,22 @@ def test_incremental_sort_limit_extremes(ctx, rng, limit):
         keys[idx] = rng.integers(0, n_keys, size=idx.size)
         return keys
 
-    for s in coherent_steps(rng, IncrementalSort(limit=limit), n, n_keys, 3, shuffle_some):
-        assert s.passes > 0
+    sorter = IncrementalSort(limit=limit)
+    fell_back, passes = [], []
+    for s in coherent_steps(rng, sorter, n, n_keys, 3, shuffle_some):
+        fell_back.append(s.fell_back)
+        passes.append(s.passes)
+    every_pass = 4 + sorter.scan.dispatches(n + 1) + sorter.n_passes
+    if limit == 0.0:  # any moved key is too many: every step sorts all pairs in full
+        assert fell_back == [True, True, True] and passes == [every_pass] * 3
+    else:  # no count is too many: never the fallback, though the first step repairs all n
+        assert fell_back == [False, False, False]
+        assert passes[0] == every_pass and all(p <= every_pass for p in passes)
 
 
-def test_make_sort_rejects_unknown_name():
+def test_sort_class_rejects_unknown_name():
     with pytest.raises(ValueError, match="unknown sort"):
-        make_sort("quick")
+        sort_class("quick")
 
 
 # --------------------------------------------------------------------------- whole pipeline
@@ -204,12 +219,12 @@ PIPELINES = [(backend, sort, keys) for backend in ("vertex", "compute")
 def test_pipeline_variant_density_matches_reference(ctx, rng, backend, sort, keys):
     scene = random_scene(rng, 3000, "cell27", 0.08, 12, backend=backend,
                          **{"grid.sort": sort, "grid.keys": keys})
-    sim = assert_density_matches_reference(scene)
-    spec = GridSpec.of(scene)
-    keys_now = spec.keys_of(sim.local_state()["position"])
-    assert np.all(np.diff(keys_now) >= 0), "particles are not in cell-key order"
-    np.testing.assert_array_equal(sim.buffers.cell_start.read(),
-                                  cell_start_reference(keys_now, spec.n_keys))
+    with density_checked(scene) as sim:
+        spec = GridSpec.of(scene)
+        keys_now = spec.keys_of(sim.local_state()["position"])
+        assert np.all(np.diff(keys_now) >= 0), "particles are not in cell-key order"
+        np.testing.assert_array_equal(sim.gpu.cell_start.read(),
+                                      cell_start_reference(keys_now, spec.n_keys))
 
 
 @pytest.mark.parametrize("keys", ["linear", "morton"])
@@ -217,17 +232,17 @@ def test_compute_density_lists_every_neighbour_within_h(ctx, rng, keys):
     # h = 0.16 over 3000 points: about 50 neighbours each, some beyond the list's NEAR_CAP
     scene = random_scene(rng, 3000, "cell27", 0.16, 6, backend="compute",
                          **{"grid.keys": keys})
-    sim = Simulation(scene)
-    sim.prepare()
-    count, near = sim.buffers.neighbours.read()
-    i, j = neighbour_pairs(scene, sim.local_state()["position"].astype(np.float64))
-    other = i != j
-    np.testing.assert_array_equal(count, np.bincount(i[other], minlength=scene.n))
-    assert count.max() > NEAR_CAP > count.min()
-    for slot in np.flatnonzero(count <= NEAR_CAP):
-        listed = near[slot, :count[slot]].tolist()
-        assert len(set(listed)) == len(listed)
-        assert set(listed) == set(j[other & (i == slot)].tolist())
+    with Simulation(scene) as sim:
+        sim.prepare()
+        count, near = sim.gpu.neighbours.read()
+        i, j = neighbour_pairs(scene, sim.local_state()["position"].astype(np.float64))
+        other = i != j
+        np.testing.assert_array_equal(count, np.bincount(i[other], minlength=scene.n))
+        assert count.max() > NEAR_CAP > count.min()
+        for slot in np.flatnonzero(count <= NEAR_CAP):
+            listed = near[slot, :count[slot]].tolist()
+            assert len(set(listed)) == len(listed)
+            assert set(listed) == set(j[other & (i == slot)].tolist())
 
 
 @pytest.mark.parametrize("backend, sort, keys", PIPELINES)
@@ -246,16 +261,16 @@ def test_variants_follow_the_report_pipeline_for_many_steps(ctx, sort):
                                    "spacing": 0.03, "velocity": [0.5, -1.0, 0.3]}],
                         "sph.dt": 1e-3})
     scene = Scene.from_dict(raw)
-    reference = Simulation(scene)
-    reference.step(30)
-    want = reference.state()
+    with Simulation(scene) as reference:
+        reference.step(30)
+        want = reference.state()
     for backend in ("vertex", "compute"):
-        sim = Simulation(Scene.from_dict({**raw, "backend": backend,
-                                          "grid": {**raw["grid"], "sort": sort}}))
-        sim.step(30)
-        got = sim.state()
-        np.testing.assert_allclose(got["position"], want["position"], rtol=0, atol=1e-5)
-        np.testing.assert_allclose(got["density"], want["density"], rtol=1e-4)
+        with Simulation(Scene.from_dict({**raw, "backend": backend,
+                                         "grid": {**raw["grid"], "sort": sort}})) as sim:
+            sim.step(30)
+            got = sim.state()
+        for key in want:  # the same sums in the same order: the same bits
+            np.testing.assert_array_equal(got[key], want[key])
 
 
 # --------------------------------------------------------------------------- compact marching cubes
@@ -303,7 +318,7 @@ def test_compact_draw_matches_classic_image(ctx, rng):
     for method in ("classic", "compact"):
         mesher = make_mesher(method)
         frame = Frame((96, 72))
-        mesher.run(array, grid, 0.0, frame)
+        draw_surface(mesher, array, grid, 0.0, frame)
         images.append(frame.image().astype(int))
         frame.release()
         mesher.release()
@@ -331,17 +346,16 @@ def surface_sim(rng, reuse=0.0, samples=20, backend="vertex", n_moving=None):
 def run_surface_steps(sim, stages, steps):
     """Step by hand so that every field stage sees the same particles, index and densities;
     the simulation is left in the state of the last fields."""
-    b = sim.buffers
-    grid = sim.surface.grid
+    grid = sim.gpu.grid
     outs = [GpuArray(grid.n, 4) for _ in stages]
     history = []
     for k in range(steps):
         if k:
-            sim.integrate(sim.scene.sph.dt)
+            sim.integrate()
         sim.bin()
         sim.update_density()
         for stage, out in zip(stages, outs, strict=True):
-            stage.run(b.position.front, b.density, b.cell_start, out, grid, ids=b.ids.front)
+            stage.run(dataclasses.replace(sim.gpu, field=out))
         history.append([out.read().copy() for out in outs])
     for out in outs:
         out.release()
@@ -349,72 +363,71 @@ def run_surface_steps(sim, stages, steps):
 
 
 def test_field_reuse_eps_zero_is_the_full_field_exactly(ctx, rng):
-    sim = surface_sim(rng)
-    defines = kernels.shader_defines(sim.scene)
-    reuse = FieldReuse(defines, 0.0, sim.spec)
-    full = FieldCompute(defines)
-    history = run_surface_steps(sim, [reuse, full], 4)
-    for got, want in history:
-        np.testing.assert_array_equal(got, want)
-    assert 0 < reuse.updated < sim.surface.grid.n  # the resting half was not recomputed
-    state = sim.local_state()
-    ref = field_reference(sim.scene, state["position"], state["density"][:, 0],
-                          sim.surface.grid.samples)
-    np.testing.assert_allclose(history[-1][1], ref, rtol=1e-4, atol=1e-4 * np.abs(ref).max())
-    reuse.release()
+    with surface_sim(rng) as sim:
+        defines = kernels.shader_defines(sim.scene)
+        reuse = FieldReuse(sim.scene, defines, eps=0.0)
+        full = FieldCompute(sim.scene, defines)
+        history = run_surface_steps(sim, [reuse, full], 4)
+        for got, want in history:
+            np.testing.assert_array_equal(got, want)
+        assert 0 < reuse.updated < sim.gpu.grid.n  # the resting half was not recomputed
+        state = sim.local_state()
+        ref = field_reference(sim.scene, state["position"], state["density"][:, 0],
+                              sim.gpu.grid.samples)
+        np.testing.assert_allclose(history[-1][1], ref, rtol=1e-4, atol=1e-4 * np.abs(ref).max())
+        reuse.release()
 
 
 def test_field_reuse_error_is_bounded_by_eps(ctx, rng):
-    sim = surface_sim(rng)
-    defines = kernels.shader_defines(sim.scene)
-    h = sim.scene.sph.smoothing_length
-    stages = [FieldReuse(defines, eps, sim.spec) for eps in (1e-4, 1e-3)]
-    history = run_surface_steps(sim, [*stages, FieldCompute(defines)], 6)
-    errors = [max(np.abs(step[k][:, 0] - step[-1][:, 0]).max() for step in history)
-              for k in range(len(stages))]
-    phi_scale = np.abs(history[-1][-1][:, 0]).max()
-    # a particle moved by d changes phi near it by about |grad W| d: W ~ 1/(rho h^3), so
-    # the error is below a few eps/h of the field's scale
-    change = np.abs(history[-1][-1][:, 0] - history[0][-1][:, 0]).max()
-    for eps, error in zip((1e-4, 1e-3), errors, strict=True):
-        assert error <= 10 * eps / h * phi_scale
-    assert errors[0] < 0.1 * change  # the moving half was followed, not frozen
-    assert stages[1].updated <= stages[0].updated
-    for stage in stages:
-        stage.release()
+    with surface_sim(rng) as sim:
+        defines = kernels.shader_defines(sim.scene)
+        h = sim.scene.sph.smoothing_length
+        stages = [FieldReuse(sim.scene, defines, eps=eps) for eps in (1e-4, 1e-3)]
+        history = run_surface_steps(sim, [*stages, FieldCompute(sim.scene, defines)], 6)
+        errors = [max(np.abs(step[k][:, 0] - step[-1][:, 0]).max() for step in history)
+                  for k in range(len(stages))]
+        phi_scale = np.abs(history[-1][-1][:, 0]).max()
+        # a particle moved by d changes phi near it by about |grad W| d: W ~ 1/(rho h^3), so
+        # the error is below a few eps/h of the field's scale
+        change = np.abs(history[-1][-1][:, 0] - history[0][-1][:, 0]).max()
+        for eps, error in zip((1e-4, 1e-3), errors, strict=True):
+            assert error <= 10 * eps / h * phi_scale
+        assert errors[0] < 0.1 * change  # the moving half was followed, not frozen
+        assert stages[1].updated <= stages[0].updated
+        for stage in stages:
+            stage.release()
 
 
 def test_field_reuse_in_the_simulation_and_teleport(ctx, rng):
-    sim = surface_sim(rng, reuse=1e-3)
-    assert isinstance(sim.surface.field_stage, FieldReuse)
-    sim.prepare()
-    first = sim.surface.field_stage.updated
-    assert first > 0
-    sim.prepare()  # nothing moved since: nothing to recompute
-    assert sim.surface.field_stage.updated == 0
-    # every particle teleports: the whole reachable field is recomputed, the rest is zero
-    b = sim.buffers
-    pos = b.position.front.read().copy()
-    pos[:, :3] = rng.uniform(0.0, 1.0, size=(sim.n, 3))
-    b.position.front.upload(pos)
-    sim.prepare()
-    state = sim.local_state()
-    ref = field_reference(sim.scene, state["position"], state["density"][:, 0],
-                          sim.surface.grid.samples)
-    got = sim.surface.field.read()
-    np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-4 * np.abs(ref).max())
-    sim.release()
+    with surface_sim(rng, reuse=1e-3) as sim:
+        assert isinstance(sim.surface.field_stage, FieldReuse)
+        sim.prepare()
+        first = sim.surface.field_stage.updated
+        assert first > 0
+        sim.prepare()  # nothing moved since: nothing to recompute
+        assert sim.surface.field_stage.updated == 0
+        # every particle teleports: the whole reachable field is recomputed, the rest is zero
+        pos = sim.gpu.position.front.read().copy()
+        pos[:, :3] = rng.uniform(0.0, 1.0, size=(sim.n, 3))
+        sim.gpu.position.front.upload(pos)
+        sim.prepare()
+        state = sim.local_state()
+        ref = field_reference(sim.scene, state["position"], state["density"][:, 0],
+                              sim.gpu.grid.samples)
+        got = sim.gpu.field.read()
+        np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-4 * np.abs(ref).max())
 
 
 def test_compute_backend_surface_matches_vertex(ctx, rng):
     fields = []
     for backend in ("vertex", "compute"):
-        sim = surface_sim(rng, backend=backend)
-        assert isinstance(sim.surface.field_stage, FieldCompute if backend == "compute" else Field)
-        sim.prepare()
-        fields.append(sim.surface.field.read().copy())
-        sim.release()
-    np.testing.assert_allclose(fields[1], fields[0], rtol=1e-5, atol=1e-6 * np.abs(fields[0]).max())
+        with surface_sim(rng, backend=backend) as sim:
+            stage = FieldCompute if backend == "compute" else Field
+            assert type(sim.surface.field_stage) is stage
+            sim.prepare()
+            fields.append(sim.gpu.field.read().copy())
+    # the same sums in the same order on both backends: the same bits
+    np.testing.assert_array_equal(fields[1], fields[0])
 
 
 def test_compute_backend_with_adaptive_dt_follows_the_vertex_backend(ctx):

@@ -17,10 +17,10 @@ from typing import Any
 from fluidbench.bench import workloads
 from fluidbench.bench.results import COLUMNS, STAGES
 from fluidbench.errors import InputError
+from fluidbench.registry import PROFILES
 from fluidbench.tables import Table, read_toml
 
 EXPERIMENT_DIR = Path(__file__).resolve().parent.parent.parent / "experiments"
-PROFILES = ("quick", "default", "full")
 
 
 @dataclass(frozen=True)

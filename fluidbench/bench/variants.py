@@ -12,13 +12,14 @@ simulation as the per-step displacement grows with dt: what an incremental sort 
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from fluidbench import kernels
+from fluidbench import kernels, registry
 from fluidbench.bench.workloads import (
     _S,
     _SIM,
@@ -38,8 +39,6 @@ from fluidbench.bench.workloads import (
 from fluidbench.gl import GpuArray
 from fluidbench.pipeline import variant_name
 from fluidbench.stages.field import FieldCompute, FieldReuse
-from fluidbench.stages.mesh import make_mesher
-from fluidbench.stages.sort import make_sort
 
 #: Field reuse's tolerance in the frame and field families, as a fraction of h (the scaled
 #: scenes' h shrinks with N); the ``field_reuse`` experiment sweeps it.
@@ -72,7 +71,7 @@ FAMILIES["field_reuse"] = Family(
 
 def _random_sort(sort: str, backend: str) -> None:
     def factory(params: Mapping[str, Any]) -> Workload:
-        return SortWorkload(params, make_sort(sort, int(params["C"]) ** 3, backend))
+        return SortWorkload(params, sort, backend)
 
     register("sort", variant_name(sort, backend))(factory)
 
@@ -161,37 +160,38 @@ class FieldReuseWorkload(SurfaceWorkload):
         defines = kernels.shader_defines(self.scene)
         eps = float(params["eps_h"]) * self.scene.sph.smoothing_length
         if reuse:
-            self.surface.field_stage = FieldReuse(defines, eps, self.sim.spec)
-        self.full = FieldCompute(defines)
-        self.full_field = GpuArray(self.surface.grid.n, 4)
+            self.surface.field_stage.release()
+            self.surface.field_stage = FieldReuse(self.scene, defines, eps=eps)
+        self.full = FieldCompute(self.scene, defines)
+        # the full field of the same state, into an array of its own
+        self.full_state = dataclasses.replace(self.sim.gpu,
+                                              field=GpuArray(self.sim.gpu.grid.n, 4))
         self.dphi = 0.0
         self.eps = eps
 
     def run(self) -> dict[str, float]:
         timings = super().run()
-        b = self.sim.buffers
-        self.full.run(b.position.front, b.density, b.cell_start, self.full_field,
-                      self.surface.grid)
-        delta = self.surface.field.read()[:, 0] - self.full_field.read()[:, 0]
+        self.full.run(self.full_state)
+        delta = self.sim.gpu.field.read()[:, 0] - self.full_state.field.read()[:, 0]
         self.dphi = max(self.dphi, float(np.abs(delta).max()))
         return timings
 
     def info(self) -> dict[str, Any]:
-        surface = self.surface
-        mesher = make_mesher("compact", closed=True)
+        surface, gpu = self.surface, self.sim.gpu
+        mesher = registry.mesher("compact", closed=True)
         try:
-            got = mesher.capture(surface.field, surface.grid, surface.iso)
-            want = mesher.capture(self.full_field, surface.grid, surface.iso)
+            got = mesher.capture(gpu.field, gpu.grid, surface.iso)
+            want = mesher.capture(self.full_state.field, gpu.grid, surface.iso)
         finally:
             mesher.release()
         stage = surface.field_stage
         reused = isinstance(stage, FieldReuse)
         return {**super().info(), "eps": self.eps if reused else "", "dphi": self.dphi,
-                "updated": stage.updated if reused else surface.grid.n,
+                "updated": stage.updated if reused else gpu.grid.n,
                 "mesh_distance": mesh_distance(got.vertices, want.vertices)}
 
     def close(self) -> None:
-        self.full_field.release()
+        self.full_state.field.release()
         super().close()
 
 

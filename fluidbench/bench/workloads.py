@@ -7,7 +7,7 @@ registering a factory under a new variant name::
 
     @register("sort", "counting")
     def _counting(params):
-        return SortWorkload(params, make_sort("counting"))
+        return SortWorkload(params, "counting")
 
 and is then chosen with ``fluidbench run sorting --variants bitonic,counting``.
 
@@ -27,14 +27,15 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from fluidbench import gl
+from fluidbench import gl, registry
 from fluidbench.errors import InputError, PointError, SceneError
 from fluidbench.gl import GpuArray, PingPong, StageTimer
 from fluidbench.grid import GridSpec, query_pairs
 from fluidbench.limits import MAX_CELLS, MAX_SAMPLES
 from fluidbench.scene import QueryCoverageWarning, Scene, shipped_scenes
+from fluidbench.stages import State
 from fluidbench.stages.index import CellStart
-from fluidbench.stages.sort import make_sort, next_pow2, pairs_for
+from fluidbench.stages.sort import CountingSort, next_pow2, pairs_for
 
 
 class Workload(Protocol):
@@ -181,57 +182,62 @@ def random_keys(rng: np.random.Generator, n: int, cells: int) -> np.ndarray:
 class SortWorkload:
     """A sort of N (cell key, slot) pairs; new random keys every repetition."""
 
-    def __init__(self, params: Mapping[str, Any], sorter: Any) -> None:
+    index = False  # the sort alone: a cell-start index only where the sort writes one
+
+    def __init__(self, params: Mapping[str, Any], sort: str = "bitonic",
+                 backend: str = "vertex") -> None:
         self.n, self.cells = int(params["N"]), int(params["C"])
-        self.sorter = sorter
-        self.pairs = PingPong.like(next_pow2(self.n), 2, "u4")
+        keys = self.cells**3
+        sort_class = registry.sort_class(sort, backend)
+        self.sorter = (sort_class(keys=keys) if sort_class is CountingSort else sort_class())
+        start = self.index or self.sorter.writes_cell_start
+        self.state = State(n=self.n, pairs=PingPong.like(next_pow2(self.n), 2, "u4"),
+                           cell_start=GpuArray(keys + 1, 1, "i4") if start else None)
         self.rng = np.random.default_rng()
 
     def setup(self) -> None:
-        self.pairs.front.upload(pairs_for(random_keys(self.rng, self.n, self.cells)))
+        self.state.pairs.front.upload(pairs_for(random_keys(self.rng, self.n, self.cells)))
 
     def run(self) -> dict[str, float]:
         timer = _timer()
         with timer.stage("sort"):
-            self.sorter.sort(self.pairs, self.n)
+            self.sorter.run(self.state)
         return timer.ms
 
     def info(self) -> dict[str, Any]:
         return {"N": self.n, "C": self.cells, "passes": getattr(self.sorter, "passes", "")}
 
     def close(self) -> None:
-        self.pairs.release()
+        self.sorter.release()
+        self.state.release()
 
 
 class IndexWorkload(SortWorkload):
     """The spatial data structure: sort, then the cell-start index (C^3 binary searches)."""
 
-    def __init__(self, params: Mapping[str, Any], sorter: Any) -> None:
-        super().__init__(params, sorter)
-        self.index = CellStart()
-        self.cell_start = GpuArray(self.cells**3 + 1, 1, "i4")
+    index = True
+
+    def __init__(self, params: Mapping[str, Any]) -> None:
+        super().__init__(params)
+        self.cell_start = CellStart()
 
     def run(self) -> dict[str, float]:
         timer = _timer()
         with timer.stage("sort"):
-            self.sorter.sort(self.pairs, self.n)
+            self.sorter.run(self.state)
         with timer.stage("index"):
-            self.index.run(self.pairs.front, self.cell_start, self.n)
+            self.cell_start.run(self.state)
         return timer.ms
-
-    def close(self) -> None:
-        super().close()
-        self.cell_start.release()
 
 
 @register("sort", "bitonic")
 def _bitonic(params: Mapping[str, Any]) -> Workload:
-    return SortWorkload(params, make_sort("bitonic"))
+    return SortWorkload(params)
 
 
 @register("index", "binary-search")
 def _binary_search(params: Mapping[str, Any]) -> Workload:
-    return IndexWorkload(params, make_sort("bitonic"))
+    return IndexWorkload(params)
 
 
 # --------------------------------------------------------------------------- simulation
@@ -332,22 +338,15 @@ class SurfaceWorkload(SimulationWorkload):
         self.sim.bin()
         self.sim.update_density()
         if self.stage == "mesh":
-            self._field()
-
-    def _field(self) -> None:
-        b = self.sim.buffers
-        self.surface.field_stage.run(b.position.front, b.density, b.cell_start,
-                                     self.surface.field, self.surface.grid, ids=b.ids.front)
-
-    def _mesh(self) -> None:
-        r, surface = self.surface.renderer, self.surface
-        r.clear()
-        surface.mesher.draw(surface.field, surface.grid, surface.iso, r.frame, r.view)
+            self.surface.run_field(self.sim.gpu)
 
     def run(self) -> dict[str, float]:
         timer = _timer()
         with timer.stage(self.stage):
-            self._field() if self.stage == "field" else self._mesh()
+            if self.stage == "field":
+                self.surface.run_field(self.sim.gpu)
+            else:
+                self.surface.run_mesh(self.sim.gpu)
         return timer.ms
 
     def info(self) -> dict[str, Any]:

@@ -1,4 +1,3 @@
-#version 310 es
 // The bitonic network of bitonic_step.glsl as compute kernels, in place on a storage buffer of
 // (key, slot) pairs (the compute-backend and incremental sorts).  One invocation per compare-
 // exchange; every stage's steps with a compare distance below the work group's block of
@@ -10,7 +9,7 @@
 #if defined COMPUTE_SHADER
 precision highp int;
 #include "compute_inc.glsl"
-layout(std430, binding = 0) buffer Pairs { uvec2 pairs[]; };
+#pragma buffer uvec2 pairs  // sorted in place
 uniform int u_count;  // compare-exchanges (global step) or elements (local kernels)
 uniform int u_k;      // size of the bitonic sequences being merged
 uniform int u_j;      // compare distance (global step)

@@ -1,4 +1,3 @@
-#version 310 es
 // Passes of the bitonic network (report section 2.1).  One pass applies LEVELS consecutive
 // compare-exchange steps of one merge stage: the 2^LEVELS elements that those steps mix form a
 // group whose indices differ only in bits u_shift .. u_shift + LEVELS - 1, so every invocation
@@ -13,10 +12,10 @@
 precision highp float;
 precision highp int;
 #include "common_inc.glsl"
-uniform highp usampler2D u_pairs;
+#pragma input uvec2 u_pairs
+#pragma output uvec2 pair  // the element this invocation keeps
 uniform int u_k;      // size of the bitonic sequences being merged
 uniform int u_shift;  // log2 of the smallest compare distance of this pass
-flat out uvec2 v_pair;
 
 bool ascending;
 

@@ -1,4 +1,3 @@
-#version 310 es
 // Stage 3: cell_start[c] = the first sorted slot whose key is >= c, one invocation per cell
 // key (and one more, which yields N), each a binary search (report section 2.1).
 // defines: LOCAL_SIZE=256
@@ -6,26 +5,16 @@
 precision highp float;
 precision highp int;
 #include "common_inc.glsl"
+#pragma input uvec2 u_pairs    // sorted (cell key, slot)
+#pragma output int cell_start  // first slot of each key, one entry per key plus one
 uniform int u_count;  // particles
 #if defined COMPUTE_SHADER
 #include "compute_inc.glsl"
-layout(std430, binding = 0) readonly buffer Pairs { uvec2 u_pairs[]; };
-layout(std430, binding = 1) writeonly buffer CellStart { int cell_start[]; };
 uniform int u_keys;  // entries of cell_start
-#else
-uniform highp usampler2D u_pairs;
-flat out int v_start;
 #endif
 void main() {
-#if defined COMPUTE_SHADER
-    int c = invocation();
-    if (c >= u_keys) {
-        return;
-    }
+    ELEMENT_INDEX(c, u_keys);
     uint key = uint(c);
-#else
-    uint key = uint(gl_VertexID);
-#endif
     int lo = 0;
     int hi = u_count;
     while (lo < hi) {
@@ -36,10 +25,6 @@ void main() {
             hi = mid;
         }
     }
-#if defined COMPUTE_SHADER
-    cell_start[c] = lo;
-#else
-    v_start = lo;
-#endif
+    store_cell_start(c, lo);
 }
 #endif

@@ -1,4 +1,3 @@
-#version 310 es
 // Counting sort of (cell key, slot) pairs, as GPU fluid codes bin particles: COUNT takes each
 // pair's rank in its cell with an atomic add on the cell's counter; an exclusive scan of the
 // counters (scan.glsl) gives cell_start; SCATTER puts each pair at cell_start + rank.  Atomic
@@ -9,10 +8,10 @@
 #if defined COMPUTE_SHADER
 precision highp int;
 #include "compute_inc.glsl"
-layout(std430, binding = 0) buffer Pairs { uvec2 pairs[]; };
-layout(std430, binding = 1) buffer Counts { uint cell_start[]; };
-layout(std430, binding = 2) buffer Ranks { uint rank[]; };
-layout(std430, binding = 3) buffer Sorted { uvec2 sorted[]; };
+#pragma buffer uvec2 pairs
+#pragma buffer uint cell_start  // counts, then (scanned) the index
+#pragma buffer uint rank
+#pragma buffer uvec2 sorted
 uniform int u_count;
 void main() {
     int i = invocation();

@@ -1,4 +1,3 @@
-#version 310 es
 // Stage 5 (report section 2.2, first pass): SPH density rho_i = sum_j m W_poly6(|x_i - x_j|)
 // over the query's cells, i itself included, plus the walls' share (walls_inc.glsl), then the
 // Tait pressure (clamped at zero).  The compute twin (backend = "compute") is the same code, and
@@ -10,17 +9,13 @@ precision highp float;
 precision highp int;
 #include "common_inc.glsl"
 #include "grid_inc.glsl"
+#pragma input vec4 u_position fetch      // sorted particles
+#pragma input int u_cell_start            // first sorted particle of each cell key
+#pragma output vec2 density               // (rho, p) of each sorted particle
+#pragma output int neighbours compute     // per particle: count, then NEAR_CAP neighbours
 #if defined COMPUTE_SHADER
 #include "compute_inc.glsl"
-layout(rgba32f, binding = 0) readonly uniform highp image2D u_position;
-layout(std430, binding = 1) readonly buffer CellStart { int u_cell_start[]; };
-layout(std430, binding = 2) writeonly buffer Density { vec2 density_pressure[]; };
-layout(std430, binding = 3) writeonly buffer Neighbours { int neighbours[]; };
 uniform int u_count;
-#else
-uniform highp sampler2D u_position;
-uniform highp isampler2D u_cell_start;
-out vec2 v_density_pressure;
 #endif
 #include "query_inc.glsl"
 #include "walls_inc.glsl"
@@ -51,11 +46,9 @@ void main() {
     float rho = MASS * POLY6_COEF * sum + walls_density(p);
     float ratio = rho / RHO0;
     float pressure = max(EOS_B * (pow(ratio, GAMMA) - 1.0), 0.0);
+    store_density(i, vec2(rho, pressure));
 #if defined COMPUTE_SHADER
-    density_pressure[i] = vec2(rho, pressure);
     neighbours[list] = count;
-#else
-    v_density_pressure = vec2(rho, pressure);
 #endif
 }
 #endif

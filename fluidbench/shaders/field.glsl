@@ -1,4 +1,3 @@
-#version 310 es
 // Scalar field (report section 2.3): one invocation per node-centred sample (S^3 in all), each
 // doing the scene's neighbourhood query over the sorted particles and accumulating the colour
 // field phi(x) = sum_j (m / rho_j) W_poly6(|x - x_j|, h) and its gradient in the same pass.
@@ -25,28 +24,20 @@ precision highp float;
 precision highp int;
 #include "common_inc.glsl"
 #include "grid_inc.glsl"
+#pragma input vec4 u_position      // sorted particles
+#pragma input vec2 u_density       // (rho, p)
+#pragma input int u_cell_start
+#if FLUID_BOUNDS
+#pragma input vec4 u_bounds        // the particles' box: min xyz, max xyz
+#endif
+#pragma output SAMPLE field        // (phi, grad phi) or phi alone, per sample
 #if defined COMPUTE_SHADER
 #include "compute_inc.glsl"
-layout(std430, binding = 0) readonly buffer Position { vec4 u_position[]; };
-layout(std430, binding = 1) readonly buffer Density { vec2 u_density[]; };
-layout(std430, binding = 2) readonly buffer CellStart { int u_cell_start[]; };
-layout(std430, binding = 3) writeonly buffer Field { SAMPLE field[]; };
 #if SAMPLE_LIST
-layout(std430, binding = 4) readonly buffer Samples { uint sample_list[]; };
-layout(std430, binding = 5) readonly buffer Plan { uint plan[]; };  // groups x y z, samples
-#endif
-#if FLUID_BOUNDS
-layout(std430, binding = 6) readonly buffer Bounds { vec4 u_bounds[2]; };
+#pragma input uint sample_list     // the samples field_reuse.glsl listed
+#pragma input uint plan            // field reuse's plan (PLAN_SAMPLES: how many)
 #endif
 uniform int u_count;
-#else
-uniform highp sampler2D u_position;
-uniform highp sampler2D u_density;
-uniform highp isampler2D u_cell_start;
-#if FLUID_BOUNDS
-uniform highp sampler2D u_bounds;
-#endif
-out SAMPLE v_field;
 #endif
 uniform int u_samples;
 uniform vec3 u_spacing;
@@ -94,7 +85,7 @@ void main() {
 #if defined COMPUTE_SHADER
     int i = invocation();
 #if SAMPLE_LIST
-    if (uint(i) >= plan[3]) {
+    if (uint(i) >= plan[PLAN_SAMPLES]) {
         return;
     }
     int sample_index = int(sample_list[i]);
@@ -104,9 +95,9 @@ void main() {
     }
     int sample_index = i;
 #endif
-    field[sample_index] = field_at_sample(sample_index);
+    store_field(sample_index, field_at_sample(sample_index));
 #else
-    v_field = field_at_sample(gl_VertexID);
+    store_field(gl_VertexID, field_at_sample(gl_VertexID));
 #endif
 }
 #endif

@@ -1,4 +1,3 @@
-#version 310 es
 // Field reuse (the report's conclusion): recompute only the samples whose neighbourhood
 // changed since the field was last computed there, at a cost that follows the change, not S^3.
 // PARTICLES compares every particle with what it was when it last counted as changed (its
@@ -19,17 +18,15 @@ precision highp int;
 #include "common_inc.glsl"
 #include "grid_inc.glsl"
 #include "compute_inc.glsl"
-layout(std430, binding = 0) readonly buffer Position { vec4 u_position[]; };
-layout(std430, binding = 1) readonly buffer Density { vec2 u_density[]; };
-layout(std430, binding = 4) buffer Samples { uint sample_list[]; };
-// 0-2: the field's work groups, 3: listed samples; 4-6: CLEAR's work groups, 7: listed cells;
-// 8-10: MARK's work groups; 11, 12: the cell and sample counters being filled
-layout(std430, binding = 5) buffer Plan { uint plan[]; };
-layout(std430, binding = 6) readonly buffer Ids { int u_ids[]; };
-layout(std430, binding = 7) buffer Reference { vec4 reference[]; };  // x, rho by particle id
-layout(std430, binding = 8) buffer CellMarks { uint cell_marked[]; };  // by cell key
-layout(std430, binding = 9) buffer SampleMarks { uint sample_marked[]; };  // by sample
-layout(std430, binding = 10) buffer Cells { uint cell_list[]; };  // x | y << 10 | z << 20
+#pragma input vec4 u_position
+#pragma input vec2 u_density
+#pragma input int u_ids            // particle id of each slot
+#pragma buffer uint sample_list    // the samples to recompute
+#pragma buffer uint plan           // REUSE_PLAN (stages/field.py): PLAN_* word offsets
+#pragma buffer vec4 reference      // x, rho by particle id
+#pragma buffer uint cell_marked    // by cell key
+#pragma buffer uint sample_marked  // by sample
+#pragma buffer uint cell_list      // x | y << 10 | z << 20
 uniform int u_count;
 uniform int u_samples;
 uniform vec3 u_spacing;
@@ -39,7 +36,7 @@ const float REACH_MARGIN = 1.01;  // cells: one, and a little for rounding
 
 void mark_cell(ivec3 c) {
     if (atomicExchange(cell_marked[cell_key(c)], 1u) == 0u) {
-        cell_list[atomicAdd(plan[11], 1u)] = uint(c.x | (c.y << 10) | (c.z << 20));
+        cell_list[atomicAdd(plan[PLAN_CELLS_FILLING], 1u)] = uint(c.x | (c.y << 10) | (c.z << 20));
     }
 }
 
@@ -67,15 +64,15 @@ void main() {
     if (i > 0) {
         return;  // one invocation plans; the rest of its work group must not
     }
-    plan[8] = groups(plan[11] * uint(u_box.y * u_box.z));
-    plan[9] = 1u;
-    plan[10] = 1u;
+    plan[PLAN_MARK_GROUPS] = groups(plan[PLAN_CELLS_FILLING] * uint(u_box.y * u_box.z));
+    plan[PLAN_MARK_GROUPS + 1] = 1u;
+    plan[PLAN_MARK_GROUPS + 2] = 1u;
 #elif defined MARK
     // one invocation per row (along x) of the samples within one cell of a listed cell c: a
     // corner8 or cell27 query from anywhere else cannot reach c (with a margin for rounding)
     int per_cell = u_box.y * u_box.z;
     int k = i / per_cell;
-    if (uint(k) >= plan[11]) {
+    if (uint(k) >= plan[PLAN_CELLS_FILLING]) {
         return;
     }
     uint code = cell_list[k];
@@ -93,30 +90,30 @@ void main() {
         }
         int s = node.x + u_samples * (node.y + u_samples * node.z);
         if (atomicExchange(sample_marked[s], 1u) == 0u) {
-            sample_list[atomicAdd(plan[12], 1u)] = uint(s);
+            sample_list[atomicAdd(plan[PLAN_SAMPLES_FILLING], 1u)] = uint(s);
         }
     }
 #elif defined PLAN_FIELD
     if (i > 0) {
         return;  // one invocation plans; the rest of its work group must not
     }
-    uint listed = plan[12];
-    uint cells = plan[11];
-    plan[0] = groups(listed);
-    plan[1] = 1u;
-    plan[2] = 1u;
-    plan[3] = listed;
-    plan[4] = groups(max(listed, cells));
-    plan[5] = 1u;
-    plan[6] = 1u;
-    plan[7] = cells;
-    plan[11] = 0u;
-    plan[12] = 0u;
+    uint listed = plan[PLAN_SAMPLES_FILLING];
+    uint cells = plan[PLAN_CELLS_FILLING];
+    plan[PLAN_FIELD_GROUPS] = groups(listed);
+    plan[PLAN_FIELD_GROUPS + 1] = 1u;
+    plan[PLAN_FIELD_GROUPS + 2] = 1u;
+    plan[PLAN_SAMPLES] = listed;
+    plan[PLAN_CLEAR_GROUPS] = groups(max(listed, cells));
+    plan[PLAN_CLEAR_GROUPS + 1] = 1u;
+    plan[PLAN_CLEAR_GROUPS + 2] = 1u;
+    plan[PLAN_CELLS] = cells;
+    plan[PLAN_CELLS_FILLING] = 0u;
+    plan[PLAN_SAMPLES_FILLING] = 0u;
 #elif defined CLEAR
-    if (uint(i) < plan[3]) {
+    if (uint(i) < plan[PLAN_SAMPLES]) {
         sample_marked[sample_list[i]] = 0u;
     }
-    if (uint(i) < plan[7]) {
+    if (uint(i) < plan[PLAN_CELLS]) {
         uint code = cell_list[i];
         cell_marked[cell_key(ivec3(int(code & 1023u), int((code >> 10) & 1023u),
                                    int(code >> 20)))] = 0u;

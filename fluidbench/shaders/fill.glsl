@@ -1,10 +1,9 @@
-#version 310 es
 // data[i] = u_value for i < u_count: clears counters on the GPU (no host upload per step).
 // defines: LOCAL_SIZE=256
 #if defined COMPUTE_SHADER
 precision highp int;
 #include "compute_inc.glsl"
-layout(std430, binding = 0) buffer Data { uint data[]; };
+#pragma output uint data
 uniform int u_count;
 uniform uint u_value;
 void main() {

@@ -1,4 +1,3 @@
-#version 310 es
 // The particles' bounding box (domain-local), reduced on the GPU: each invocation takes
 // FAN_IN particles, a work group reduces its invocations' boxes in shared memory and merges
 // its box into the result with one atomicMin/atomicMax per coordinate.  Positions are >= 0
@@ -8,14 +7,14 @@
 // (min xyz, max xyz): the step control reads them to compile out the walls the fluid cannot
 // reach, and the field (bounds = "fluid") skips the samples beyond h of the box.
 // The host resets the result (min = FLT_MAX, max = 0) before the pass.
-// defines: LOCAL_SIZE=256
+// defines: LOCAL_SIZE=256 FAN_IN=16
+// (FAN_IN comes from stages/step_control.py)
 #if defined COMPUTE_SHADER
 precision highp float;
 precision highp int;
 #include "compute_inc.glsl"
-#define FAN_IN 16
-layout(std430, binding = 0) readonly buffer Position { vec4 position[]; };
-layout(std430, binding = 1) buffer Bounds { uint bounds[8]; };  // min xyz _, max xyz _
+#pragma input vec4 position
+#pragma buffer uint bounds  // 8 words: min xyz _, max xyz _
 uniform int u_count;
 shared uvec3 lo_shared[LOCAL_SIZE];
 shared uvec3 hi_shared[LOCAL_SIZE];

@@ -1,4 +1,3 @@
-#version 310 es
 // Stage 6 (report section 2.2, second pass): pressure (spiky gradient), viscosity (viscosity
 // Laplacian), Monaghan's artificial viscosity and gravity, then semi-implicit Euler and the
 // solid walls.  The artificial term is there because the Mueller kernels are not variational
@@ -16,29 +15,20 @@ precision highp float;
 precision highp int;
 #include "common_inc.glsl"
 #include "grid_inc.glsl"
+// compute twin: (x, rho) and (v, p), the density pass put rho and p in the w components
+#pragma input vec4 u_position fetch
+#pragma input vec4 u_velocity fetch
+#pragma input vec2 u_density vertex       // (rho, p)
+#pragma input int u_neighbours compute    // the density pass's neighbour lists
+#pragma input int u_cell_start
+#if ADAPTIVE_DT
+#pragma input vec4 u_clock  // (dt, ...): dt = "cfl", chosen on the GPU (step_clock.glsl)
+#endif
+#pragma output vec4 position
+#pragma output vec4 velocity  // w: the speed before a wall took its normal component
 #if defined COMPUTE_SHADER
 #include "compute_inc.glsl"
-// (x, rho) and (v, p): the density pass put rho and p in the w components
-layout(rgba32f, binding = 0) readonly uniform highp image2D u_position;
-layout(rgba32f, binding = 1) readonly uniform highp image2D u_velocity;
-layout(std430, binding = 2) readonly buffer Neighbours { int u_neighbours[]; };
-layout(std430, binding = 3) readonly buffer CellStart { int u_cell_start[]; };
-layout(std430, binding = 4) writeonly buffer NewPosition { vec4 new_position[]; };
-layout(std430, binding = 5) writeonly buffer NewVelocity { vec4 new_velocity[]; };
-#if ADAPTIVE_DT
-layout(std430, binding = 6) readonly buffer Clock { vec4 u_clock[]; };
-#endif
 uniform int u_count;
-#else
-uniform highp sampler2D u_position;
-uniform highp sampler2D u_velocity;
-uniform highp sampler2D u_density;
-uniform highp isampler2D u_cell_start;
-#if ADAPTIVE_DT
-uniform highp sampler2D u_clock;  // (dt, ...): dt = "cfl", chosen on the GPU (step_clock.glsl)
-#endif
-out vec4 v_position;
-out vec4 v_velocity;
 #endif
 #if !ADAPTIVE_DT
 uniform float u_dt;
@@ -158,12 +148,7 @@ void main() {
             v[axis] *= -RESTITUTION;
         }
     }
-#if defined COMPUTE_SHADER
-    new_position[i] = vec4(clamped, 0.0);
-    new_velocity[i] = vec4(v, speed);
-#else
-    v_position = vec4(clamped, 0.0);
-    v_velocity = vec4(v, speed);
-#endif
+    store_position(i, vec4(clamped, 0.0));
+    store_velocity(i, vec4(v, speed));
 }
 #endif

@@ -1,4 +1,3 @@
-#version 310 es
 // The incremental sort (the report's conclusion): particles stay in the order of the last
 // sort, so a pair whose key did not change since then is still in order with every other such
 // pair.  MARK flags the pairs whose key changed (flags, then scanned: flags[n] = M moved);
@@ -12,14 +11,14 @@
 #if defined COMPUTE_SHADER
 precision highp int;
 #include "compute_inc.glsl"
-layout(std430, binding = 0) buffer Pairs { uvec2 pairs[]; };
-layout(std430, binding = 1) buffer Previous { uint previous_key[]; };
-layout(std430, binding = 2) buffer Flags { uint flags[]; };
-layout(std430, binding = 3) buffer Moved { uvec2 moved[]; };
-layout(std430, binding = 4) buffer Kept { uvec2 kept[]; };
-layout(std430, binding = 5) buffer Sorted { uvec2 sorted[]; };
-layout(std430, binding = 6) buffer Plan { uint plan[]; };  // M, full, m, q, then 3 per pass
-layout(std430, binding = 7) buffer Schedule { uvec2 schedule[]; };  // (k, pairs per group)
+#pragma buffer uvec2 pairs
+#pragma buffer uint previous_key  // by slot: the key of the last sort
+#pragma buffer uint flags         // moved or not, then scanned
+#pragma buffer uvec2 moved
+#pragma buffer uvec2 kept
+#pragma buffer uvec2 sorted
+#pragma buffer uint plan          // INCREMENTAL_PLAN (stages/sort.py): PLAN_* word offsets
+#pragma input uvec2 schedule      // (k, pairs per group) of every network pass
 uniform int u_count;  // invocations
 uniform int u_n;      // particles
 uniform int u_limit;  // most moved pairs the repair takes
@@ -65,20 +64,20 @@ void main() {
     while (q < m) {
         q <<= 1;
     }
-    plan[0] = m_moved;
-    plan[1] = full ? 1u : 0u;
-    plan[2] = m;
-    plan[3] = q;
+    plan[PLAN_MOVED] = m_moved;
+    plan[PLAN_FULL] = full ? 1u : 0u;
+    plan[PLAN_SORTED] = m;
+    plan[PLAN_SIZE] = q;
     for (int p = 0; p < u_passes; ++p) {
         uvec2 s = schedule[p];
-        plan[4 + 3 * p] = s.x <= q ? q / s.y : 0u;
-        plan[5 + 3 * p] = 1u;
-        plan[6 + 3 * p] = 1u;
+        plan[PLAN_PASSES + 3 * p] = s.x <= q ? q / s.y : 0u;
+        plan[PLAN_PASSES + 3 * p + 1] = 1u;
+        plan[PLAN_PASSES + 3 * p + 2] = 1u;
     }
 #elif defined SPLIT
-    bool full = plan[1] != 0u;
-    int m = int(plan[2]);
-    int q = int(plan[3]);
+    bool full = plan[PLAN_FULL] != 0u;
+    int m = int(plan[PLAN_SORTED]);
+    int q = int(plan[PLAN_SIZE]);
     if (i < u_n) {
         uvec2 pair = pairs[i];
         int f = int(flags[i]);
@@ -98,8 +97,8 @@ void main() {
         sorted[i] = pairs[i];  // the padding above every key stays where it is
         return;
     }
-    bool full = plan[1] != 0u;
-    int m = int(plan[2]);
+    bool full = plan[PLAN_FULL] != 0u;
+    int m = int(plan[PLAN_SORTED]);
     int n_kept = full ? 0 : u_n - m;
     uvec2 v;
     int pos;

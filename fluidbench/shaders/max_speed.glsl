@@ -1,19 +1,19 @@
-#version 310 es
 // Step control, one level of a reduction tree: the largest particle speed |v| over FAN_IN
 // elements per invocation, so N particles reduce to one value in log_FAN_IN(N) passes and only
 // that value is ever read back (every few steps, never inside a step).
 //
 // A non-finite speed (NaN or inf) is counted apart in .y: GLSL leaves max() with a NaN operand
 // undefined, so a NaN could otherwise vanish from the maximum.
+// defines: FAN_IN=16
+// (FAN_IN comes from stages/step_control.py, which sizes the levels of the tree)
 #if defined VERTEX_SHADER
 precision highp float;
 precision highp int;
 #include "common_inc.glsl"
-#define FAN_IN 16
-uniform highp sampler2D u_source;  // velocities on the first level, else (max, bad)
+#pragma input vec4 u_source  // velocities on the first level, else (max, bad)
+#pragma output vec2 speed    // (max |v|, non-finite count) over FAN_IN elements
 uniform int u_count;
 uniform int u_first;
-out vec2 v_speed;
 void main() {
     int begin = gl_VertexID * FAN_IN;
     int end = min(begin + FAN_IN, u_count);
@@ -32,6 +32,6 @@ void main() {
         }
         bad = max(bad, flag);
     }
-    v_speed = vec2(peak, bad);
+    store_speed(gl_VertexID, vec2(peak, bad));
 }
 #endif

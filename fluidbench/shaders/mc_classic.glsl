@@ -1,4 +1,3 @@
-#version 310 es
 // Classic marching cubes, pass 2 (report section 2.4): 15 vertex invocations per cell, drawn as
 // triangles with the rasteriser on.  Slot s of a cell emits the vertex on the edge the case table
 // names, or a degenerate vertex where the case has fewer than s / 3 + 1 triangles: all three
@@ -8,11 +7,11 @@ precision highp float;
 precision highp int;
 #include "common_inc.glsl"
 #include "mc_inc.glsl"
-uniform highp isampler2D u_cubes;
+#pragma input int u_cubes      // the cube index of every cell (mc_classify.glsl)
+#pragma output vec3 position   // domain-local
+#pragma output vec3 normal     // out of the fluid
+#pragma output int edge        // the grid edge the vertex lies on; -1: a degenerate slot
 uniform mat4 u_mvp;
-out vec3 v_position;
-out vec3 v_normal;
-flat out int v_edge;
 void main() {
     int cell = gl_VertexID / 15;
     int slot = gl_VertexID - 15 * cell;

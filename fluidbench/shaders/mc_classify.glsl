@@ -1,4 +1,3 @@
-#version 310 es
 // Classic marching cubes, pass 1 (report section 2.4): one invocation per cell ((S-1)^3 in all)
 // computes the cell's 8-bit cube index.
 #if defined VERTEX_SHADER
@@ -6,8 +5,8 @@ precision highp float;
 precision highp int;
 #include "common_inc.glsl"
 #include "mc_inc.glsl"
-flat out int v_cube;
+#pragma output int cube  // its 8-bit cube index, per cell
 void main() {
-    v_cube = cube_index(cell_coords(gl_VertexID));
+    store_cube(gl_VertexID, cube_index(cell_coords(gl_VertexID)));
 }
 #endif

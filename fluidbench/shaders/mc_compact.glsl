@@ -1,4 +1,3 @@
-#version 310 es
 // Marching cubes with stream compaction (the CUDA marchingCubes sample's classify, scan,
 // compact, generate) on inside bits, with one vertex per crossed grid edge as Flying Edges
 // computes them:
@@ -29,23 +28,22 @@ precision highp int;
 #include "compute_inc.glsl"
 #include "mc_inc.glsl"
 // bit k % 32 of word k / 32 is node k inside (k = x + S (y + S z), node_index's order)
-layout(std430, binding = 1) buffer Inside { uint inside[]; };
-layout(std430, binding = 2) buffer Triangles { uint triangles[]; };  // by row, then its scan
-layout(std430, binding = 6) buffer RowVertices { uint row_vertices[]; };  // by row, then scan
-// for every node row, word and axis: the crossed edges (a bit a node, as Inside), and the
+#pragma buffer uint inside
+#pragma buffer uint triangles     // by row, then its scan
+#pragma buffer uint row_vertices  // by row, then its scan
+// for every node row, word and axis: the crossed edges (a bit a node, as inside), and the
 // vertex number of the first of them within the row's vertices
-layout(std430, binding = 8) buffer EdgeWords { uvec2 edge_words[]; };
-layout(std430, binding = 9) buffer Indices { uint indices[]; };  // 3 a triangle
+#pragma buffer uvec2 edge_words
+#pragma buffer uint indices       // 3 a triangle
 // a vertex's grid edge: its lower node (x | y << 10 | z << 20) | axis << 30
-layout(std430, binding = 10) buffer EdgeEntries { uint edge_entries[]; };
+#pragma buffer uint edge_entries
 // a triangle's cell (x | y << 10 | z << 20: S <= 1024) and its cube index | triangle of the
 // case << 8: no division left for GENERATE
-layout(std430, binding = 3) buffer Entries { uvec2 entries[]; };
-// the indirect draw's command (indices, instances, first index, base vertex, base instance),
-// the GENERATE dispatch's work groups (x, y, z), the cells with triangles, the triangles, the
-// vertices, the VERTICES dispatch's work groups
-layout(std430, binding = 4) buffer Plan { uint plan[]; };
-layout(std430, binding = 5) buffer Vertices { float vertices[]; };  // 7 floats a vertex
+#pragma buffer uvec2 entries
+// COMPACT_PLAN (stages/mesh.py): the indirect draw, the GENERATE and VERTICES dispatches,
+// the cells with triangles, the triangles, the vertices (PLAN_* word offsets)
+#pragma buffer uint plan
+#pragma buffer float vertices     // 7 floats a vertex
 uniform int u_count;
 uniform int u_rows;      // S^2 node rows along x
 uniform int u_capacity;  // triangles the index buffer holds, a third of the vertices
@@ -169,22 +167,22 @@ void write_plan() {
     uint n_triangles = min(triangles[u_rows], uint(u_capacity));
     uint groups = (n_triangles + uint(LOCAL_SIZE) - 1u) / uint(LOCAL_SIZE);
     uint groups_x = min(groups, 65535u);  // a dispatch's GLES 3.1 limit along x
-    plan[0] = 3u * n_triangles;
-    plan[1] = 1u;
-    plan[2] = 0u;
-    plan[3] = 0u;
-    plan[4] = 0u;
-    plan[5] = groups_x;
-    plan[6] = groups_x == 0u ? 1u : (groups + groups_x - 1u) / groups_x;
-    plan[7] = 1u;
-    plan[9] = triangles[u_rows];
-    plan[10] = row_vertices[u_rows];
+    plan[PLAN_DRAW] = 3u * n_triangles;
+    plan[PLAN_DRAW + 1] = 1u;
+    plan[PLAN_DRAW + 2] = 0u;
+    plan[PLAN_DRAW + 3] = 0u;
+    plan[PLAN_DRAW + 4] = 0u;
+    plan[PLAN_GENERATE] = groups_x;
+    plan[PLAN_GENERATE + 1] = groups_x == 0u ? 1u : (groups + groups_x - 1u) / groups_x;
+    plan[PLAN_GENERATE + 2] = 1u;
+    plan[PLAN_TRIANGLES] = triangles[u_rows];
+    plan[PLAN_VERTICES] = row_vertices[u_rows];
     uint n_vertices = min(row_vertices[u_rows], uint(3 * u_capacity));
     groups = (n_vertices + uint(LOCAL_SIZE) - 1u) / uint(LOCAL_SIZE);
     groups_x = min(groups, 65535u);
-    plan[11] = groups_x;
-    plan[12] = groups_x == 0u ? 1u : (groups + groups_x - 1u) / groups_x;
-    plan[13] = 1u;
+    plan[PLAN_PLACE] = groups_x;
+    plan[PLAN_PLACE + 1] = groups_x == 0u ? 1u : (groups + groups_x - 1u) / groups_x;
+    plan[PLAN_PLACE + 2] = 1u;
 }
 
 void main() {
@@ -195,7 +193,7 @@ void main() {
         return;
     }
     if (i == 0) {
-        plan[8] = 0u;  // COUNT adds the cells with triangles
+        plan[PLAN_CELLS] = 0u;  // COUNT adds the cells with triangles
     }
     // textureGather reads phi of a 2 x 2 block of texels at once: 32 texels of two texture
     // rows (TEX_WIDTH nodes apart), two words
@@ -248,7 +246,7 @@ void main() {
     triangles[i] = count;
     row_vertices[i] = row_vertex;
     if (cells > 0u) {
-        atomicAdd(plan[8], cells);
+        atomicAdd(plan[PLAN_CELLS], cells);
     }
     if (i == 0) {
         triangles[u_rows] = 0u;
@@ -300,7 +298,7 @@ void main() {
         }
     }
 #elif defined VERTICES
-    if (uint(i) >= min(plan[10], uint(3 * u_capacity))) {
+    if (uint(i) >= min(plan[PLAN_VERTICES], uint(3 * u_capacity))) {
         return;
     }
     uint edge = edge_entries[i];
@@ -311,7 +309,7 @@ void main() {
     axis_vertex(n0, int(edge >> 30), position, normal, edge_id);
     store_vertex(i, position, normal, edge_id);
 #elif defined GENERATE
-    if (uint(i) >= min(plan[9], uint(u_capacity))) {
+    if (uint(i) >= min(plan[PLAN_TRIANGLES], uint(u_capacity))) {
         return;
     }
     uvec2 entry = entries[i];

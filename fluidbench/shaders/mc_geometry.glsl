@@ -1,4 +1,3 @@
-#version 320 es
 // Geometry-shader marching cubes (report section 2.4): one vertex invocation per cell computes
 // its cube index and one geometry-shader invocation emits the cell's 0-5 triangles.
 #if defined VERTEX_SHADER
@@ -22,9 +21,9 @@ layout(triangle_strip, max_vertices = 15) out;
 flat in int v_cell[];
 flat in int v_cube[];
 uniform mat4 u_mvp;
-out vec3 v_position;
-out vec3 v_normal;
-flat out int v_edge;
+#pragma output vec3 position   // domain-local
+#pragma output vec3 normal     // out of the fluid
+#pragma output int edge        // the grid edge the vertex lies on
 void main() {
     int cube = v_cube[0];
     if (cube == 0 || cube == 255) {

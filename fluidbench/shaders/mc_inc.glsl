@@ -3,15 +3,14 @@
 // texture, a quarter of the bytes: the input VTK's Flying Edges takes), u_triangles (the 256 x 16 case table as an integer
 // texture: GLES uniform arrays are too small for it), u_samples, u_iso, u_spacing; with u_closed
 // set, u_outside (a value below the iso value: "no fluid").  A compute shader reads the case
-// table from a storage buffer instead (binding 7; the 16th int of a case is its triangle
-// count): on llvmpipe a buffer load of one int costs less than a texel fetch.  The field stays
+// table from a storage buffer instead (the 16th int of a case is its triangle count): on llvmpipe a buffer load of one int costs less than a texel fetch.  The field stays
 // a texture there too: a texel fetch reads a vec4 sample in one gather, a buffer load in four.
-uniform highp sampler2D u_field;
+#pragma input vec4 u_field texture     // (phi, grad phi) per sample, or phi alone
+#pragma input int u_triangles vertex   // the case table, 16 x 256
+#pragma input int case_table compute   // the same, 16 ints a case (the 16th its count)
 #if defined COMPUTE_SHADER
-layout(std430, binding = 7) readonly buffer Cases { int case_table[]; };
 #define TRIANGLE_EDGE(cube, slot) case_table[16 * (cube) + (slot)]
 #else
-uniform highp isampler2D u_triangles;
 #define TRIANGLE_EDGE(cube, slot) texelFetch(u_triangles, ivec2(slot, cube), 0).r
 #endif
 uniform int u_samples;

@@ -1,10 +1,9 @@
-#version 310 es
 // The particles as round points over the surface (optional in a rendered frame).
 #if defined VERTEX_SHADER
 precision highp float;
 precision highp int;
 #include "common_inc.glsl"
-uniform highp sampler2D u_position;
+#pragma input vec4 u_position
 uniform mat4 u_mvp;
 uniform float u_point_size;
 void main() {

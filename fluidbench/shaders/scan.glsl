@@ -1,4 +1,3 @@
-#version 310 es
 // Exclusive prefix sum of u_count uints in place, in blocks of PER_THREAD * LOCAL_SIZE values:
 // each invocation scans its PER_THREAD consecutive values serially, the work group scans the
 // LOCAL_SIZE sums in shared memory (Hillis-Steele) and writes the block's total to block_sum;
@@ -10,8 +9,8 @@
 precision highp float;
 precision highp int;
 layout(local_size_x = LOCAL_SIZE) in;
-layout(std430, binding = 0) buffer Data { uint data[]; };
-layout(std430, binding = 1) buffer Sums { uint block_sum[]; };
+#pragma buffer uint data        // scanned in place
+#pragma buffer uint block_sum   // one total per work group
 uniform int u_count;
 #if defined SCAN_ADD
 void main() {

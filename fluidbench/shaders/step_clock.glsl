@@ -1,4 +1,3 @@
-#version 310 es
 // Step control, after each step (one invocation): the clock (dt of the next step, simulated
 // time, first step that broke the CFL bound, max speed then).
 //
@@ -10,11 +9,11 @@
 #if defined VERTEX_SHADER
 precision highp float;
 precision highp int;
-uniform highp sampler2D u_speed;  // top of the reduction: (max |v|, non-finite count)
-uniform highp sampler2D u_clock;  // previous clock
+#pragma input vec2 u_speed   // top of the reduction: (max |v|, non-finite count)
+#pragma input vec4 u_clock   // previous clock
+#pragma output vec4 clock
 uniform float u_dt;
 uniform float u_step;  // the step just taken, counted from 1
-out vec4 v_clock;
 void main() {
     vec2 s = texelFetch(u_speed, ivec2(0), 0).xy;
     vec4 clock = texelFetch(u_clock, ivec2(0), 0);
@@ -27,7 +26,7 @@ void main() {
     bool broken = bad || s.x > CFL * H / u_dt - SOUND_SPEED;
 #endif
     bool first = clock.z < 0.0 && broken;
-    v_clock = vec4(dt_next, clock.y + clock.x, first ? u_step : clock.z,
-                   first ? (bad ? -1.0 : s.x) : clock.w);
+    store_clock(0, vec4(dt_next, clock.y + clock.x, first ? u_step : clock.z,
+                        first ? (bad ? -1.0 : s.x) : clock.w));
 }
 #endif

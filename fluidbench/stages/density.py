@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from fluidbench import kernels
-from fluidbench.gl import GpuArray, Kernel, Pass, context
+from fluidbench.gl import Kernel, Pass, context
 from fluidbench.grid import GridSpec, query_pairs
-from fluidbench.scene import Scene
+from fluidbench.stages import State
+
+if TYPE_CHECKING:
+    from fluidbench.scene import Scene
 
 #: Neighbours a neighbour list holds per particle (query_inc.glsl): about 33 lie within h of a
 #: particle at rest density with h = 2 spacings; one with more takes every candidate again.
@@ -39,32 +44,40 @@ class NeighbourList:
 
 
 class Density:
-    """N invocations over the sorted particles; writes (rho, p) per sorted slot."""
+    """N invocations over the sorted particles; writes (rho, p) per sorted slot into
+    ``state.density`` (the vertex force pass lists each particle's neighbours itself)."""
 
-    def __init__(self, defines: dict[str, object]) -> None:
-        self.pass_ = Pass("density", defines, ["v_density_pressure"])
+    def __init__(self, scene: Scene | None, defines: dict[str, object]) -> None:
+        self.pass_ = Pass("density", defines)
 
-    def run(self, position: GpuArray, cell_start: GpuArray, density: GpuArray, n: int,
-            neighbours: NeighbourList | None = None) -> None:
-        """``neighbours`` is for the compute twin; the vertex force pass lists its own."""
-        self.pass_.run(n, density, {"u_position": position, "u_cell_start": cell_start})
+    def run(self, state: State) -> None:
+        self.pass_.run(state.n, {"u_position": state.position.front,
+                                 "u_cell_start": state.cell_start, "density": state.density})
+
+    def release(self) -> None:
+        """A pass holds no buffers."""
 
 
 class DensityCompute:
     """The same pass as a compute kernel (the compute backend), from the same shader file;
-    it reads the positions through their texture, as an image (``FETCH``), and writes the
-    neighbour lists the compute force pass runs its pair terms over."""
+    it reads the positions through their texture, as an image (``fetch``), and writes the
+    neighbour lists (``state.neighbours``) the compute force pass runs its pair terms over."""
 
-    def __init__(self, defines: dict[str, object]) -> None:
+    def __init__(self, scene: Scene | None, defines: dict[str, object]) -> None:
         self.kernel = Kernel("density", {**defines, "NEAR_CAP": NEAR_CAP})
 
-    def run(self, position: GpuArray, cell_start: GpuArray, density: GpuArray, n: int,
-            neighbours: NeighbourList | None = None) -> None:
-        if neighbours is None or neighbours.n < n:
-            raise ValueError(f"the compute density pass needs a NeighbourList of {n} particles")
-        self.kernel.run(n, {1: cell_start, 2: density, 3: neighbours.buffer},
-                        images={0: position})
-        density.sync()
+    def run(self, state: State) -> None:
+        neighbours = state.neighbours
+        if neighbours is None or neighbours.n < state.n:
+            raise ValueError(f"the compute density pass needs a NeighbourList of {state.n} "
+                             "particles")
+        self.kernel.run(state.n, {"u_position": state.position.front,
+                                  "u_cell_start": state.cell_start, "density": state.density,
+                                  "neighbours": neighbours.buffer})
+        state.density.sync()
+
+    def release(self) -> None:
+        """A kernel holds no buffers."""
 
 
 def neighbour_pairs(scene: Scene, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

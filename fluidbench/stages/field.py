@@ -16,16 +16,21 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import moderngl
 import numpy as np
 
 from fluidbench import kernels
 from fluidbench.errors import InputError
-from fluidbench.gl import GpuArray, Kernel, Pass, context
+from fluidbench.gl import Field as Word
+from fluidbench.gl import GpuArray, Kernel, Pass, PingPong, Plan, Struct, context, dispatch
 from fluidbench.grid import GridSpec, cell_start, query_pairs
 from fluidbench.limits import FLOAT32_SAFE, MAX_SAMPLES
-from fluidbench.scene import Domain, Scene
+from fluidbench.stages import State
+
+if TYPE_CHECKING:
+    from fluidbench.scene import Domain, Scene
 
 
 @dataclass(frozen=True)
@@ -84,10 +89,14 @@ class SampleGrid:
 
     def local_points(self) -> np.ndarray:
         """(S^3, 3) sample positions relative to ``origin``, in linear-index order."""
-        s = self.samples
-        idx = np.arange(self.n)
-        nodes = np.stack([idx % s, (idx // s) % s, idx // (s * s)], axis=1)
-        return nodes * np.asarray(self.spacing)
+        return node_coords(np.arange(self.n), self.samples) * np.asarray(self.spacing)
+
+
+def node_coords(index: np.ndarray, side: int) -> np.ndarray:
+    """(..., 3) coordinates (i, j, k) of linear indices ``i + side (j + side k)``: of samples
+    with side S, of marching-cubes cells with side S - 1."""
+    index = np.asarray(index)
+    return np.stack([index % side, (index // side) % side, index // (side * side)], axis=-1)
 
 
 def check_samples(samples: int) -> None:
@@ -128,47 +137,47 @@ def layout_defines(components: int) -> dict[str, object]:
     return {"PHI_ONLY": 1} if components == 1 else {}
 
 
-def field_components(defines: dict[str, object]) -> int:
-    """The layout a field stage compiled with ``defines`` writes (see :func:`layout_defines`)."""
-    return 1 if defines.get("PHI_ONLY") else 4
+def field_components(scene: Scene) -> int:
+    """The layout of the scene's field: phi alone with ``[surface] normals = "differences"``,
+    else (phi, grad phi)."""
+    surface = scene.surface
+    return 1 if surface is not None and surface.normals == "differences" else 4
 
 
 class Field:
-    """S^3 invocations through transform feedback; writes (phi, grad phi) per sample, or phi
-    alone with the ``PHI_ONLY`` define.
+    """S^3 invocations through transform feedback; writes (phi, grad phi) per sample into
+    ``state.field``, or phi alone with the ``PHI_ONLY`` layout.
 
-    With ``fluid_bounds`` ([surface] bounds = "fluid") ``run`` takes the particles' box
-    (:class:`~fluidbench.stages.step_control.FluidBounds`) and the samples beyond h of it
-    skip the query: their field is exactly 0 either way, so the result is the full field."""
+    With ``[surface] bounds = "fluid"`` the samples beyond h of the particles' box
+    (``state.bounds``, :class:`~fluidbench.stages.step_control.FluidBounds`) skip the query:
+    their field is exactly 0 either way, so the result is the full field."""
 
-    name = "full"
+    kernel = False  # the vertex-shader pass; FieldCompute is its compute twin
 
-    def __init__(self, defines: dict[str, object], fluid_bounds: bool = False) -> None:
-        self.fluid_bounds = fluid_bounds
-        self.components = field_components(defines)
-        self.pass_ = Pass("field", {**defines, "FLUID_BOUNDS": int(fluid_bounds)}, ["v_field"])
+    def __init__(self, scene: Scene, defines: dict[str, object]) -> None:
+        surface = scene.surface
+        self.fluid_bounds = surface is not None and surface.bounds == "fluid"
+        self.components = field_components(scene)
+        defines = {**defines, **layout_defines(self.components),
+                   "FLUID_BOUNDS": int(self.fluid_bounds)}
+        if self.kernel:
+            self.program: Kernel | Pass = Kernel("field", {**defines, "SAMPLE_LIST": 0})
+        else:
+            self.program = Pass("field", defines)
 
-    def run(self, position: GpuArray, density: GpuArray, cell_start: GpuArray, out: GpuArray,
-            grid: SampleGrid, ids: GpuArray | None = None,
-            bounds: GpuArray | None = None) -> None:
-        """``position``/``density``/``cell_start``: the sorted particles and their index;
-        ``ids``, the particle id of each slot, is for the stages that remember particles
-        from one evaluation to the next (:class:`FieldReuse`); ``bounds`` the particles' box
-        when the stage was made with ``fluid_bounds``."""
+    def run(self, state: State) -> None:
+        grid, out = state.grid, state.field
         _check_out(out, grid, self.components)
-        inputs = {"u_position": position, "u_density": density, "u_cell_start": cell_start}
+        arrays = {"u_position": state.position.front, "u_density": state.density,
+                  "u_cell_start": state.cell_start, "field": out}
         if self.fluid_bounds:
-            inputs["u_bounds"] = _need_bounds(bounds)
-        self.pass_.run(grid.n, out, inputs, u_samples=grid.samples, u_spacing=grid.spacing)
+            arrays["u_bounds"] = state.bounds
+        self.program.run(grid.n, arrays, u_samples=grid.samples, u_spacing=grid.spacing)
+        if self.kernel:
+            out.sync()
 
     def release(self) -> None:
         """A full field keeps nothing between evaluations."""
-
-
-def _need_bounds(bounds: GpuArray | None) -> GpuArray:
-    if bounds is None:
-        raise ValueError("a field made with fluid_bounds needs the particles' box (bounds)")
-    return bounds
 
 
 def _check_out(out: GpuArray, grid: SampleGrid, components: int) -> None:
@@ -177,29 +186,18 @@ def _check_out(out: GpuArray, grid: SampleGrid, components: int) -> None:
                          f"({out.n}, {out.components})")
 
 
-class FieldCompute:
+class FieldCompute(Field):
     """The same field as a compute kernel over the S^3 samples (the compute backend)."""
 
-    name = "full"
+    kernel = True
 
-    def __init__(self, defines: dict[str, object], fluid_bounds: bool = False) -> None:
-        self.fluid_bounds = fluid_bounds
-        self.components = field_components(defines)
-        self.kernel = Kernel("field", {**defines, "SAMPLE_LIST": 0,
-                                       "FLUID_BOUNDS": int(fluid_bounds)})
 
-    def run(self, position: GpuArray, density: GpuArray, cell_start: GpuArray, out: GpuArray,
-            grid: SampleGrid, ids: GpuArray | None = None,
-            bounds: GpuArray | None = None) -> None:
-        _check_out(out, grid, self.components)
-        buffers = {0: position, 1: density, 2: cell_start, 3: out}
-        if self.fluid_bounds:
-            buffers[6] = _need_bounds(bounds)
-        self.kernel.run(grid.n, buffers, u_samples=grid.samples, u_spacing=grid.spacing)
-        out.sync()
-
-    def release(self) -> None:
-        """A full field keeps nothing between evaluations."""
+#: Field reuse's plan (field_reuse.glsl): the field's work groups and the samples listed for
+#: it; CLEAR's work groups and the cells listed; MARK's work groups; the counters of the cells
+#: and samples being listed.
+REUSE_PLAN = Struct("PLAN", dispatch("field_groups"), Word("samples"),
+                    dispatch("clear_groups"), Word("cells"), dispatch("mark_groups"),
+                    Word("cells_filling"), Word("samples_filling"))
 
 
 class FieldReuse:
@@ -209,18 +207,21 @@ class FieldReuse:
     and their samples with indirect dispatches, so the cost follows the change (see
     field_reuse.glsl).  Unreachable samples stay zero.  eps = 0 gives the full field exactly.
     ``updated`` (a read-back, for after the step) counts the samples the last run recomputed.
+    It never evaluates a sample no particle can reach, so it needs no fluid bounds.
     """
 
-    name = "reuse"
-    fluid_bounds = False  # it never evaluates a sample no particle can reach anyway
     STAGES = ("PARTICLES", "PLAN_MARK", "MARK", "PLAN_FIELD", "CLEAR")
 
-    def __init__(self, defines: dict[str, object], eps: float, spec: GridSpec) -> None:
+    def __init__(self, scene: Scene, defines: dict[str, object],
+                 eps: float | None = None) -> None:
+        """``eps``: the scene's ``[surface] reuse``, unless given."""
+        eps = scene.surface.reuse if eps is None else eps
         if not eps >= 0.0:
             raise InputError(f"surface.reuse = {eps!r} is out of range: must be >= 0")
         self.eps = float(eps)
-        self.spec = spec
-        self.components = field_components(defines)
+        self.spec = GridSpec.of(scene)
+        self.components = field_components(scene)
+        defines = {**defines, **layout_defines(self.components), **REUSE_PLAN.defines()}
         self.kernels = {stage: Kernel("field_reuse", {**defines, stage: 1})
                         for stage in self.STAGES}
         self.evaluate = Kernel("field", {**defines, "SAMPLE_LIST": 1})
@@ -232,72 +233,56 @@ class FieldReuse:
         self.release()
         ctx = context()
         keys = self.spec.n_keys
-        self.buffers = {"list": ctx.buffer(reserve=4 * grid.n), "plan": ctx.buffer(reserve=52),
+        self.plan = Plan(REUSE_PLAN)
+        self.buffers = {"sample_list": ctx.buffer(reserve=4 * grid.n),
                         "reference": ctx.buffer(reserve=16 * n),
                         "cell_marked": ctx.buffer(reserve=4 * keys),
                         "sample_marked": ctx.buffer(reserve=4 * grid.n),
-                        "cells": ctx.buffer(reserve=4 * keys)}
+                        "cell_list": ctx.buffer(reserve=4 * keys)}
         # nothing computed yet: every particle counts as changed, every sample starts at zero
         far = int(np.float32(1e30).view(np.uint32))
         b = self.buffers
-        self.fill.run(4 * n, {0: b["reference"]}, u_value=far)
-        for name, count in (("plan", 13), ("cell_marked", keys), ("sample_marked", grid.n)):
-            self.fill.run(count, {0: b[name]}, u_value=0)
-        self.fill.run(self.components * grid.n, {0: out}, u_value=0)
+        self.fill.run(4 * n, {"data": b["reference"]}, u_value=far)
+        for name, count in (("cell_marked", keys), ("sample_marked", grid.n)):
+            self.fill.run(count, {"data": b[name]}, u_value=0)
+        self.fill.run(REUSE_PLAN.words, {"data": self.plan.buffer}, u_value=0)
+        self.fill.run(self.components * grid.n, {"data": out}, u_value=0)
         # samples per axis within one cell (and the 1 % margin) of a cell, either side
         reach = 3.02 * np.asarray(self.spec.cell_size) / np.asarray(grid.spacing)
         self.box = tuple(int(v) for v in np.minimum(np.floor(reach) + 2, grid.samples))
         self.shape = (n, grid.n)
 
-    def run(self, position: GpuArray, density: GpuArray, cell_start: GpuArray, out: GpuArray,
-            grid: SampleGrid, ids: GpuArray | None = None,
-            bounds: GpuArray | None = None) -> None:
-        """``bounds`` is not needed: reuse never evaluates a sample no particle can reach."""
+    def run(self, state: State) -> None:
+        grid, out, n = state.grid, state.field, state.n
         _check_out(out, grid, self.components)
-        if ids is None:
-            raise ValueError("field reuse needs the particle id of each slot (ids)")
-        n = ids.n
         if self.shape != (n, grid.n):
             self._allocate(n, grid, out)
-        b = self.buffers
-        bindings = {0: position, 1: density, 2: cell_start, 3: out, 4: b["list"],
-                    5: b["plan"], 6: ids, 7: b["reference"], 8: b["cell_marked"],
-                    9: b["sample_marked"], 10: b["cells"]}
+        reads = {"u_position": state.position.front, "u_density": state.density}
+        arrays = {**reads, "u_ids": state.ids.front, "plan": self.plan.buffer, **self.buffers}
         uniforms = {"u_samples": grid.samples, "u_spacing": grid.spacing, "u_eps": self.eps,
                     "u_box": self.box}
         k = self.kernels
-        k["PARTICLES"].run(n, bindings, **uniforms)
-        k["PLAN_MARK"].run(1, bindings, **uniforms)
-        k["MARK"].run_indirect(b["plan"], 32, bindings, **uniforms)
-        k["PLAN_FIELD"].run(1, bindings)
-        self.evaluate.run_indirect(b["plan"], 0, bindings, **uniforms)
-        k["CLEAR"].run_indirect(b["plan"], 16, bindings)
+        k["PARTICLES"].run(n, arrays, **uniforms)
+        k["PLAN_MARK"].run(1, arrays, **uniforms)
+        k["MARK"].run_indirect(self.plan, "mark_groups", arrays, **uniforms)
+        k["PLAN_FIELD"].run(1, arrays)
+        self.evaluate.run_indirect(self.plan, "field_groups", {
+            **reads, "u_cell_start": state.cell_start, "field": out,
+            "sample_list": self.buffers["sample_list"], "plan": self.plan.buffer}, **uniforms)
+        k["CLEAR"].run_indirect(self.plan, "clear_groups", arrays)
         out.sync()
 
     @property
     def updated(self) -> int:
-        plan = self.buffers.get("plan")
-        return int(np.frombuffer(plan.read(), np.uint32)[3]) if plan else 0
+        return int(self.plan.read()["samples"]) if self.buffers else 0
 
     def release(self) -> None:
         for buf in self.buffers.values():
             buf.release()
+        if self.buffers:
+            self.plan.release()
         self.buffers = {}
         self.shape = None
-
-
-def make_field(scene: Scene, defines: dict[str, object]) -> Field | FieldCompute | FieldReuse:
-    """The field stage a scene asks for: ``reuse`` when ``[surface] reuse`` > 0, else the
-    full field of the scene's backend, limited to the fluid's box with ``bounds = "fluid"``
-    (reuse already skips every sample no particle can reach); phi alone with ``normals =
-    "differences"``."""
-    if scene.surface is not None and scene.surface.normals == "differences":
-        defines = {**defines, **layout_defines(1)}
-    if scene.surface is not None and scene.surface.reuse > 0.0:
-        return FieldReuse(defines, scene.surface.reuse, GridSpec.of(scene))
-    fluid = scene.surface is not None and scene.surface.bounds == "fluid"
-    stage = FieldCompute if scene.backend == "compute" else Field
-    return stage(defines, fluid_bounds=fluid)
 
 
 def gpu_field(scene: Scene, positions: np.ndarray, density: np.ndarray,
@@ -314,16 +299,17 @@ def gpu_field(scene: Scene, positions: np.ndarray, density: np.ndarray,
     pos4[:, :3] = positions[order]
     rho = np.zeros((n, 2))
     rho[:, 0] = np.asarray(density, dtype=np.float64)[order]
-    arrays = [GpuArray(n, 4), GpuArray(n, 2), GpuArray(spec.n_keys + 1, 1, "i4"),
-              GpuArray(grid.n, 4)]
+    state = State(n=n, pairs=None, position=PingPong.like(n, 4), density=GpuArray(n, 2),
+                  cell_start=GpuArray(spec.n_keys + 1, 1, "i4"), field=GpuArray(grid.n, 4),
+                  grid=grid)
     try:
-        arrays[0].upload(pos4)
-        arrays[1].upload(rho)
-        arrays[2].upload(cell_start(keys[order], spec.n_keys).astype(np.int32))
-        Field(kernels.shader_defines(scene)).run(*arrays, grid)
-        return arrays[3].read()
+        state.position.front.upload(pos4)
+        state.density.upload(rho)
+        state.cell_start.upload(cell_start(keys[order], spec.n_keys).astype(np.int32))
+        Field(scene.without_surface(), kernels.shader_defines(scene)).run(state)
+        return state.field.read()
     finally:
-        for array in arrays:
+        for array in (state.position, state.density, state.cell_start, state.field):
             array.release()
 
 

@@ -3,59 +3,68 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from fluidbench import kernels
-from fluidbench.gl import GpuArray, Kernel, Pass, PingPong
-from fluidbench.scene import Scene
-from fluidbench.stages.density import NEAR_CAP, NeighbourList, density_reference, neighbour_pairs
+from fluidbench.gl import Kernel, Pass
+from fluidbench.stages import State
+from fluidbench.stages.density import NEAR_CAP, density_reference, neighbour_pairs
+
+if TYPE_CHECKING:
+    from fluidbench.scene import Scene
 
 
 class ForceIntegrate:
-    def __init__(self, defines: dict[str, object]) -> None:
-        self.pass_ = Pass("force", {**defines, "NEAR_CAP": NEAR_CAP}, ["v_position", "v_velocity"],
-                          "separate")
+    """N invocations: each particle's forces and its semi-implicit Euler step, into the back
+    of ``state.position`` and ``state.velocity`` (then swapped).  The scene's dt is a
+    uniform; with ``dt = "cfl"`` the pass reads the GPU-chosen step from ``state.clock``.
 
-    def run(self, position: PingPong, velocity: PingPong, density: GpuArray,
-            cell_start: GpuArray, n: int, dt: float, clock: GpuArray | None = None,
-            neighbours: NeighbourList | None = None) -> None:
-        """``clock`` holds the GPU-chosen dt of an adaptive (``dt = "cfl"``) scene;
-        ``neighbours`` is for the compute twin (this pass lists each particle's own)."""
-        inputs = {"u_position": position.front, "u_velocity": velocity.front,
-                  "u_density": density, "u_cell_start": cell_start}
-        if clock is not None:
-            inputs["u_clock"] = clock
-        self.pass_.run(n, [position.back, velocity.back], inputs, u_dt=dt)
-        position.swap()
-        velocity.swap()
+    The compute twin (``kernel``, the compute backend) is the same shader file: it runs the
+    pair terms over the neighbour lists of :class:`DensityCompute`, and reads positions and
+    velocities through their textures, as images, with each particle's rho and p in their w
+    (pack_density.glsl puts them there first): two loads a neighbour."""
 
+    kernel = False
 
-class ForceIntegrateCompute:
-    """The same pass as a compute kernel (the compute backend), from the same shader file.
+    def __init__(self, scene: Scene, defines: dict[str, object]) -> None:
+        defines = {**defines, "NEAR_CAP": NEAR_CAP}
+        self.program = Kernel("force", defines) if self.kernel else Pass("force", defines)
+        self.pack = Kernel("pack_density") if self.kernel else None
+        self.dt, self.adaptive = scene.sph.dt, scene.sph.adaptive_dt
 
-    It runs the pair terms over the neighbour lists of :class:`DensityCompute`, and reads
-    positions and velocities through their textures, as images, with each particle's rho and
-    p in their w (pack_density.glsl puts them there first): two loads a neighbour."""
-
-    def __init__(self, defines: dict[str, object]) -> None:
-        self.pack = Kernel("pack_density")
-        self.kernel = Kernel("force", {**defines, "NEAR_CAP": NEAR_CAP})
-
-    def run(self, position: PingPong, velocity: PingPong, density: GpuArray,
-            cell_start: GpuArray, n: int, dt: float, clock: GpuArray | None = None,
-            neighbours: NeighbourList | None = None) -> None:
-        if neighbours is None or neighbours.n < n:
-            raise ValueError(f"the compute force pass needs a NeighbourList of {n} particles")
-        self.pack.run(n, {0: density, 1: position.front, 2: velocity.front})
-        position.front.sync()
-        velocity.front.sync()
-        buffers = {2: neighbours.buffer, 3: cell_start, 4: position.back, 5: velocity.back}
-        if clock is not None:
-            buffers[6] = clock
-        self.kernel.run(n, buffers, images={0: position.front, 1: velocity.front}, u_dt=dt)
+    def run(self, state: State) -> None:
+        position, velocity = state.position, state.velocity
+        arrays = {"u_position": position.front, "u_velocity": velocity.front,
+                  "u_cell_start": state.cell_start, "position": position.back,
+                  "velocity": velocity.back}
+        if self.pack is not None:
+            neighbours = state.neighbours
+            if neighbours is None or neighbours.n < state.n:
+                raise ValueError(f"the compute force pass needs a NeighbourList of {state.n} "
+                                 "particles")
+            self.pack.run(state.n, {"u_density": state.density, "position": position.front,
+                                    "velocity": velocity.front})
+            position.front.sync()
+            velocity.front.sync()
+            arrays["u_neighbours"] = neighbours.buffer
+        else:
+            arrays["u_density"] = state.density
+        if self.adaptive:
+            arrays["u_clock"] = state.clock.front
+        self.program.run(state.n, arrays, u_dt=self.dt)
         for array in (position, velocity):
             array.swap()
-            array.front.sync()
+            if self.kernel:
+                array.front.sync()
+
+    def release(self) -> None:
+        """Its passes hold no buffers."""
+
+
+class ForceIntegrateCompute(ForceIntegrate):
+    kernel = True
 
 
 def acceleration_reference(scene: Scene, positions: np.ndarray, velocities: np.ndarray,

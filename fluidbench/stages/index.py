@@ -6,45 +6,71 @@ One invocation per cell key, each a binary search of the sorted keys; a cell's p
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from fluidbench.gl import GpuArray, Kernel, Pass
+from fluidbench.gl import GpuArray, Kernel, Pass, PingPong
 from fluidbench.grid import cell_start as cell_start_reference
+from fluidbench.stages import State
 from fluidbench.stages.sort import pairs_for
 
-__all__ = ["CellStart", "CellStartCompute", "cell_start_reference", "gpu_cell_start"]
+if TYPE_CHECKING:
+    from fluidbench.scene import Scene
+
+__all__ = ["CellStart", "CellStartCompute", "CellStartOfSort", "cell_start_reference",
+           "gpu_cell_start"]
 
 
 class CellStart:
-    def __init__(self) -> None:
-        self.pass_ = Pass("cell_start", None, ["v_start"])
+    """``state.cell_start`` (one entry per key, plus one which comes out as N) from
+    ``state.pairs``, by binary searches; a vertex pass, or with ``kernel`` its compute twin
+    (the compute backend)."""
 
-    def run(self, pairs: GpuArray, cell_start: GpuArray, n: int) -> None:
-        """``cell_start`` has one entry per key plus one (which comes out as n)."""
-        self.pass_.run(cell_start.n, cell_start, {"u_pairs": pairs}, u_count=n)
+    kernel = False
+
+    def __init__(self, scene: Scene | None = None, defines: object = None) -> None:
+        self.program = Kernel("cell_start") if self.kernel else Pass("cell_start")
+
+    def run(self, state: State) -> None:
+        start = state.cell_start
+        self.program.run(start.n, {"u_pairs": state.pairs.front, "cell_start": start},
+                         u_count=state.n, u_keys=start.n)
+        if self.kernel:
+            start.sync()
+
+    def release(self) -> None:
+        """A pass holds no buffers."""
 
 
-class CellStartCompute:
-    """The same binary searches as a compute kernel (the compute backend)."""
+class CellStartCompute(CellStart):
+    kernel = True
 
-    def __init__(self) -> None:
-        self.kernel = Kernel("cell_start")
 
-    def run(self, pairs: GpuArray, cell_start: GpuArray, n: int) -> None:
-        self.kernel.run(cell_start.n, {0: pairs, 1: cell_start}, u_count=n, u_keys=cell_start.n)
-        cell_start.sync()
+class CellStartOfSort:
+    """The index after a sort that wrote it (the counting sort's scan is the index): what is
+    left is its texture copy."""
+
+    def __init__(self, scene: Scene | None = None, defines: object = None) -> None:
+        pass
+
+    def run(self, state: State) -> None:
+        state.cell_start.sync()
+
+    def release(self) -> None:
+        """It holds nothing."""
 
 
 def gpu_cell_start(sorted_keys: np.ndarray, n_keys: int, backend: str = "vertex") -> np.ndarray:
     """Run the index pass alone on already sorted keys (for tests and benchmarks)."""
     host = pairs_for(sorted_keys)
-    pairs = GpuArray(len(host), 2, "u4")
-    out = GpuArray(n_keys + 1, 1, "i4")
+    state = State(n=len(sorted_keys), pairs=PingPong.like(len(host), 2, "u4"),
+                  cell_start=GpuArray(n_keys + 1, 1, "i4"))
     try:
-        pairs.upload(host)
+        state.pairs.front.upload(host)
         stage = CellStartCompute() if backend == "compute" else CellStart()
-        stage.run(pairs, out, len(sorted_keys))
-        return out.read().astype(np.int64)
+        stage.run(state)
+        return state.cell_start.read().astype(np.int64)
     finally:
-        pairs.release()
-        out.release()
+        state.pairs.release()
+        state.cell_start.release()

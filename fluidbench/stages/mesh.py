@@ -19,8 +19,8 @@ Every vertex carries the id of the grid edge it lies on (``3 * lower node + axis
 cells sharing an edge compute the same vertex, so the id welds the triangle soup into an indexed
 mesh and makes "the same triangle set" an exact comparison.
 
-:data:`METHODS` maps a scene's ``[surface] method`` to its class; :func:`marching_cubes_reference`
-is the float64 NumPy version with the same table.
+:mod:`fluidbench.registry` maps a scene's ``[surface] method`` to its form;
+:func:`marching_cubes_reference` is the float64 NumPy version with the same table.
 """
 
 from __future__ import annotations
@@ -28,21 +28,36 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import cache
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import moderngl
 import numpy as np
 
+from fluidbench import glsl
 from fluidbench.errors import InputError
-from fluidbench.gl import TEX_WIDTH, GpuArray, Kernel, Pass, context, program
+from fluidbench.gl import (
+    TEX_WIDTH,
+    Draw,
+    GpuArray,
+    Kernel,
+    Pass,
+    Plan,
+    Struct,
+    context,
+    dispatch,
+    draw_elements,
+)
+from fluidbench.gl import Field as Word
 from fluidbench.limits import MAX_SAMPLES
 from fluidbench.scan import ExclusiveScan
+from fluidbench.stages import Stage, State
 from fluidbench.stages.field import (
     FIELD_COMPONENTS,
     SampleGrid,
     as_volume,
     from_volume,
     layout_defines,
+    node_coords,
 )
 from fluidbench.stages.mc_tables import (
     CORNERS,
@@ -52,13 +67,14 @@ from fluidbench.stages.mc_tables import (
     triangle_counts,
     triangle_table,
 )
+from fluidbench.stages.render import Frame, View
 
 if TYPE_CHECKING:
-    from fluidbench.stages.render import Frame, View
+    from fluidbench.scene import Scene
 
-VARYINGS = ["v_position", "v_normal", "v_edge"]
-#: One captured vertex: local position, normal, grid edge id (-1: a degenerate slot).
-VERTEX = np.dtype([("position", "<f4", 3), ("normal", "<f4", 3), ("edge", "<i4")])
+#: One captured vertex, as the forms declare their outputs: local position, normal, grid
+#: edge id (-1: a degenerate slot).
+VERTEX = glsl.load("mc_classic").interface.dtype("vertex")
 #: Largest transform-feedback buffer one capture chunk writes.
 CAPTURE_BYTES = 64 << 20
 
@@ -132,8 +148,7 @@ def close_at_walls(field: np.ndarray, grid: SampleGrid, iso: float) -> np.ndarra
     :func:`outside_value`), with a gradient of one sample step pointing into the domain."""
     s = grid.samples
     out = np.array(field, dtype=np.float64)
-    idx = np.arange(grid.n)
-    nodes = np.stack([idx % s, (idx // s) % s, idx // (s * s)], axis=1)
+    nodes = node_coords(np.arange(grid.n), s)
     inward = (nodes == 0).astype(np.float64) - (nodes == s - 1)
     wall = np.any(inward != 0, axis=1)
     out[wall, 0] = np.minimum(out[wall, 0], outside_value(iso))
@@ -178,71 +193,41 @@ def case_buffer() -> moderngl.Buffer:
     return _case_buffer(id(context()))
 
 
-def _set(prog: moderngl.Program, **uniforms: object) -> None:
-    for key, value in uniforms.items():
-        if key not in prog:
-            continue  # optimised away by the compiler
-        if isinstance(value, np.ndarray):
-            # GLSL matrices are column-major
-            prog[key].write(np.ascontiguousarray(value.T, dtype="f4").tobytes())
-        else:
-            prog[key].value = value
+class Mesher(Stage, Protocol):
+    """A marching-cubes form: as a stage, ``run`` draws the iso surface of ``state.field``
+    into ``state.frame``; ``draw`` does so for any field, frame and view, ``capture`` returns
+    the triangles of a field as a :class:`Mesh`.  ``closed``: the grid's boundary samples
+    read as empty (see :func:`close_at_walls`)."""
 
-
-class MarchingCubes:
-    """Interface of a marching-cubes form.  ``draw`` renders the iso surface of a (S^3, 4)
-    field into a frame; ``capture`` returns its triangles; ``run`` is the stage as the report
-    times it (``draw`` into a default 640x480 frame when none is given)."""
-
-    name = ""
-    #: the shader of the drawing (and capturing) pass of a graphics form
-    shader = ""
-
-    def __init__(self) -> None:
-        self.closed = False  # see close_at_walls; set by make_mesher
-        self._frame: Frame | None = None
-        self.triangles = 0  # of the last capture
-        self._programs: dict[int, tuple[moderngl.Program, moderngl.VertexArray]] = {}
-
-    def _program(self, field: GpuArray) -> tuple[moderngl.Program, moderngl.VertexArray]:
-        """The form's program (and its attribute-less vertex array) for the field's layout."""
-        if field.components not in self._programs:
-            prog = program(self.shader, layout_defines(field.components) or None, VARYINGS)
-            self._programs[field.components] = (prog, context().vertex_array(prog, []))
-        return self._programs[field.components]
+    closed: bool
+    iso: float
+    triangles: int  # of the last capture
 
     def draw(self, field: GpuArray, grid: SampleGrid, iso: float, frame: Frame,
-             view: View) -> None:
-        raise NotImplementedError
+             view: View) -> None: ...
 
-    def capture(self, field: GpuArray, grid: SampleGrid, iso: float) -> Mesh:
-        raise NotImplementedError
+    def capture(self, field: GpuArray, grid: SampleGrid, iso: float) -> Mesh: ...
 
-    def run(self, field: GpuArray, grid: SampleGrid, iso: float, frame: Frame | None = None,
-            view: View | None = None) -> None:
-        from fluidbench.stages.render import Frame, View
 
-        if frame is None:
-            if self._frame is None:
-                self._frame = Frame((640, 480))
-            frame = self._frame
-        if view is None:
-            view = View.of_box(grid.origin, grid.upper, frame.aspect, origin=grid.origin)
-        with frame.bound():
-            frame.clear()
-            self.draw(field, grid, check_iso(iso), frame, view)
+class _Form:
+    """What the forms share: the iso value and closure a scene gives them, their uniforms,
+    their capture chunks and how they weld a capture."""
 
-    def _uniforms(self, prog: moderngl.Program, field: GpuArray, grid: SampleGrid,
-                  iso: float, **extra: object) -> None:
-        _check_field(field, grid)
-        field.texture.use(0)
-        table_texture().use(1)
-        _set(prog, u_field=0, u_triangles=1, u_iso=float(iso), **self._grid_uniforms(grid, iso),
-             **extra)
+    def __init__(self, scene: Scene | None = None, defines: object = None,
+                 closed: bool | None = None) -> None:
+        """A scene's surface closes along the domain's walls (``closed`` unless given)."""
+        surface = scene.surface if scene is not None else None
+        self.iso = surface.iso if surface is not None else 0.5
+        self.closed = (scene is not None) if closed is None else closed
+        self.triangles = 0
+
+    def run(self, state: State) -> None:
+        with state.frame.bound():
+            self.draw(state.field, state.grid, self.iso, state.frame, state.view)
 
     def _grid_uniforms(self, grid: SampleGrid, iso: float) -> dict[str, object]:
-        return {"u_samples": grid.samples, "u_spacing": grid.spacing, "u_closed": self.closed,
-                "u_outside": outside_value(iso)}
+        return {"u_iso": float(iso), "u_samples": grid.samples, "u_spacing": grid.spacing,
+                "u_closed": self.closed, "u_outside": outside_value(iso)}
 
     @staticmethod
     def _view_uniforms(view: View) -> dict[str, object]:
@@ -253,13 +238,12 @@ class MarchingCubes:
         per_chunk = max(1, CAPTURE_BYTES // (vertices_per_cell * VERTEX.itemsize))
         return [(c, min(per_chunk, grid.cells - c)) for c in range(0, grid.cells, per_chunk)]
 
-    def release(self) -> None:
-        if self._frame is not None:
-            self._frame.release()
-            self._frame = None
-        for _, vao in self._programs.values():
-            vao.release()  # the programs are the shared cache's
-        self._programs = {}
+    def _weld(self, parts: list[np.ndarray], grid: SampleGrid) -> Mesh:
+        soup = np.concatenate(parts) if parts else np.empty(0, VERTEX)
+        self.triangles = len(soup) // 3
+        if len(soup) == 0:
+            return _empty_mesh()
+        return Mesh.from_soup(soup["position"], soup["normal"], soup["edge"], grid)
 
 
 SURFACE_COLOUR = (0.25, 0.55, 0.85)
@@ -271,61 +255,73 @@ def _check_field(field: GpuArray, grid: SampleGrid) -> None:
                          f"S = {grid.samples}, got ({field.n}, {field.components})")
 
 
+class _GraphicsForm(_Form):
+    """A form drawn by a graphics program (one per field layout) that can capture what it
+    draws through transform feedback (its declared outputs, one VERTEX each)."""
 
-class ClassicMarchingCubes(MarchingCubes):
+    shader = ""
+
+    def __init__(self, scene: Scene | None = None, defines: object = None,
+                 closed: bool | None = None) -> None:
+        super().__init__(scene, defines, closed)
+        self.programs = {c: Draw(self.shader, layout_defines(c) or None)
+                         for c in FIELD_COMPONENTS}
+
+    def _inputs(self, field: GpuArray, grid: SampleGrid) -> dict[str, object]:
+        _check_field(field, grid)
+        return {"u_field": field, "u_triangles": table_texture()}
+
+    def release(self) -> None:
+        for draw in self.programs.values():
+            draw.release()
+
+
+class ClassicMarchingCubes(_GraphicsForm):
     """The report's classic form: classify pass + 15 vertex invocations per cell."""
 
-    name = "classic"
     shader = "mc_classic"
 
-    def __init__(self) -> None:
-        super().__init__()
-        self.classify = Pass("mc_classify", None, ["v_cube"])  # reads phi alone either way
+    def __init__(self, scene: Scene | None = None, defines: object = None,
+                 closed: bool | None = None) -> None:
+        super().__init__(scene, defines, closed)
+        self.classify = Pass("mc_classify")  # reads phi alone, from either layout
         self.cubes: GpuArray | None = None
 
-    def _classify(self, field: GpuArray, grid: SampleGrid, iso: float) -> None:
-        _check_field(field, grid)
+    def _classify(self, field: GpuArray, grid: SampleGrid, iso: float) -> dict[str, object]:
+        inputs = self._inputs(field, grid)
         if self.cubes is None or self.cubes.n != grid.cells:
             if self.cubes is not None:
                 self.cubes.release()
             self.cubes = GpuArray(grid.cells, 1, "i4")
-        self.classify.run(grid.cells, self.cubes, {"u_field": field}, u_iso=float(iso),
+        self.classify.run(grid.cells, {"u_field": field, "cube": self.cubes},
                           **self._grid_uniforms(grid, iso))
-
-    def _bind(self, field: GpuArray, grid: SampleGrid, iso: float,
-              **extra: object) -> moderngl.VertexArray:
-        assert self.cubes is not None
-        prog, vao = self._program(field)
-        self._uniforms(prog, field, grid, iso, u_cubes=2, **extra)
-        self.cubes.texture.use(2)
-        return vao
+        return {**inputs, "u_cubes": self.cubes}
 
     def draw(self, field: GpuArray, grid: SampleGrid, iso: float, frame: Frame,
              view: View) -> None:
-        self._classify(field, grid, iso)
+        inputs = self._classify(field, grid, iso)
         with frame.bound():
-            vao = self._bind(field, grid, iso, **self._view_uniforms(view))
-            vao.render(moderngl.TRIANGLES, vertices=SLOTS * grid.cells)
+            self.programs[field.components].draw(
+                moderngl.TRIANGLES, SLOTS * grid.cells, inputs,
+                **self._grid_uniforms(grid, iso), **self._view_uniforms(view))
 
     def capture(self, field: GpuArray, grid: SampleGrid, iso: float) -> Mesh:
         iso = check_iso(iso)
-        self._classify(field, grid, iso)
-        vao = self._bind(field, grid, iso, u_mvp=np.eye(4))
-        ctx = context()
+        inputs = self._classify(field, grid, iso)
+        draw = self.programs[field.components]
         parts = []
-        buffer = ctx.buffer(reserve=min(grid.cells, self._chunks(grid, SLOTS)[0][1])
-                            * SLOTS * VERTEX.itemsize)
+        chunks = self._chunks(grid, SLOTS)
+        buffer = context().buffer(reserve=chunks[0][1] * SLOTS * VERTEX.itemsize)
         try:
-            for first, count in self._chunks(grid, SLOTS):
-                ctx.enable_only(moderngl.RASTERIZER_DISCARD)
-                vao.transform(buffer, mode=moderngl.TRIANGLES, vertices=SLOTS * count,
-                              first=SLOTS * first)
-                ctx.disable(moderngl.RASTERIZER_DISCARD)
+            for first, count in chunks:
+                draw.capture(buffer, moderngl.TRIANGLES, SLOTS * count, inputs,
+                             first=SLOTS * first, u_mvp=np.eye(4),
+                             **self._grid_uniforms(grid, iso))
                 soup = np.frombuffer(buffer.read(size=SLOTS * count * VERTEX.itemsize), VERTEX)
                 parts.append(soup[soup["edge"] >= 0])
         finally:
             buffer.release()
-        return _weld(parts, grid, self)
+        return self._weld(parts, grid)
 
     def release(self) -> None:
         super().release()
@@ -334,52 +330,35 @@ class ClassicMarchingCubes(MarchingCubes):
             self.cubes = None
 
 
-class GeometryMarchingCubes(MarchingCubes):
+class GeometryMarchingCubes(_GraphicsForm):
     """The report's geometry-shader form: one invocation per cell emits its triangles."""
 
-    name = "geometry"
     shader = "mc_geometry"
-
-    def __init__(self) -> None:
-        super().__init__()
 
     def draw(self, field: GpuArray, grid: SampleGrid, iso: float, frame: Frame,
              view: View) -> None:
         with frame.bound():
-            prog, vao = self._program(field)
-            self._uniforms(prog, field, grid, iso, **self._view_uniforms(view))
-            vao.render(moderngl.POINTS, vertices=grid.cells)
+            self.programs[field.components].draw(
+                moderngl.POINTS, grid.cells, self._inputs(field, grid),
+                **self._grid_uniforms(grid, iso), **self._view_uniforms(view))
 
     def capture(self, field: GpuArray, grid: SampleGrid, iso: float) -> Mesh:
         iso = check_iso(iso)
-        prog, vao = self._program(field)
-        self._uniforms(prog, field, grid, iso, u_mvp=np.eye(4))
-        ctx = context()
+        inputs = self._inputs(field, grid)
+        draw = self.programs[field.components]
         chunks = self._chunks(grid, SLOTS)
-        buffer = ctx.buffer(reserve=chunks[0][1] * SLOTS * VERTEX.itemsize)
+        buffer = context().buffer(reserve=chunks[0][1] * SLOTS * VERTEX.itemsize)
         parts = []
         try:
             for first, count in chunks:
-                query = ctx.query(primitives=True)
-                ctx.enable_only(moderngl.RASTERIZER_DISCARD)
-                with query:
-                    vao.transform(buffer, mode=moderngl.POINTS, vertices=count, first=first)
-                ctx.disable(moderngl.RASTERIZER_DISCARD)
-                written = 3 * query.primitives
+                written = 3 * draw.capture(buffer, moderngl.POINTS, count, inputs, first=first,
+                                           u_mvp=np.eye(4), **self._grid_uniforms(grid, iso))
                 if written:  # a zero-size read cannot map the buffer
                     parts.append(np.frombuffer(buffer.read(size=written * VERTEX.itemsize),
                                                VERTEX))
         finally:
             buffer.release()
-        return _weld(parts, grid, self)
-
-
-def _weld(parts: list[np.ndarray], grid: SampleGrid, form: MarchingCubes) -> Mesh:
-    soup = np.concatenate(parts) if parts else np.empty(0, VERTEX)
-    form.triangles = len(soup) // 3
-    if len(soup) == 0:
-        return _empty_mesh()
-    return Mesh.from_soup(soup["position"], soup["normal"], soup["edge"], grid)
+        return self._weld(parts, grid)
 
 
 def _inside_words(grid: SampleGrid) -> int:
@@ -389,7 +368,13 @@ def _inside_words(grid: SampleGrid) -> int:
     return (rows + rows % 2) * (TEX_WIDTH // 32)
 
 
-class CompactMarchingCubes(MarchingCubes):
+#: The compact form's plan (mc_compact.glsl): the indexed indirect draw, GENERATE's and
+#: VERTICES's work groups, and the cells with triangles, the triangles and the vertices.
+COMPACT_PLAN = Struct("PLAN", draw_elements("draw"), dispatch("generate"), Word("cells"),
+                      Word("triangles"), Word("vertices"), dispatch("place"))
+
+
+class CompactMarchingCubes(_Form):
     """Marching cubes with stream compaction (compute shaders, beyond the report), in the
     manner of Flying Edges: an inside bit per node, then by rows of nodes along x the crossed
     grid edges (one vertex each, shared by the triangles around the edge) and the triangle
@@ -400,25 +385,23 @@ class CompactMarchingCubes(MarchingCubes):
     ``capacity`` triangles and three times as many vertices (what does not fit is not drawn,
     and :meth:`capture`, which reads the counts back, grows them and runs again)."""
 
-    name = "compact"
     VERTEX_FORMAT = "3f 3f 4x"  # the edge id is for capture only
     PASSES = ("INSIDE", "COUNT", "LIST", "VERTICES", "GENERATE")
-    #: byte offsets of the dispatches' work groups in the plan (after the draw command)
-    DISPATCH_OFFSET = {"GENERATE": 20, "VERTICES": 44}
 
-    def __init__(self) -> None:
-        super().__init__()
+    def __init__(self, scene: Scene | None = None, defines: object = None,
+                 closed: bool | None = None) -> None:
+        super().__init__(scene, defines, closed)
+        plan = COMPACT_PLAN.defines()
         # VERTICES alone reads a sample's gradient, so it is built for each field layout;
         # INSIDE gathers phi from either
-        self.kernels = {stage: Kernel("mc_compact", {stage: 1}) for stage in self.PASSES
+        self.kernels = {stage: Kernel("mc_compact", {stage: 1, **plan}) for stage in self.PASSES
                         if stage != "VERTICES"}
-        self.vertices = {c: Kernel("mc_compact", {"VERTICES": 1, **layout_defines(c)})
+        self.vertices = {c: Kernel("mc_compact", {"VERTICES": 1, **layout_defines(c), **plan})
                          for c in FIELD_COMPONENTS}
-        self.program = program("mc_compact")
         self.cells = -1
         self.capacity = 0
         self.buffers: dict[str, moderngl.Buffer] = {}
-        self.vao: moderngl.VertexArray | None = None
+        self.draw_program: Draw | None = None
 
     def _allocate(self, grid: SampleGrid, capacity: int | None = None) -> None:
         self._release_buffers()
@@ -433,6 +416,7 @@ class CompactMarchingCubes(MarchingCubes):
                              f"exceeds {MAX_SAMPLES}")
         rows = s * s  # of nodes along x
         self.scan = ExclusiveScan(rows + 1)
+        self.plan = Plan(COMPACT_PLAN)
         self.buffers = {"inside": ctx.buffer(reserve=4 * (_inside_words(grid) + 2)),
                         "triangles": ctx.buffer(reserve=4 * (rows + 1)),
                         "row_vertices": ctx.buffer(reserve=4 * (rows + 1)),
@@ -440,12 +424,11 @@ class CompactMarchingCubes(MarchingCubes):
                         "entries": ctx.buffer(reserve=8 * self.capacity),
                         "indices": ctx.buffer(reserve=4 * 3 * self.capacity),
                         "edge_entries": ctx.buffer(reserve=4 * 3 * self.capacity),
-                        "plan": ctx.buffer(reserve=4 * 14),
                         "vertices": ctx.buffer(reserve=3 * self.capacity * VERTEX.itemsize)}
-        self.vao = ctx.vertex_array(
-            self.program,
-            [(self.buffers["vertices"], self.VERTEX_FORMAT, "in_position", "in_normal")],
-            index_buffer=self.buffers["indices"], index_element_size=4)
+        self.draw_program = Draw(
+            "mc_compact", content=[(self.buffers["vertices"], self.VERTEX_FORMAT,
+                                    "in_position", "in_normal")],
+            index_buffer=self.buffers["indices"])
 
     def generate(self, field: GpuArray, grid: SampleGrid, iso: float) -> None:
         """Extract the triangles into the vertex and index buffers, on the GPU alone (no draw,
@@ -460,50 +443,43 @@ class CompactMarchingCubes(MarchingCubes):
         iso = check_iso(iso)
         if self.cells != grid.cells:
             self._allocate(grid)
-        b = self.buffers
-        bindings = {1: b["inside"], 2: b["triangles"], 3: b["entries"], 4: b["plan"],
-                    5: b["vertices"], 6: b["row_vertices"], 7: case_buffer(),
-                    8: b["edge_words"], 9: b["indices"], 10: b["edge_entries"]}
+        arrays = {"u_field": field, "case_table": case_buffer(), "plan": self.plan.buffer,
+                  **self.buffers}
         rows = grid.samples ** 2
-        field.texture.use(0)
-        uniforms = {"u_field": 0, "u_iso": iso, **self._grid_uniforms(grid, iso),
-                    "u_rows": rows, "u_capacity": self.capacity}
+        uniforms = {**self._grid_uniforms(grid, iso), "u_rows": rows,
+                    "u_capacity": self.capacity}
         k = self.kernels
-        k["INSIDE"].run(_inside_words(grid) // 2, bindings, **uniforms)
+        k["INSIDE"].run(_inside_words(grid) // 2, arrays, **uniforms)
         yield "inside"
-        k["COUNT"].run(rows, bindings, **uniforms)
+        k["COUNT"].run(rows, arrays, **uniforms)
         yield "count"
-        self.scan.run(b["triangles"], rows + 1)
-        self.scan.run(b["row_vertices"], rows + 1)
+        self.scan.run(self.buffers["triangles"], rows + 1)
+        self.scan.run(self.buffers["row_vertices"], rows + 1)
         yield "scan"
-        k["LIST"].run(rows, bindings, **uniforms)
+        k["LIST"].run(rows, arrays, **uniforms)
         yield "list"
-        for stage, kernel in (("VERTICES", self.vertices[field.components]),
-                              ("GENERATE", k["GENERATE"])):
-            kernel.run_indirect(b["plan"], self.DISPATCH_OFFSET[stage], bindings, **uniforms)
-            yield stage.lower()
+        self.vertices[field.components].run_indirect(self.plan, "place", arrays, **uniforms)
+        yield "vertices"
+        k["GENERATE"].run_indirect(self.plan, "generate", arrays, **uniforms)
+        yield "generate"
 
     def draw(self, field: GpuArray, grid: SampleGrid, iso: float, frame: Frame,
              view: View) -> None:
         self.generate(field, grid, iso)
-        assert self.vao is not None
+        assert self.draw_program is not None
         with frame.bound():
-            _set(self.program, **self._view_uniforms(view))
-            self.vao.render_indirect(self.buffers["plan"], moderngl.TRIANGLES, count=1,
-                                     first=0)
-
-    def _plan(self) -> np.ndarray:
-        return np.frombuffer(self.buffers["plan"].read(), dtype=np.uint32)
+            self.draw_program.draw_indirect(self.plan, "draw", moderngl.TRIANGLES, {},
+                                            **self._view_uniforms(view))
 
     @property
     def active_cells(self) -> int:
         """Cells with triangles in the last run (a read-back)."""
-        return int(self._plan()[8])
+        return int(self.plan.read()["cells"])
 
     def capture(self, field: GpuArray, grid: SampleGrid, iso: float) -> Mesh:
         self.generate(field, grid, iso)
-        plan = self._plan()
-        triangles, vertices = int(plan[9]), int(plan[10])
+        plan = self.plan.read()
+        triangles, vertices = int(plan["triangles"]), int(plan["vertices"])
         if triangles > self.capacity or vertices > 3 * self.capacity:
             self._allocate(grid, capacity=max(triangles, -(-vertices // 3)))
             self.generate(field, grid, iso)
@@ -514,45 +490,39 @@ class CompactMarchingCubes(MarchingCubes):
             index = np.frombuffer(self.buffers["indices"].read(size=3 * triangles * 4),
                                   np.uint32)
             parts.append(soup[index])
-        return _weld(parts, grid, self)
+        return self._weld(parts, grid)
 
     def _release_buffers(self) -> None:
-        if self.vao is not None:
-            self.vao.release()
-            self.vao = None
+        if self.draw_program is not None:
+            self.draw_program.release()
+            self.draw_program = None
         for buf in self.buffers.values():
             buf.release()
         if self.buffers:
             self.scan.release()
+            self.plan.release()
         self.buffers = {}
         self.cells = -1
 
     def release(self) -> None:
-        super().release()
         self._release_buffers()
 
 
-#: ``[surface] method`` -> form.
-METHODS: dict[str, type[MarchingCubes]] = {
-    "classic": ClassicMarchingCubes,
-    "geometry": GeometryMarchingCubes,
-    "compact": CompactMarchingCubes,
-}
-
-
-def make_mesher(method: str, closed: bool = False) -> MarchingCubes:
-    if method not in METHODS:
-        raise InputError(f"marching-cubes method {method!r} is not built; available: "
-                         f"{', '.join(METHODS)}")
-    mesher = METHODS[method]()
-    mesher.closed = closed
-    return mesher
+def draw_surface(mesher: Mesher, field: GpuArray, grid: SampleGrid, iso: float,
+                 frame: Frame) -> None:
+    """The iso surface of any field drawn as the report times marching cubes: into the
+    cleared frame, seen by the scenes' default camera framing the grid."""
+    view = View.of_box(grid.origin, grid.upper, frame.aspect, origin=grid.origin)
+    with frame.bound():
+        frame.clear()
+        mesher.draw(field, grid, check_iso(iso), frame, view)
 
 
 def gpu_marching_cubes(field: np.ndarray, grid: SampleGrid, iso: float,
-                       method: str = "geometry", closed: bool = False) -> Mesh:
+                       form: type[Mesher] = GeometryMarchingCubes,
+                       closed: bool = False) -> Mesh:
     """Capture one form's mesh of a NumPy (S^3, 4) field (for tests, export, benchmarks)."""
-    mesher = make_mesher(method, closed)
+    mesher = form(closed=closed)
     array = upload_field(field, grid)
     try:
         return mesher.capture(array, grid, iso)
@@ -612,14 +582,14 @@ def marching_cubes_reference(field: np.ndarray, grid: SampleGrid, iso: float,
     local = rows[cell, slot]
     axis, origin = edge_axis_origin()
     c = s - 1
-    coords = np.stack([cell % c, (cell // c) % c, cell // (c * c)], axis=1)
+    coords = node_coords(cell, c)
     node = coords + origin[local]
     node_id = node[:, 0] + s * (node[:, 1] + s * node[:, 2])
     edge = 3 * node_id + axis[local]
     unique, inverse = np.unique(edge, return_inverse=True)
     n0, ax = unique // 3, unique % 3
     unit = np.eye(3, dtype=np.int64)[ax]
-    coords0 = np.stack([n0 % s, (n0 // s) % s, n0 // (s * s)], axis=1)
+    coords0 = node_coords(n0, s)
     n1 = n0 + np.array([1, s, s * s])[ax]
     a, b = field[n0], field[n1]
     t = (iso - a[:, 0]) / (b[:, 0] - a[:, 0])

@@ -10,21 +10,26 @@ as in the report); frames are written as PNG, and as a video when imageio-ffmpeg
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import os
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import moderngl
 import numpy as np
 
 from fluidbench import outputs
 from fluidbench.errors import InputError, OutputError
-from fluidbench.gl import GpuArray, context, program
+from fluidbench.gl import Draw, GpuArray, context
 from fluidbench.limits import MAX_FRAME
-from fluidbench.scene import Camera, Scene
+from fluidbench.stages import State
+
+if TYPE_CHECKING:
+    from fluidbench.scene import Camera, Scene
 
 BACKGROUND = (0.93, 0.94, 0.96, 1.0)
 PARTICLE_COLOUR = (0.9, 0.35, 0.2)
@@ -148,44 +153,45 @@ class View:
 
 
 class Renderer:
-    """The frame of a scene: the surface (drawn by a marching-cubes form) and the particles."""
+    """The frame of a scene (its camera's view) and the particles drawn into it as points: the
+    render stage (``run`` draws ``state.position``'s particles when the camera asks for them;
+    the marching-cubes forms draw the surface into the same frame)."""
 
     def __init__(self, scene: Scene, size: Sequence[int] | None = None,
                  eye: Sequence[float] | None = None, target: Sequence[float] | None = None,
                  particles: bool | None = None) -> None:
         cam = scene.camera
         self.frame = Frame(size or cam.size)
-        camera = Camera(eye=tuple(eye or cam.eye), target=tuple(target or cam.target),  # type: ignore[arg-type]
-                        up=cam.up, fov=cam.fov, size=self.frame.size,
-                        particles=cam.particles if particles is None else particles)
+        camera = dataclasses.replace(
+            cam, eye=tuple(eye or cam.eye), target=tuple(target or cam.target),
+            size=self.frame.size, particles=cam.particles if particles is None else particles)
         self.camera = camera
         self.view = View.of_camera(camera, scene, self.frame.aspect)
         self.particles = camera.particles
         # a particle drawn as large on screen as its spacing: projected size f * d / w pixels
         f = 1.0 / math.tan(math.radians(camera.fov) / 2.0)
         self.point_size = 0.5 * self.frame.size[1] * f * scene.spacing
-        self.points = program("particles")
-        self.points_vao = context().vertex_array(self.points, [])
+        self.points = Draw("particles")
 
     def clear(self) -> None:
         with self.frame.bound():
             self.frame.clear()
 
+    def run(self, state: State) -> None:
+        if self.particles:
+            self.draw_particles(state.position.front, state.n)
+
     def draw_particles(self, position: GpuArray, n: int) -> None:
         with self.frame.bound():
-            position.texture.use(0)
-            prog = self.points
-            prog["u_position"].value = 0
-            prog["u_mvp"].write(np.ascontiguousarray(self.view.mvp.T, dtype="f4").tobytes())
-            prog["u_point_size"].value = self.point_size
-            prog["u_colour"].value = PARTICLE_COLOUR
-            self.points_vao.render(moderngl.POINTS, vertices=n)
+            self.points.draw(moderngl.POINTS, n, {"u_position": position}, u_mvp=self.view.mvp,
+                             u_point_size=self.point_size, u_colour=PARTICLE_COLOUR)
 
     def image(self) -> np.ndarray:
         return self.frame.image()
 
     def release(self) -> None:
         self.frame.release()
+        self.points.release()
 
 
 def save_png(image: np.ndarray, path: str | Path) -> None:

@@ -3,17 +3,37 @@
 The report sorts with a bitonic network: O(log^2 P) passes over P = next power of two >= N,
 one vertex-shader invocation per element per pass.  After the sort a reorder pass gathers the
 particles into sorted order so that each cell's particles are contiguous.
+
+Every sort is a :class:`~fluidbench.stages.Stage` on ``state.pairs`` (padded to a power of two;
+the result in ``pairs.front``); one whose counts are the cell-start index
+(``writes_cell_start``) fills ``state.cell_start`` too, and the index stage then only copies
+it into its texture.
 """
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import TYPE_CHECKING
 
 import moderngl
 import numpy as np
 
-from fluidbench.gl import LOCAL_SIZE, GpuArray, Kernel, Pass, PingPong, Storage, context
+from fluidbench.gl import (
+    LOCAL_SIZE,
+    GpuArray,
+    Kernel,
+    Pass,
+    PingPong,
+    Plan,
+    Struct,
+    context,
+)
+from fluidbench.gl import Field as Word
+from fluidbench.grid import GridSpec
 from fluidbench.scan import ExclusiveScan
+from fluidbench.stages import State
+
+if TYPE_CHECKING:
+    from fluidbench.scene import Scene
 
 PAD_KEY = np.uint32(0xFFFFFFFF)
 
@@ -46,6 +66,11 @@ def pairs_for(keys: np.ndarray) -> np.ndarray:
     return pairs
 
 
+def n_keys(scene: Scene) -> int:
+    """The size of the scene's key space (what a counting sort counts into)."""
+    return GridSpec.of(scene).n_keys
+
+
 class BitonicSort:
     """The report's sort: the full bitonic network every step, whatever the input order.
 
@@ -53,23 +78,19 @@ class BitonicSort:
     network is unchanged, there are just fewer transform-feedback round trips.
     """
 
-    name = "bitonic"
     writes_cell_start = False
 
-    def __init__(self, fuse: int = 2) -> None:
+    def __init__(self, scene: Scene | None = None, defines: object = None, fuse: int = 2) -> None:
         if fuse not in (1, 2):
             raise ValueError("fuse must be 1 or 2 steps per pass")
-        self.steps = {levels: Pass("bitonic_step", {"LEVELS": levels}, ["v_pair"])
+        self.steps = {levels: Pass("bitonic_step", {"LEVELS": levels})
                       for levels in range(1, fuse + 1)}
         self.fuse = fuse
         self.passes = 0
 
-    def sort(self, pairs: PingPong, n: int, cell_start: GpuArray | None = None) -> None:
-        """Sort ``pairs.front`` (padded to a power of two) in place; result in ``pairs.front``.
-
-        Every sort has this interface; one with ``writes_cell_start`` also fills ``cell_start``.
-        """
-        size = next_pow2(n)
+    def run(self, state: State) -> None:
+        pairs = state.pairs
+        size = next_pow2(state.n)
         self.passes = 0
         stage = 1
         while (1 << stage) <= size:
@@ -77,7 +98,7 @@ class BitonicSort:
             while step >= 0:
                 levels = min(self.fuse, step + 1)
                 shift = step - levels + 1
-                self.steps[levels].run(size, pairs.back, {"u_pairs": pairs.front},
+                self.steps[levels].run(size, {"u_pairs": pairs.front, "pair": pairs.back},
                                        u_k=1 << stage, u_shift=shift)
                 pairs.swap()
                 self.passes += 1
@@ -118,36 +139,37 @@ class BitonicNetwork:
     def pairs_per_group(self, kernel: str) -> int:
         return 2 * LOCAL_SIZE if kernel == "step" else self.block
 
-    def run(self, pairs: Storage, size: int) -> int:
+    def run(self, pairs: GpuArray | moderngl.Buffer, size: int) -> int:
         """Sort the first ``size`` pairs; returns the number of dispatches."""
         passes = self.schedule(size)
         for kernel, k, j in passes:
             if kernel == "step":
-                self.kernels[kernel].run(size // 2, {0: pairs}, u_k=k, u_j=j)
+                self.kernels[kernel].run(size // 2, {"pairs": pairs}, u_k=k, u_j=j)
             else:
-                self.kernels[kernel].run(size, {0: pairs}, groups=size // self.block, u_k=k)
+                self.kernels[kernel].run(size, {"pairs": pairs}, groups=size // self.block,
+                                         u_k=k)
         return len(passes)
 
-    def run_indirect(self, pairs: Storage, plan: moderngl.Buffer, offset: int) -> None:
+    def run_indirect(self, pairs: moderngl.Buffer, plan: Plan, field: str) -> None:
         """The passes of a sort of ``capacity`` pairs, each dispatch's work-group count read
-        from ``plan`` (three uints a pass from ``offset``): a count of zero skips a pass."""
+        from ``plan``'s ``field`` (one dispatch a pass): a count of zero skips a pass."""
         for p, (kernel, k, j) in enumerate(self.schedule(self.capacity)):
-            self.kernels[kernel].run_indirect(plan, offset + 12 * p, {0: pairs},
+            self.kernels[kernel].run_indirect(plan, field, {"pairs": pairs}, index=p,
                                               u_k=k, u_j=j, u_count=self.capacity // 2)
 
 
 class BitonicSortCompute:
     """The report's network (``bitonic``) as compute kernels: the compute backend's sort."""
 
-    name = "bitonic"
     writes_cell_start = False
 
-    def __init__(self, n_keys: int = 0) -> None:
+    def __init__(self, scene: Scene | None = None, defines: object = None) -> None:
         self.network: BitonicNetwork | None = None
         self.passes = 0
 
-    def sort(self, pairs: PingPong, n: int, cell_start: GpuArray | None = None) -> None:
-        size = next_pow2(n)
+    def run(self, state: State) -> None:
+        pairs = state.pairs
+        size = next_pow2(state.n)
         if self.network is None or self.network.capacity != size:
             self.network = BitonicNetwork(size)
         self.passes = self.network.run(pairs.front, size)
@@ -160,45 +182,56 @@ class BitonicSortCompute:
 class CountingSort:
     """Counting sort (atomic count per cell, exclusive scan, scatter, stable re-rank): the
     binning of current GPU fluid codes.  Its scan is the cell-start index, so it writes
-    ``cell_start`` when handed one (``writes_cell_start``) and the index pass is not needed."""
+    ``state.cell_start`` (``writes_cell_start``) and the index pass is not needed."""
 
-    name = "counting"
     writes_cell_start = True
 
-    def __init__(self, n_keys: int) -> None:
-        if n_keys < 1:
-            raise ValueError("the counting sort needs the number of keys (n_keys >= 1)")
-        self.n_keys = n_keys
+    def __init__(self, scene: Scene | None = None, defines: object = None,
+                 keys: int | None = None) -> None:
+        """``keys``: the key space, 0 .. keys - 1 (the scene's, when a scene is given)."""
+        self.n_keys = n_keys(scene) if scene is not None else int(keys or 0)
+        if self.n_keys < 1:
+            raise ValueError("the counting sort needs the number of keys (keys >= 1)")
         self.fill = Kernel("fill")
         self.count = Kernel("counting_sort", {"COUNT": 1})
         self.scatter = Kernel("counting_sort", {"SCATTER": 1})
         self.stabilise = Kernel("counting_sort", {"STABILISE": 1})
-        self.scan = ExclusiveScan(n_keys + 1)
-        self.own_start = GpuArray(n_keys + 1, 1, "i4")
+        self.scan = ExclusiveScan(self.n_keys + 1)
         self.rank: moderngl.Buffer | None = None
         self.passes = 0
 
-    def sort(self, pairs: PingPong, n: int, cell_start: GpuArray | None = None) -> None:
-        start = cell_start or self.own_start
-        if start.n != self.n_keys + 1:
-            raise ValueError(f"cell_start has {start.n} entries, the sort {self.n_keys + 1}")
+    def run(self, state: State) -> None:
+        pairs, n, start = state.pairs, state.n, state.cell_start
+        if start is None or start.n != self.n_keys + 1:
+            raise ValueError(f"the counting sort writes a cell_start of {self.n_keys + 1} "
+                             "entries")
         if self.rank is None or self.rank.size < n * 4:
+            if self.rank is not None:
+                self.rank.release()
             self.rank = context().buffer(reserve=n * 4)
-        self.fill.run(self.n_keys + 1, {0: start}, u_value=0)
-        self.count.run(n, {0: pairs.front, 1: start, 2: self.rank})
+        self.fill.run(self.n_keys + 1, {"data": start}, u_value=0)
+        counted = {"pairs": pairs.front, "cell_start": start, "rank": self.rank}
+        self.count.run(n, counted)
         self.scan.run(start.buffer, self.n_keys + 1)
-        self.scatter.run(n, {0: pairs.front, 1: start, 2: self.rank, 3: pairs.back})
+        self.scatter.run(n, {**counted, "sorted": pairs.back})
         # the padding above n is already in place in front, which receives the final order
-        self.stabilise.run(n, {0: pairs.back, 1: start, 3: pairs.front})
+        self.stabilise.run(n, {"pairs": pairs.back, "cell_start": start,
+                               "sorted": pairs.front})
         self.passes = 5 + self.scan.dispatches(self.n_keys + 1)
         pairs.front.sync()
 
     def release(self) -> None:
-        self.own_start.release()
         self.scan.release()
         if self.rank is not None:
             self.rank.release()
             self.rank = None
+
+
+def incremental_plan(passes: int) -> Struct:
+    """The incremental sort's plan: the moved pairs, whether all are sorted again, how many
+    are sorted and over how large a network, then a dispatch per network pass."""
+    return Struct("PLAN", Word("moved"), Word("full"), Word("sorted"), Word("size"),
+                  Word("passes", 3, count=max(1, passes)))
 
 
 class IncrementalSort:
@@ -210,17 +243,15 @@ class IncrementalSort:
     ``moved``, ``fell_back`` and ``passes`` read the plan back and are for after the step.
     """
 
-    name = "incremental"
     writes_cell_start = False
 
-    def __init__(self, n_keys: int = 0, limit: float = 0.25) -> None:
+    def __init__(self, scene: Scene | None = None, defines: object = None,
+                 limit: float = 0.25) -> None:
         if not 0.0 <= limit <= 1.0:
             raise ValueError(f"limit must lie in [0, 1], got {limit}")
         self.limit = limit
-        self.kernels = {stage: Kernel("incremental_sort", {stage: 1})
-                        for stage in ("MARK", "PLAN", "SPLIT", "MERGE")}
         self.n = self.size = 0
-        self.owned: list[moderngl.Buffer] = []
+        self.owned: list[moderngl.Buffer | Plan] = []
 
     def _allocate(self, n: int) -> None:
         self.release()
@@ -233,12 +264,14 @@ class IncrementalSort:
             [(k, self.network.pairs_per_group(kernel)) for kernel, k, _ in schedule] or [(0, 1)],
             dtype=np.uint32).tobytes())
         self.n_passes = len(schedule)
+        self.plan = Plan(incremental_plan(self.n_passes))
+        self.kernels = {stage: Kernel("incremental_sort", {stage: 1, **self.plan.struct.defines()})
+                        for stage in ("MARK", "PLAN", "SPLIT", "MERGE")}
         # no previous order yet: every key counts as moved, so the first sort is the full one
         self.previous_key = ctx.buffer(np.full(n, PAD_KEY, dtype=np.uint32).tobytes())
         self.flags = ctx.buffer(reserve=(n + 1) * 4)
         self.moved_pairs = ctx.buffer(reserve=size * 8)
         self.kept_pairs = ctx.buffer(reserve=n * 8)
-        self.plan = ctx.buffer(reserve=(4 + 3 * max(1, self.n_passes)) * 4)
         self.scan = ExclusiveScan(n + 1)
         self.owned = [self.schedule, self.previous_key, self.flags, self.moved_pairs,
                       self.kept_pairs, self.plan]
@@ -251,141 +284,113 @@ class IncrementalSort:
         self.owned = []
         self.n = self.size = 0
 
-    def sort(self, pairs: PingPong, n: int, cell_start: GpuArray | None = None) -> None:
+    def run(self, state: State) -> None:
+        pairs, n = state.pairs, state.n
         if n != self.n:
             self._allocate(n)
-        buffers = {0: pairs.front, 1: self.previous_key, 2: self.flags, 3: self.moved_pairs,
-                   4: self.kept_pairs, 5: pairs.back, 6: self.plan, 7: self.schedule}
+        arrays = {"pairs": pairs.front, "previous_key": self.previous_key, "flags": self.flags,
+                  "moved": self.moved_pairs, "kept": self.kept_pairs, "sorted": pairs.back,
+                  "plan": self.plan.buffer, "schedule": self.schedule}
         uniforms = {"u_n": n, "u_limit": int(self.limit * n), "u_block": self.network.block,
                     "u_passes": self.n_passes}
         k = self.kernels
-        k["MARK"].run(n, buffers, **uniforms)
+        k["MARK"].run(n, arrays, **uniforms)
         self.scan.run(self.flags, n + 1)
-        k["PLAN"].run(1, buffers, **uniforms)
-        k["SPLIT"].run(self.size, buffers, **uniforms)
-        self.network.run_indirect(self.moved_pairs, self.plan, 16)
-        k["MERGE"].run(self.size, buffers, **uniforms)
+        k["PLAN"].run(1, arrays, **uniforms)
+        k["SPLIT"].run(self.size, arrays, **uniforms)
+        self.network.run_indirect(self.moved_pairs, self.plan, "passes")
+        k["MERGE"].run(self.size, arrays, **uniforms)
         pairs.swap()
         pairs.front.sync()
-
-    def _plan(self) -> np.ndarray:
-        return np.frombuffer(self.plan.read(), dtype=np.uint32)
 
     @property
     def moved(self) -> int:
         """Pairs whose key changed in the last sort (a read-back: call after the step)."""
-        return int(self._plan()[0])
+        return int(self.plan.read()["moved"])
 
     @property
     def fell_back(self) -> bool:
-        return bool(self._plan()[1])
+        return bool(self.plan.read()["full"])
 
     @property
     def passes(self) -> int:
         """Dispatches that did work in the last sort (a read-back: call after the step)."""
         if not self.size:
             return 0
-        groups = self._plan()[4:4 + 3 * self.n_passes:3]
+        groups = np.atleast_2d(self.plan.read()["passes"])[: self.n_passes, 0]
         return 4 + self.scan.dispatches(self.n + 1) + int(np.count_nonzero(groups))
 
 
-SORTS = {"bitonic": BitonicSort, "counting": CountingSort, "incremental": IncrementalSort}
-#: the compute backend's sorts; the counting and incremental sorts are compute kernels anyway
-COMPUTE_SORTS = {**SORTS, "bitonic": BitonicSortCompute}
-
-
-class Sort(Protocol):
-    """The interface every sort implements (a variant is chosen by name, ``[grid] sort``)."""
-
-    name: str
-    writes_cell_start: bool
-
-    @property
-    def passes(self) -> int: ...
-
-    def sort(self, pairs: PingPong, n: int, cell_start: GpuArray | None = None) -> None: ...
-
-    def release(self) -> None: ...
-
-
-def make_sort(name: str, n_keys: int = 0, backend: str = "vertex", **options: float) -> Sort:
-    """The sort called ``name`` (``[grid] sort``) for the backend (``vertex`` or ``compute``)."""
-    registry = COMPUTE_SORTS if backend == "compute" else SORTS
-    if name not in registry:
-        raise ValueError(f"unknown sort {name!r}; expected one of {', '.join(registry)}")
-    if name == "bitonic" and backend == "vertex":
-        return BitonicSort(**options)  # type: ignore[arg-type]
-    return registry[name](n_keys, **options)
-
-
 class CellKeys:
-    """Stage 1 (calcHash): pairs[i] = (cell key of particle in slot i, i), padded."""
+    """Stage 1 (calcHash): pairs[i] = (cell key of particle in slot i, i), padded; a vertex
+    pass, or with ``kernel`` its compute twin (the compute backend), same shader file."""
 
-    def __init__(self, defines: dict[str, object]) -> None:
-        self.pass_ = Pass("cell_keys", defines, ["v_pair"])
+    kernel = False
 
-    def run(self, position: GpuArray, pairs: GpuArray, n: int) -> None:
-        self.pass_.run(pairs.n, pairs, {"u_position": position}, u_count=n)
+    def __init__(self, scene: Scene | None, defines: dict[str, object]) -> None:
+        self.program = Kernel("cell_keys", defines) if self.kernel else Pass("cell_keys", defines)
+
+    def run(self, state: State) -> None:
+        pairs = state.pairs.front
+        self.program.run(pairs.n, {"u_position": state.position.front, "pair": pairs},
+                         u_count=state.n, u_size=pairs.n)
+
+    def release(self) -> None:
+        """A pass holds no buffers."""
 
 
-class CellKeysCompute:
-    """Stage 1 as a compute kernel (the compute backend), same shader file."""
-
-    def __init__(self, defines: dict[str, object]) -> None:
-        self.kernel = Kernel("cell_keys", defines)
-
-    def run(self, position: GpuArray, pairs: GpuArray, n: int) -> None:
-        self.kernel.run(pairs.n, {0: position, 1: pairs}, u_count=n, u_size=pairs.n)
+class CellKeysCompute(CellKeys):
+    kernel = True
 
 
 class Reorder:
-    """Gather position, velocity and id into the order of the sorted pairs."""
+    """Gather position, velocity and id into the order of the sorted pairs.  The compute twin
+    keeps the textures in step for the vertex-shader passes that may read the particles next
+    (step control, surface)."""
 
-    def __init__(self) -> None:
-        self.pass_ = Pass("reorder", None, ["v_position", "v_velocity", "v_id"], "separate")
+    kernel = False
 
-    def run(self, pairs: GpuArray, position: PingPong, velocity: PingPong, ids: PingPong,
-            n: int) -> None:
-        self.pass_.run(n, [position.back, velocity.back, ids.back],
-                       {"u_pairs": pairs, "u_position": position.front,
-                        "u_velocity": velocity.front, "u_ids": ids.front})
-        position.swap()
-        velocity.swap()
-        ids.swap()
+    def __init__(self, scene: Scene | None = None, defines: object = None) -> None:
+        self.program = Kernel("reorder") if self.kernel else Pass("reorder")
 
-
-class ReorderCompute:
-    """The reorder as a compute kernel (the compute backend); textures are kept in step for
-    the vertex-shader passes that may read the particles next (step control, surface)."""
-
-    def __init__(self) -> None:
-        self.kernel = Kernel("reorder")
-
-    def run(self, pairs: GpuArray, position: PingPong, velocity: PingPong, ids: PingPong,
-            n: int) -> None:
-        self.kernel.run(n, {0: pairs, 1: position.front, 2: velocity.front, 3: ids.front,
-                            4: position.back, 5: velocity.back, 6: ids.back})
+    def run(self, state: State) -> None:
+        position, velocity, ids = state.position, state.velocity, state.ids
+        self.program.run(state.n, {"u_pairs": state.pairs.front, "u_position": position.front,
+                                   "u_velocity": velocity.front, "u_ids": ids.front,
+                                   "position": position.back, "velocity": velocity.back,
+                                   "id": ids.back})
         for array in (position, velocity, ids):
             array.swap()
-            array.front.sync()
+            if self.kernel:
+                array.front.sync()
+
+    def release(self) -> None:
+        """A pass holds no buffers."""
 
 
-def gpu_sort(keys: np.ndarray, method: str = "bitonic", backend: str = "vertex",
+class ReorderCompute(Reorder):
+    kernel = True
+
+
+def gpu_sort(keys: np.ndarray, sort: type = BitonicSort,
              **options: float) -> tuple[np.ndarray, np.ndarray]:
-    """Sort keys on the GPU alone (for tests and benchmarks): sorted keys and permutation.
-
-    The counting sort's key range is taken as 0 .. max(keys)."""
+    """Sort keys on the GPU alone with the stage class ``sort`` (for tests and benchmarks):
+    sorted keys and permutation.  A counting sort counts into 0 .. max(keys)."""
     keys = np.asarray(keys)
     if keys.ndim != 1 or keys.size == 0:
         raise ValueError("keys must be a non-empty 1-D array")
     if keys.min() < 0 or keys.max() >= int(PAD_KEY):
         raise ValueError("keys must lie in [0, 2^32 - 1)")
     pairs = pairs_for(keys)
-    buffers = PingPong.like(len(pairs), 2, "u4")
+    counting = sort is CountingSort
+    state = State(n=len(keys), pairs=PingPong.like(len(pairs), 2, "u4"),
+                  cell_start=GpuArray(int(keys.max()) + 2, 1, "i4") if counting else None)
+    sorter = sort(keys=int(keys.max()) + 1, **options) if counting else sort(**options)
     try:
-        buffers.front.upload(pairs)
-        make_sort(method, int(keys.max()) + 1, backend, **options).sort(buffers, len(keys))
-        out = buffers.front.read()[: len(keys)]
+        state.pairs.front.upload(pairs)
+        sorter.run(state)
+        out = state.pairs.front.read()[: len(keys)]
     finally:
-        buffers.release()
+        sorter.release()
+        state.release()
     return out[:, 0].astype(np.int64), out[:, 1].astype(np.int64)

@@ -12,15 +12,19 @@ caller.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from fluidbench import kernels
 from fluidbench.errors import DivergedError
 from fluidbench.gl import GpuArray, Kernel, Pass, PingPong
-from fluidbench.scene import Scene
+from fluidbench.stages import State
 
-FAN_IN = 16  # elements per invocation and level, as in max_speed.glsl
+if TYPE_CHECKING:
+    from fluidbench.scene import Scene
+
+FAN_IN = 16  # elements an invocation reduces, in max_speed.glsl and fluid_bounds.glsl
 CHECK_EVERY = 16  # steps between reads of the clock
 
 
@@ -35,75 +39,80 @@ def reduction_sizes(n: int) -> list[int]:
 
 
 class StepControl:
-    """The GPU clock of a simulation: ``dt`` buffer the force pass reads, and the checks."""
+    """The GPU clock of a simulation (``state.clock``: the dt the force pass reads, the
+    simulated time, the first step that broke the bound), advanced after every step, and the
+    check that reads it."""
 
-    def __init__(self, scene: Scene, defines: dict[str, object], n: int) -> None:
+    def __init__(self, scene: Scene, defines: dict[str, object]) -> None:
         self.scene = scene
-        self.n = n
-        self.reduce = Pass("max_speed", defines, ["v_speed"])
-        self.tick = Pass("step_clock", defines, ["v_clock"])
-        self.levels = [GpuArray(size, 2) for size in reduction_sizes(n)]
-        self.clock = PingPong.like(1, 4)
-        self.clock.front.upload(np.array([scene.sph.dt, 0.0, -1.0, 0.0]))
+        self.reduce = Pass("max_speed", {**defines, "FAN_IN": FAN_IN})
+        self.tick = Pass("step_clock", defines)
+        self.levels = [GpuArray(size, 2) for size in reduction_sizes(scene.n)]
 
-    def after_step(self, velocity: GpuArray, step: int) -> None:
-        """Reduce the new velocities and advance the clock (no read-back)."""
-        source, count = velocity, self.n
+    @staticmethod
+    def start(scene: Scene, clock: PingPong) -> None:
+        """The clock of a simulation that has not stepped: dt, t = 0, no bad step."""
+        clock.front.upload(np.array([scene.sph.dt, 0.0, -1.0, 0.0]))
+
+    def run(self, state: State) -> None:
+        """Reduce the new velocities and advance the clock (no read-back); ``state.step`` is
+        the step just taken."""
+        velocity = state.velocity.front
+        source, count = velocity, state.n
         for level in self.levels:
-            self.reduce.run(level.n, level, {"u_source": source}, u_count=count,
+            self.reduce.run(level.n, {"u_source": source, "speed": level}, u_count=count,
                             u_first=int(source is velocity))
             source, count = level, level.n
-        self.tick.run(1, self.clock.back, {"u_speed": source, "u_clock": self.clock.front},
-                      u_dt=self.scene.sph.dt, u_step=float(step))
-        self.clock.swap()
+        clock = state.clock
+        self.tick.run(1, {"u_speed": source, "u_clock": clock.front, "clock": clock.back},
+                      u_dt=self.scene.sph.dt, u_step=float(state.step))
+        clock.swap()
 
-    def read(self) -> np.ndarray:
+    @staticmethod
+    def read(state: State) -> np.ndarray:
         """The clock: (dt of the next step, simulated time, first bad step or -1, its speed)."""
-        return self.clock.front.read()[0].astype(np.float64)
+        return state.clock.front.read()[0].astype(np.float64)
 
-    def check(self) -> None:
+    def check(self, state: State) -> None:
         """Raise :class:`DivergedError` if any step since the start broke the bound."""
-        _, _, first, speed = self.read()
+        _, _, first, speed = self.read(state)
         if first >= 0:
             raise DivergedError(diverged_message(self.scene, int(first), float(speed)))
 
     @property
     def nbytes(self) -> int:
-        return sum(level.nbytes for level in self.levels) + self.clock.nbytes
+        return sum(level.nbytes for level in self.levels)
 
     def release(self) -> None:
         for level in self.levels:
             level.release()
-        self.clock.release()
 
 
 class FluidBounds:
-    """The particles' bounding box, reduced on the GPU (fluid_bounds.glsl) into ``box``: two
-    float texels (min xyz, max xyz), domain-local, that passes read with no read-back."""
+    """The particles' bounding box, reduced on the GPU (fluid_bounds.glsl) into
+    ``state.bounds``: two float texels (min xyz, max xyz), domain-local, that passes read with
+    no read-back."""
 
-    FAN_IN = 16  # particles per invocation, as in fluid_bounds.glsl
     _RESET = np.array([np.finfo(np.float32).max] * 4 + [0.0] * 4, dtype=np.float32)
 
-    def __init__(self) -> None:
-        self.kernel = Kernel("fluid_bounds")
-        self.box = GpuArray(2, 4)
+    def __init__(self, scene: Scene | None = None, defines: object = None) -> None:
+        self.kernel = Kernel("fluid_bounds", {"FAN_IN": FAN_IN})
 
-    def run(self, position: GpuArray, n: int) -> None:
-        self.box.buffer.write(self._RESET.tobytes())
-        self.kernel.run(-(-n // self.FAN_IN), {0: position, 1: self.box}, u_count=n)
-        self.box.sync()
+    def run(self, state: State) -> None:
+        box = state.bounds
+        box.buffer.write(self._RESET.tobytes())
+        self.kernel.run(-(-state.n // FAN_IN),
+                        {"position": state.position.front, "bounds": box}, u_count=state.n)
+        box.sync()
 
-    def read(self) -> tuple[np.ndarray, np.ndarray]:
+    @staticmethod
+    def read(state: State) -> tuple[np.ndarray, np.ndarray]:
         """(min, max) of the last run, float64 3-vectors."""
-        box = self.box.read().astype(np.float64)
+        box = state.bounds.read().astype(np.float64)
         return box[0, :3], box[1, :3]
 
-    @property
-    def nbytes(self) -> int:
-        return self.box.nbytes
-
     def release(self) -> None:
-        self.box.release()
+        """A kernel holds no buffers."""
 
 
 def bounds_reference(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -12,8 +12,9 @@ import pytest
 
 from fluidbench import gl
 from fluidbench.pipeline import Simulation
+from fluidbench.registry import MESH_METHODS
+from fluidbench.registry import mesher as make_mesher
 from fluidbench.scene import Scene
-from fluidbench.stages.mesh import METHODS, make_mesher
 
 SAMPLES = [32, 64, 128]
 
@@ -30,36 +31,35 @@ def drop(request):
 
 
 def _info(benchmark, sim, **extra):
-    grid = sim.surface.grid
+    grid = sim.gpu.grid
     benchmark.extra_info.update({"S": grid.samples, "N": sim.n, "scene": sim.scene.name,
                                  "renderer": gl.renderer(), "clock": "wall", **extra})
 
 
 def test_field(benchmark, ctx, drop):
-    surface, b = drop.surface, drop.buffers
+    surface = drop.surface
 
     def run():
-        surface.field_stage.run(b.position.front, b.density, b.cell_start, surface.field,
-                                surface.grid)
+        surface.run_field(drop.gpu)
         gl.context().finish()
 
-    _info(benchmark, drop, stage="field", variant="full", samples=surface.grid.n)
+    _info(benchmark, drop, stage="field", variant="full", samples=drop.gpu.grid.n)
     benchmark.pedantic(run, setup=gl.context().finish, rounds=3, warmup_rounds=1)
 
 
-@pytest.mark.parametrize("method", sorted(METHODS))
+@pytest.mark.parametrize("method", sorted(MESH_METHODS))
 def test_marching_cubes(benchmark, ctx, drop, method):
-    surface = drop.surface
-    mesher = make_mesher(method)
+    surface, gpu = drop.surface, drop.gpu
+    mesher = make_mesher(method, closed=True)
     frame, view = surface.renderer.frame, surface.renderer.view
-    triangles = mesher.capture(surface.field, surface.grid, surface.iso).n_triangles
+    triangles = mesher.capture(gpu.field, gpu.grid, surface.iso).n_triangles
 
     def run():
-        mesher.run(surface.field, surface.grid, surface.iso, frame, view)
+        mesher.draw(gpu.field, gpu.grid, surface.iso, frame, view)
         gl.context().finish()
 
     _info(benchmark, drop, stage="mesh", variant=method, triangles=triangles,
-          cells=surface.grid.cells, frame="x".join(map(str, frame.size)))
+          cells=gpu.grid.cells, frame="x".join(map(str, frame.size)))
     try:
         benchmark.pedantic(run, setup=gl.context().finish, rounds=3, warmup_rounds=1)
     finally:
@@ -70,8 +70,8 @@ def test_marching_cubes(benchmark, ctx, drop, method):
 def test_skimage_marching_cubes(benchmark, drop, method):
     from skimage.measure import marching_cubes
 
-    values = drop.surface.values()
-    spacing = tuple(drop.surface.grid.spacing)
+    values = drop.field()
+    spacing = tuple(drop.gpu.grid.spacing)
     result = {}
 
     def run():

@@ -1,5 +1,6 @@
-"""pytest-benchmark benchmarks of the issue-5 variants beside the report's methods, measured
-side by side in one run (``pytest tests/benchmarks/test_bench_variants.py --benchmark-only``).
+"""pytest-benchmark benchmarks of the variants beyond the report beside the report's methods,
+measured side by side in one run
+(``pytest tests/benchmarks/test_bench_variants.py --benchmark-only``).
 
 Sorts on random keys (nothing to exploit) and on a coherent dam-break step (what the
 incremental sort is for); whole 64K dam-break steps for every sort on both backends; the three
@@ -13,13 +14,13 @@ import numpy as np
 import pytest
 
 from fluidbench import gl, kernels
-from fluidbench.gl import PingPong
+from fluidbench.bench.workloads import SortWorkload
 from fluidbench.pipeline import Simulation, variant_name
+from fluidbench.registry import mesher as make_mesher
 from fluidbench.scene import QueryCoverageWarning, Scene
 from fluidbench.stages.field import FieldReuse, SampleGrid
-from fluidbench.stages.mesh import make_mesher, upload_field
+from fluidbench.stages.mesh import draw_surface, upload_field
 from fluidbench.stages.render import Frame
-from fluidbench.stages.sort import make_sort, next_pow2, pairs_for
 
 SORTS = [("bitonic", "vertex"), ("bitonic", "compute"), ("counting", "vertex"),
          ("incremental", "vertex")]
@@ -44,25 +45,22 @@ def finish():
 @pytest.mark.parametrize("sort, backend", [s for s in SORTS if s[0] != "incremental"])
 @pytest.mark.parametrize("n", [1 << 16, 1 << 18])
 def test_sort_random_keys(benchmark, ctx, sort, backend, n):
-    cells = 32**3
-    rng = np.random.default_rng()
-    sorter = make_sort(sort, cells, backend)
-    pairs = PingPong.like(next_pow2(n), 2, "u4")
+    workload = SortWorkload({"N": n, "C": 32}, sort, backend)
 
     def setup():
-        pairs.front.upload(pairs_for(rng.integers(0, cells, n)))
+        workload.setup()
         finish()
 
     def run():
-        sorter.sort(pairs, n)
+        workload.sorter.run(workload.state)
         finish()
 
     benchmark.extra_info.update({"variant": variant_name(sort, backend), "N": n, "keys": "random"})
     try:
         benchmark.pedantic(run, setup=setup, rounds=5, warmup_rounds=1)
-        benchmark.extra_info["passes"] = sorter.passes
+        benchmark.extra_info["passes"] = workload.sorter.passes
     finally:
-        pairs.release()
+        workload.close()
 
 
 @pytest.mark.parametrize("sort, backend", SORTS)
@@ -71,16 +69,15 @@ def test_sort_coherent_dam_break_step(benchmark, ctx, sort, backend, n):
     """The sort of one dam-break step at the scene's dt: keys computed in the order of the
     last sort, as the pipeline hands them over."""
     sim = dam_break(n, **{"grid.sort": sort, "backend": backend})
-    b = sim.buffers
     sim.step(2)
 
     def setup():
         sim.step(1)
-        sim.cell_keys.run(b.position.front, b.pairs.front, sim.n)
+        sim.cell_keys.run(sim.gpu)
         finish()
 
     def run():
-        sim.sorter.sort(b.pairs, sim.n, b.cell_start)
+        sim.sorter.run(sim.gpu)
         finish()
 
     benchmark.extra_info.update({"variant": variant_name(sort, backend), "N": sim.n,
@@ -124,7 +121,7 @@ def test_marching_cubes_forms(benchmark, ctx, method, samples):
     frame = Frame((640, 480))
 
     def run():
-        mesher.run(array, grid, 0.0, frame)
+        draw_surface(mesher, array, grid, 0.0, frame)
         finish()
 
     benchmark.extra_info.update({"variant": method, "S": samples})
@@ -146,9 +143,8 @@ def test_field_reuse_drop(benchmark, ctx, eps_h):
         scene = Scene.load("drop").scaled(1 << 16).with_values({"surface.samples": 64})
     sim = Simulation(scene)
     sim.surface.every = 0
-    surface, b = sim.surface, sim.buffers
-    stage = surface.field_stage if eps_h is None else FieldReuse(
-        kernels.shader_defines(scene), eps_h * scene.sph.smoothing_length, sim.spec)
+    stage = sim.surface.field_stage if eps_h is None else FieldReuse(
+        scene, kernels.shader_defines(scene), eps=eps_h * scene.sph.smoothing_length)
 
     def setup():
         sim.step(1)
@@ -157,8 +153,7 @@ def test_field_reuse_drop(benchmark, ctx, eps_h):
         finish()
 
     def run():
-        stage.run(b.position.front, b.density, b.cell_start, surface.field, surface.grid,
-                  ids=b.ids.front)
+        stage.run(sim.gpu)
         finish()
 
     benchmark.extra_info.update({"variant": "full" if eps_h is None else "reuse",

@@ -32,8 +32,7 @@ from fluidbench.bench.peers.process import (
     PeerProcess,
     PeerUnavailable,
 )
-from fluidbench.scene import MESH_METHODS
-from fluidbench.stages.sort import SORTS
+from fluidbench.registry import MESH_METHODS, SORTS
 
 __all__ = ["TOOLS", "Tool", "PeerCrashed", "PeerFailed", "PeerMissing", "PeerProcess",
            "PeerUnavailable", "start", "tools_for"]

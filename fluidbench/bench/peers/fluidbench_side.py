@@ -29,7 +29,6 @@ from typing import Any
 
 import numpy as np
 
-from fluidbench.bench.peers.process import NotHere
 from fluidbench.bench.peers.work import grid_work, mesh_metrics, mesh_work, neighbours_seen
 from fluidbench.bench.peers.work import step_scene as shared_step_scene
 
@@ -91,17 +90,10 @@ class GridBuild:
 
 
 def best_values() -> dict[str, Any]:
-    """The fastest complete configuration this checkout has: the counting sort when it exists
-    (atomics and a scan instead of a comparison network), the compute-shader backend when the
-    pipeline has one, and the cell27 query (every neighbour within h, as the peers see)."""
-    from fluidbench.pipeline import BACKENDS
-    from fluidbench.stages.sort import SORTS
-
-    values: dict[str, Any] = {"grid.query": "cell27"}
-    values["grid.sort"] = "counting" if "counting" in SORTS else "bitonic"
-    if "compute" in BACKENDS:
-        values["backend"] = "compute"
-    return values
+    """The fastest complete configuration: the counting sort (atomics and a scan instead of a
+    comparison network), the compute-shader backend, and the cell27 query (every neighbour
+    within h, as the peers see)."""
+    return {"grid.query": "cell27", "grid.sort": "counting", "backend": "compute"}
 
 
 class SimulationStep:
@@ -134,25 +126,25 @@ class SimulationStep:
 
 class MarchingCubesForm:
     def __init__(self, params: Mapping[str, Any], method: str) -> None:
-        try:
-            from fluidbench.stages.field import SampleGrid
-            from fluidbench.stages.mesh import METHODS, make_mesher, upload_field
-        except ImportError as exc:
-            raise NotHere(f"fluidbench's marching cubes is not in this checkout ({exc})") from exc
-        if method not in METHODS:
-            raise NotHere(f"fluidbench marching cubes {method!r} is not built yet "
-                          f"(built: {', '.join(METHODS)})")
+        from fluidbench import registry
+        from fluidbench.stages.field import SampleGrid
+        from fluidbench.stages.mesh import upload_field
+        from fluidbench.stages.render import Frame
+
         self.work = w = mesh_work(int(params["S"]), int(params.get("seed", 0)))
         self.grid = SampleGrid.from_bounds((0.0, 0.0, 0.0), (1.0, 1.0, 1.0), w.samples)
         # phi alone, node x fastest (the stages' linear order, and VTK's)
         self.field = upload_field(np.ravel(w.field, order="F"), self.grid)
-        self.mesher = make_mesher(method)
+        self.mesher = registry.mesher(method)
+        self.frame = Frame((640, 480))
 
     def setup(self) -> None:
         """The field is an input, unchanged between repetitions, as the peers' is."""
 
     def _drawn(self) -> None:
-        self.mesher.run(self.field, self.grid, self.work.iso)
+        from fluidbench.stages.mesh import draw_surface
+
+        draw_surface(self.mesher, self.field, self.grid, self.work.iso, self.frame)
 
     def _timed(self) -> Any:
         """What the mesh row times: the extraction alone where the form has one."""
@@ -182,8 +174,7 @@ PEERS: dict[str, Any] = {
 
 
 def _register() -> None:
-    from fluidbench.scene import MESH_METHODS
-    from fluidbench.stages.sort import SORTS
+    from fluidbench.registry import MESH_METHODS, SORTS
 
     for sort in SORTS:
         PEERS[f"fluidbench-{sort}"] = lambda params, sort=sort: GridBuild(params, sort)

@@ -1,0 +1,185 @@
+"""The names a user writes, in a scene file, on the command line or in an experiment, and what
+each one chooses, in one table: scene validation, the CLI's choices, the pipeline and the
+benchmark harness all read it, so every name exists in exactly one place.
+
+A new variant of a stage is a shader (or a define of one), an implementation of the stage's
+shape (:class:`fluidbench.stages.Stage`) and one line here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from fluidbench.errors import InputError
+from fluidbench.stages.density import Density, DensityCompute
+from fluidbench.stages.field import Field, FieldCompute, FieldReuse
+from fluidbench.stages.force import ForceIntegrate, ForceIntegrateCompute
+from fluidbench.stages.index import CellStart, CellStartCompute, CellStartOfSort
+from fluidbench.stages.mesh import (
+    ClassicMarchingCubes,
+    CompactMarchingCubes,
+    GeometryMarchingCubes,
+    Mesher,
+)
+from fluidbench.stages.sort import (
+    BitonicSort,
+    BitonicSortCompute,
+    CellKeys,
+    CellKeysCompute,
+    CountingSort,
+    IncrementalSort,
+    Reorder,
+    ReorderCompute,
+)
+
+if TYPE_CHECKING:
+    from fluidbench.scene import Scene
+    from fluidbench.stages import Stage
+
+
+@dataclass(frozen=True)
+class Choice:
+    """A name a user writes, what it means, and its implementation on each backend (the
+    vertex-shader passes of the report, or their compute-shader twins); ``webgl2``: it runs
+    in a browser, whose WebGL2 has vertex passes and transform feedback alone."""
+
+    name: str
+    help: str
+    vertex: type | None = None
+    compute: type | None = None
+    webgl2: bool = False
+
+    def on(self, backend: str) -> type:
+        impl = self.vertex if backend == "vertex" else self.compute
+        if impl is None:
+            raise ValueError(f"{self.name} has no {backend} implementation")
+        return impl
+
+
+def _table(*choices: Choice) -> dict[str, Choice]:
+    return {c.name: c for c in choices}
+
+
+def names(table: Mapping[str, Choice]) -> tuple[str, ...]:
+    return tuple(table)
+
+
+SORTS = _table(
+    Choice("bitonic", "the report's bitonic network, every step in full", BitonicSort,
+           BitonicSortCompute, webgl2=True),
+    Choice("counting", "atomic counts per cell, a scan, a scatter: current GPU codes' binning",
+           CountingSort, CountingSort),
+    Choice("incremental", "the report's proposal: sort only the keys that changed, then merge",
+           IncrementalSort, IncrementalSort),
+)
+QUERIES = _table(
+    Choice("corner8", "the report's 8 cells around the nearest cell corner: sees h <= cell / 2",
+           webgl2=True),
+    Choice("cell27", "the 27 cells around a particle's own: sees h <= cell", webgl2=True),
+)
+KEYS = _table(
+    Choice("linear", "cell keys x + C (y + C z): a row of cells is one span", webgl2=True),
+    Choice("morton", "Z-order cell keys", webgl2=True),
+)
+
+
+@dataclass(frozen=True)
+class Backend:
+    """The implementations of the particle stages for one ``backend`` of the scene."""
+
+    name: str
+    help: str
+    keys: type[CellKeys]
+    reorder: type[Reorder]
+    index: type[CellStart]
+    density: type[Density] | type[DensityCompute]
+    force: type[ForceIntegrate]
+    field: type[Field]
+    webgl2: bool = False
+    neighbour_list: bool = False  # density hands force a NeighbourList
+
+
+BACKENDS = {b.name: b for b in (
+    Backend("vertex", "the report's vertex-shader passes, their outputs captured by transform "
+            "feedback (GLES 3.0, WebGL2)", CellKeys, Reorder, CellStart, Density,
+            ForceIntegrate, Field, webgl2=True),
+    Backend("compute", "their compute-shader twins (GLES 3.1), with neighbour lists",
+            CellKeysCompute, ReorderCompute, CellStartCompute, DensityCompute,
+            ForceIntegrateCompute, FieldCompute, neighbour_list=True),
+)}
+MESH_METHODS = _table(
+    Choice("classic", "the report's classify pass, then 15 vertex invocations a cell",
+           ClassicMarchingCubes, ClassicMarchingCubes, webgl2=True),
+    Choice("geometry", "the report's geometry shader: one invocation a cell emits its triangles",
+           GeometryMarchingCubes, GeometryMarchingCubes),
+    Choice("compact", "stream compaction in compute shaders, one vertex per crossed edge",
+           CompactMarchingCubes, CompactMarchingCubes),
+)
+#: How the field is evaluated: in full every time, or reusing the last one ([surface] reuse).
+FIELD_MODES = _table(
+    Choice("full", "every sample, every evaluation", Field, FieldCompute, webgl2=True),
+    Choice("reuse", "the report's proposal: only the samples a changed particle reaches",
+           FieldReuse, FieldReuse),
+)
+SURFACE_BOUNDS = _table(
+    Choice("domain", "every sample of the domain is evaluated", webgl2=True),
+    Choice("fluid", "samples beyond h of the fluid's box skip the query (the same field)"),
+)
+SURFACE_NORMALS = _table(
+    Choice("gradient", "the field's SPH gradient, summed with phi", webgl2=True),
+    Choice("differences", "phi alone (a quarter of the memory), normals by differences",
+           webgl2=True),
+)
+WALL_TERMS = _table(
+    Choice("touched", "the walls the fluid cannot reach before the next check compiled out"),
+    Choice("all", "every wall's terms evaluated", webgl2=True),
+)
+PROFILES = _table(
+    Choice("quick", "tiny sizes: every experiment in about a minute (the tests' profile)"),
+    Choice("default", "every experiment within about 20 minutes on a 2-core CPU (llvmpipe)"),
+    Choice("full", "the report's sizes and beyond, for GPUs"),
+)
+
+
+# --------------------------------------------------------------------------- stages by name
+
+
+def sort_stage(scene: Scene, defines: Mapping[str, object]) -> Stage:
+    """The scene's ``[grid] sort`` on its backend."""
+    return SORTS[scene.grid.sort].on(scene.backend)(scene, defines)
+
+
+def index_stage(scene: Scene, sort: Stage) -> Stage:
+    """The index after ``sort``: only a texture copy where the sort wrote it."""
+    if getattr(sort, "writes_cell_start", False):
+        return CellStartOfSort(scene)
+    return BACKENDS[scene.backend].index(scene)
+
+
+def field_stage(scene: Scene, defines: Mapping[str, object]) -> Stage:
+    """``reuse`` when ``[surface] reuse`` > 0, else the full field of the scene's backend."""
+    mode = "reuse" if scene.surface is not None and scene.surface.reuse > 0.0 else "full"
+    return FIELD_MODES[mode].on(scene.backend)(scene, dict(defines))
+
+
+def mesh_stage(scene: Scene, defines: Mapping[str, object] | None = None,
+               closed: bool | None = None) -> Mesher:
+    """The scene's ``[surface] method`` (its surface closes along the domain's walls)."""
+    return MESH_METHODS[scene.surface.method].on(scene.backend)(scene, defines, closed)
+
+
+def mesher(method: str, closed: bool = False) -> Mesher:
+    """A marching-cubes form by name, for any field (not a scene's)."""
+    if method not in MESH_METHODS:
+        raise InputError(f"marching-cubes method {method!r} is not one of "
+                         f"{', '.join(MESH_METHODS)}")
+    return MESH_METHODS[method].on("vertex")(closed=closed)
+
+
+def sort_class(name: str, backend: str = "vertex") -> type:
+    """A sort's implementation by name (for a sort run on its own, without a scene)."""
+    if name not in SORTS:
+        raise ValueError(f"unknown sort {name!r}; expected one of {', '.join(SORTS)}")
+    return SORTS[name].on(backend)

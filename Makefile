@@ -1,6 +1,7 @@
 # Two commands on a fresh clone: `make test` and `make reproduce-figures`.
 # Both bootstrap: a virtual environment, `pip install -e .[dev]`, and glslang-tools from apt
-# when glslangValidator is missing and apt is usable.
+# when glslangValidator is missing and apt is usable; `make test` also Debian's chromium (the
+# browser tests drive it through Playwright from pip, which downloads no browser of its own).
 
 PYTHON ?= python3
 VENV   := .venv
@@ -8,7 +9,9 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 PROFILE ?= default
 
-.PHONY: setup test bench reproduce-figures quick-figures peers device-pack gpu-targets lint clean
+CHROMIUM ?= /usr/bin/chromium
+
+.PHONY: setup chromium test bench reproduce-figures quick-figures peers device-pack gpu-targets lint clean
 
 setup: $(STAMP) glslang
 
@@ -26,7 +29,16 @@ glslang:
 	      || echo "note: could not install glslang-tools; ES validation tests will be skipped"; \
 	  else echo "note: glslangValidator missing and apt unusable; ES validation tests skipped"; fi; }
 
-test: setup
+# The browser tests are skipped, saying why, where chromium cannot be had.
+chromium:
+	@test -x $(CHROMIUM) || { \
+	  if command -v apt-get >/dev/null 2>&1 && [ "$$(id -u)" = 0 ]; then \
+	    (apt-get update -qq && apt-get install -y -qq --no-install-recommends chromium \
+	      fonts-liberation) >/dev/null 2>&1 \
+	      || echo "note: could not install chromium; the browser tests will be skipped"; \
+	  else echo "note: $(CHROMIUM) missing and apt unusable; the browser tests will be skipped"; fi; }
+
+test: setup chromium
 	$(BIN)/python -m pytest -q
 
 bench: setup

@@ -1,0 +1,846 @@
+// The executor: replays a record of what fluidbench/gl.py issued, op by op, and times its
+// stages.  The format is fluidbench/web/record.py's ("fluidbench-record/1"); the names are
+// gl.py's: a program, an array (a buffer that passes write plus the texture passes read), a
+// pass, a sync, a stage.  It knows nothing of what the passes compute.
+//
+// Everything a repetition touches is made when a record is loaded: GL objects, typed arrays,
+// uniform locations, the transform-feedback objects of each set of outputs, and one closure
+// per op.  A repetition only calls them, so what it times is the GL work and the calls that
+// issue it, never allocation or a garbage collection it caused.
+
+export const FORMAT = "fluidbench-record/1";
+
+/** The record breaks the format: a bug of the recorder or of this executor, never a device's. */
+export class RecordError extends Error {}
+/** This device cannot run the job (a program it does not compile, a GL error, a run that
+ *  diverged): the job's rows say why, and the run goes on. */
+export class JobError extends Error {}
+/** The GL context is gone: nothing measured since can be trusted. */
+export class ContextLost extends Error {
+  constructor() {
+    super("the WebGL context was lost (the browser took the GPU back); reload the page to run again");
+  }
+}
+
+// --------------------------------------------------------------------------- the device
+
+/** The renderer's name: the unmasked one where WEBGL_debug_renderer_info gives it. */
+export function renderer(gl) {
+  const info = gl.getExtension("WEBGL_debug_renderer_info");
+  const name = info ? gl.getParameter(info.UNMASKED_RENDERER_WEBGL) : gl.getParameter(gl.RENDERER);
+  return printable(String(name || "unknown"));
+}
+
+/** A short device name from a renderer string, as the CSV's device column wants it:
+ *  "ANGLE (ARM, Mali-G710, OpenGL ES 3.2)" -> "Mali-G710", "Apple GPU" stays. */
+export function deviceName(name) {
+  for (const soft of ["SwiftShader", "llvmpipe", "lavapipe"]) {
+    if (name.toLowerCase().includes(soft.toLowerCase())) return soft;
+  }
+  let short = name;
+  const angle = /^ANGLE \((.*)\)$/.exec(short);
+  if (angle) {
+    const parts = angle[1].split(", ");
+    short = parts.length >= 2 ? parts[1] : parts[0];
+  }
+  short = short
+    .replace(/^ANGLE Metal Renderer:\s*/i, "")
+    .replace(/\s*\(0x[0-9a-f]+\)/gi, "")
+    .replace(/\s+Direct3D.*$/i, "")
+    .replace(/\s*\((TM|R)\)/gi, "")
+    .replace(/, or similar$/i, "")
+    .trim();
+  return printable(short).slice(0, 100) || "unknown";
+}
+
+function printable(text) {
+  return text.replace(/[^\x20-\x7e\u00a0-\uffff]/g, "").replace(/\s+/g, " ").trim();
+}
+
+/** What the pipeline needs of WebGL2, and what this device has.  Returns null when it meets
+ *  every limit, else one line naming the first it falls short of. */
+export function shortfall(gl) {
+  if (!gl) return "this browser has no WebGL2";
+  if (typeof gl.getBufferSubData !== "function") return "WebGL2 without getBufferSubData";
+  const needs = [
+    // every array is a texture TEX_WIDTH = 2048 wide (gl.py)
+    ["MAX_TEXTURE_SIZE", 2048],
+    // the force pass writes position, velocity and the clock's inputs as separate outputs
+    ["MAX_TRANSFORM_FEEDBACK_SEPARATE_ATTRIBS", 3],
+    // the neighbour passes read keys, cell starts, positions, velocities and densities
+    ["MAX_VERTEX_TEXTURE_IMAGE_UNITS", 5],
+  ];
+  for (const [limit, minimum] of needs) {
+    const value = gl.getParameter(gl[limit]);
+    if (!(value >= minimum)) return `${limit} is ${value}, the pipeline needs ${minimum}`;
+  }
+  for (const dtype of ["f4", "i4", "u4"]) {
+    for (const components of [1, 2, 4]) {
+      const format = textureFormat(gl, dtype, components);
+      const texture = gl.createTexture();
+      gl.bindTexture(gl.TEXTURE_2D, texture);
+      gl.texStorage2D(gl.TEXTURE_2D, 1, format.internal, 1, 1);
+      const error = gl.getError();
+      gl.deleteTexture(texture);
+      if (error !== gl.NO_ERROR) return `no ${format.name} textures (GL error 0x${error.toString(16)})`;
+    }
+  }
+  return null;
+}
+
+function textureFormat(gl, dtype, components) {
+  const bits = { 1: ["R", gl.RED, gl.RED_INTEGER], 2: ["RG", gl.RG, gl.RG_INTEGER],
+                 4: ["RGBA", gl.RGBA, gl.RGBA_INTEGER] }[components];
+  const kinds = {
+    f4: ["32F", gl.FLOAT, false, "sampler2D", "float"],
+    i4: ["32I", gl.INT, true, "isampler2D", "int"],
+    u4: ["32UI", gl.UNSIGNED_INT, true, "usampler2D", "uint"],
+  };
+  const name = bits[0] + kinds[dtype][0];
+  return { name, internal: gl[name], format: kinds[dtype][2] ? bits[2] : bits[1],
+           type: kinds[dtype][1], sampler: kinds[dtype][3], scalar: kinds[dtype][4] };
+}
+
+// --------------------------------------------------------------------------- the executor
+
+// A pass has no fragment stage; WebGL still links a program with one.
+const EMPTY_FRAGMENT = "#version 300 es\nvoid main() {}\n";
+
+// The sync point after a texture copy: one invocation reads texel 0 of the copied texture,
+// so reading its 4-byte output back waits for the copy and everything the copy waited for.
+const FENCE_VERTEX = (sampler, scalar) => `#version 300 es
+precision highp float;
+precision highp int;
+uniform highp ${sampler} u_source;
+out float v_fence;
+void main() { v_fence = float(${scalar}(texelFetch(u_source, ivec2(0), 0).x)); }
+`;
+
+const UNIFORM_TYPES = ["int", "uint", "float", "bool", "vec3", "ivec3", "mat4"];
+const MODES = ["TRIANGLES", "POINTS"];
+
+export class Executor {
+  constructor(gl) {
+    this.gl = gl;
+    this.fenceBytes = new Uint8Array(4);
+    this.pixel = new Uint8Array(4);
+    this.clock = new Float32Array(4);
+    this.fenceBuffer = gl.createBuffer();
+    gl.bindBuffer(gl.COPY_WRITE_BUFFER, this.fenceBuffer);
+    gl.bufferData(gl.COPY_WRITE_BUFFER, 4, gl.DYNAMIC_READ);
+    gl.bindBuffer(gl.COPY_WRITE_BUFFER, null);
+    this.fenceFeedback = gl.createTransformFeedback();
+    gl.bindTransformFeedback(gl.TRANSFORM_FEEDBACK, this.fenceFeedback);
+    gl.bindBufferBase(gl.TRANSFORM_FEEDBACK_BUFFER, 0, this.fenceBuffer);
+    gl.bindTransformFeedback(gl.TRANSFORM_FEEDBACK, null);
+    this.fencePrograms = {};
+    for (const dtype of ["f4", "i4", "u4"]) {
+      const format = textureFormat(gl, dtype, 1);
+      const built = this.compile({ vertex: FENCE_VERTEX(format.sampler, format.scalar),
+                                   fragment: null, varyings: ["v_fence"], capture: "separate" },
+                                 `the ${format.sampler} sync point`);
+      this.fencePrograms[dtype] = { program: built.program,
+                                    location: gl.getUniformLocation(built.program, "u_source") };
+    }
+    this.canvasFence = { wait: () => this.readPixel(null) };
+    this.record = null;
+  }
+
+  // ------------------------------------------------------------------ loading
+
+  /** Make every GL object of the record and compile its ops.  Throws RecordError for a record
+   *  that breaks the format, JobError for one this device cannot run. */
+  load(record) {
+    const gl = this.gl;
+    this.release();
+    if (!record || record.format !== FORMAT) {
+      throw new RecordError(`not a ${FORMAT} record (format ${JSON.stringify(record?.format)})`);
+    }
+    this.record = record;
+    this.programs = [];
+    this.arrays = [];
+    this.textures = [];
+    this.frames = [];
+    this.feedbacks = new Map();
+    this.last = null;
+    const list = (key) => {
+      if (!Array.isArray(record[key])) throw new RecordError(`record.${key} is not a list`);
+      return record[key];
+    };
+    try {
+      list("programs").forEach((spec, i) => {
+        this.programs.push(this.compile(spec, `program ${i}`));
+      });
+      list("arrays").forEach((spec, i) => this.arrays.push(this.makeArray(spec, i, record.texWidth)));
+      list("textures").forEach((spec, i) => this.textures.push(this.makeTexture(spec, i)));
+      list("frames").forEach((spec, i) => this.frames.push(this.makeFrame(spec, i)));
+      this.stages = [];
+      this.setupOps = list("setup").map((op, k) => this.compileOp(op, `setup[${k}]`));
+      this.repetitionOps = list("repetitions").map((ops, r) => {
+        if (!Array.isArray(ops)) throw new RecordError(`repetitions[${r}] is not a list`);
+        return ops.map((op, k) => this.compileOp(op, `repetitions[${r}][${k}]`));
+      });
+      this.ms = new Float64Array(this.stages.length);
+      this.resultArrays = Object.entries(record.results ?? {}).map(
+        ([name, index]) => [name, this.array(index, `results.${name}`)]);
+      this.sizeCanvas();
+      this.checkErrors("making the record's arrays");
+    } catch (error) {
+      this.release();
+      throw error;
+    }
+  }
+
+  compile(spec, where) {
+    const gl = this.gl;
+    if (typeof spec?.vertex !== "string") throw new RecordError(`${where}: no vertex source`);
+    const varyings = spec.varyings ?? [];
+    if (!Array.isArray(varyings)) throw new RecordError(`${where}: varyings is not a list`);
+    if (!["separate", "interleaved"].includes(spec.capture ?? "interleaved")) {
+      throw new RecordError(`${where}: capture ${JSON.stringify(spec.capture)}`);
+    }
+    const shader = (type, source, stage) => {
+      const s = gl.createShader(type);
+      gl.shaderSource(s, source);
+      gl.compileShader(s);
+      if (!gl.getShaderParameter(s, gl.COMPILE_STATUS) && !gl.isContextLost()) {
+        const log = firstLine(gl.getShaderInfoLog(s));
+        gl.deleteShader(s);
+        throw new JobError(`${where}: its ${stage} shader does not compile here: ${log}`);
+      }
+      return s;
+    };
+    const vertex = shader(gl.VERTEX_SHADER, spec.vertex, "vertex");
+    const fragment = shader(gl.FRAGMENT_SHADER, spec.fragment ?? EMPTY_FRAGMENT, "fragment");
+    const program = gl.createProgram();
+    gl.attachShader(program, vertex);
+    gl.attachShader(program, fragment);
+    const separate = spec.capture === "separate";
+    if (varyings.length) {
+      gl.transformFeedbackVaryings(program, varyings,
+                                   separate ? gl.SEPARATE_ATTRIBS : gl.INTERLEAVED_ATTRIBS);
+    }
+    gl.linkProgram(program);
+    gl.deleteShader(vertex);
+    gl.deleteShader(fragment);
+    if (!gl.getProgramParameter(program, gl.LINK_STATUS) && !gl.isContextLost()) {
+      const log = firstLine(gl.getProgramInfoLog(program));
+      gl.deleteProgram(program);
+      throw new JobError(`${where} does not link here: ${log}`);
+    }
+    return { program, varyings, separate, locations: new Map(), where };
+  }
+
+  makeArray(spec, index, texWidth) {
+    const gl = this.gl;
+    const where = `arrays[${index}]`;
+    const { n, components, dtype, width, height } = spec ?? {};
+    if (![1, 2, 4].includes(components) || !["f4", "i4", "u4"].includes(dtype)) {
+      throw new RecordError(`${where}: components ${components}, dtype ${dtype}`);
+    }
+    if (!isCount(n) || !isCount(width) || !isCount(height) || width * height < n || width < 1
+        || height < 1) {
+      throw new RecordError(`${where}: ${n} elements do not fit ${width} x ${height}`);
+    }
+    if (height > 1 && texWidth !== undefined && width !== texWidth) {
+      throw new RecordError(`${where}: ${width} wide, the record's arrays are ${texWidth}`);
+    }
+    const format = textureFormat(gl, dtype, components);
+    const buffer = gl.createBuffer();
+    gl.bindBuffer(gl.COPY_WRITE_BUFFER, buffer);
+    // the whole texture's bytes: the copy into the texture reads every texel of its rows
+    gl.bufferData(gl.COPY_WRITE_BUFFER, width * height * components * 4, gl.DYNAMIC_COPY);
+    gl.bindBuffer(gl.COPY_WRITE_BUFFER, null);
+    const texture = this.makeTextureObject(format, width, height);
+    const array = { index, n, components, dtype, width, height, format, buffer, texture,
+                    label: String(spec.label ?? where), bytes: n * components * 4, staging: null };
+    array.bufferFence = { wait: () => this.readBuffer(buffer) };
+    array.textureFence = { wait: () => this.fenceTexture(array) };
+    return array;
+  }
+
+  makeTextureObject(format, width, height) {
+    const gl = this.gl;
+    const texture = gl.createTexture();
+    gl.activeTexture(gl.TEXTURE0);
+    gl.bindTexture(gl.TEXTURE_2D, texture);
+    gl.texStorage2D(gl.TEXTURE_2D, 1, format.internal, width, height);
+    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.NEAREST);
+    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, gl.NEAREST);
+    return texture;
+  }
+
+  makeTexture(spec, index) {
+    const gl = this.gl;
+    const where = `textures[${index}]`;
+    const { width, height, components, dtype } = spec ?? {};
+    if (![1, 2, 4].includes(components) || !["f4", "i4", "u4"].includes(dtype)
+        || !isCount(width) || !isCount(height)) {
+      throw new RecordError(`${where}: ${width} x ${height}, ${components} x ${dtype}`);
+    }
+    const format = textureFormat(gl, dtype, components);
+    const bytes = decode(spec.data, width * height * components * 4, where);
+    const texture = this.makeTextureObject(format, width, height);
+    gl.texSubImage2D(gl.TEXTURE_2D, 0, 0, 0, width, height, format.format, format.type,
+                     typedView(bytes, dtype));
+    return { texture, width, height };
+  }
+
+  makeFrame(spec, index) {
+    const gl = this.gl;
+    const { width, height } = spec ?? {};
+    if (!isCount(width) || !isCount(height) || width < 1 || height < 1) {
+      throw new RecordError(`frames[${index}]: ${width} x ${height}`);
+    }
+    const colour = gl.createRenderbuffer();
+    gl.bindRenderbuffer(gl.RENDERBUFFER, colour);
+    gl.renderbufferStorage(gl.RENDERBUFFER, gl.RGBA8, width, height);
+    const depth = gl.createRenderbuffer();
+    gl.bindRenderbuffer(gl.RENDERBUFFER, depth);
+    gl.renderbufferStorage(gl.RENDERBUFFER, gl.DEPTH_COMPONENT24, width, height);
+    const framebuffer = gl.createFramebuffer();
+    gl.bindFramebuffer(gl.FRAMEBUFFER, framebuffer);
+    gl.framebufferRenderbuffer(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.RENDERBUFFER, colour);
+    gl.framebufferRenderbuffer(gl.FRAMEBUFFER, gl.DEPTH_ATTACHMENT, gl.RENDERBUFFER, depth);
+    const status = gl.checkFramebufferStatus(gl.FRAMEBUFFER);
+    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    if (status !== gl.FRAMEBUFFER_COMPLETE && !gl.isContextLost()) {
+      throw new JobError(`frames[${index}] (${width} x ${height}) is incomplete here`);
+    }
+    const frame = { framebuffer, colour, depth, width, height };
+    frame.fence = { wait: () => this.readPixel(framebuffer) };
+    return frame;
+  }
+
+  /** The canvas takes the size of the first frame the record presents. */
+  sizeCanvas() {
+    for (const ops of [this.record.setup, ...this.record.repetitions]) {
+      const present = ops.find((op) => op.op === "present");
+      if (present) {
+        const frame = this.frames[present.frame];
+        const canvas = this.gl.canvas;
+        if (canvas.width !== frame.width || canvas.height !== frame.height) {
+          canvas.width = frame.width;
+          canvas.height = frame.height;
+        }
+        return;
+      }
+    }
+  }
+
+  // ------------------------------------------------------------------ ops
+
+  compileOp(op, where) {
+    const kind = op?.op;
+    const compilers = {
+      upload: () => this.compileUpload(op, where),
+      random_pairs: () => this.compileRandomPairs(op, where),
+      stage: () => this.compileStage(op, where),
+      pass: () => this.compilePass(op, where),
+      sync: () => {
+        const array = this.array(op.array, where);
+        return { run: () => this.copy(array) };
+      },
+      clear: () => this.compileClear(op, where),
+      draw: () => this.compileDraw(op, where),
+      check: () => this.compileCheck(op, where),
+      present: () => {
+        const frame = this.frameOf(op.frame, where);
+        return { run: () => this.present(frame) };
+      },
+    };
+    if (!Object.hasOwn(compilers, kind)) {
+      throw new RecordError(`${where}: unknown op ${JSON.stringify(kind)}`);
+    }
+    return compilers[kind]();
+  }
+
+  compileStage(op, where) {
+    if (op.name === null) return { stage: -1 };
+    if (typeof op.name !== "string" || !op.name) {
+      throw new RecordError(`${where}: stage name ${JSON.stringify(op.name)}`);
+    }
+    let slot = this.stages.indexOf(op.name);
+    if (slot < 0) slot = this.stages.push(op.name) - 1;
+    return { stage: slot };
+  }
+
+  compileUpload(op, where) {
+    const gl = this.gl;
+    const array = this.array(op.array, where);
+    const bytes = decode(op.data, array.bytes, where);
+    return { run: () => {
+      gl.bindBuffer(gl.COPY_WRITE_BUFFER, array.buffer);
+      gl.bufferSubData(gl.COPY_WRITE_BUFFER, 0, bytes);
+      gl.bindBuffer(gl.COPY_WRITE_BUFFER, null);
+      this.copy(array);
+    } };
+  }
+
+  compileRandomPairs(op, where) {
+    const gl = this.gl;
+    const array = this.array(op.array, where);
+    const { n, keys } = op;
+    if (array.components !== 2 || array.dtype === "f4") {
+      throw new RecordError(`${where}: random_pairs into ${array.label}, not an array of pairs`);
+    }
+    if (!isCount(n) || n > array.n || !isCount(keys) || keys < 1 || keys > 2 ** 32) {
+      throw new RecordError(`${where}: random_pairs n ${n}, keys ${keys} (array of ${array.n})`);
+    }
+    array.staging ??= new Uint32Array(array.n * 2);
+    const pairs = array.staging;
+    const total = array.n;
+    return { run: () => {
+      for (let s = 0; s < n; s++) {
+        pairs[2 * s] = Math.floor(Math.random() * keys);
+        pairs[2 * s + 1] = s;
+      }
+      for (let s = n; s < total; s++) {
+        pairs[2 * s] = 0xffffffff;
+        pairs[2 * s + 1] = s;
+      }
+      gl.bindBuffer(gl.COPY_WRITE_BUFFER, array.buffer);
+      gl.bufferSubData(gl.COPY_WRITE_BUFFER, 0, pairs);
+      gl.bindBuffer(gl.COPY_WRITE_BUFFER, null);
+      this.copy(array);
+    } };
+  }
+
+  compilePass(op, where) {
+    const gl = this.gl;
+    const program = this.programOf(op.program, where);
+    const count = this.count(op.count, where);
+    const bind = this.binder(program, op, where);
+    if (!Array.isArray(op.outputs) || op.outputs.length < 1) {
+      throw new RecordError(`${where}: a pass needs outputs`);
+    }
+    const outputs = op.outputs.map((i) => this.array(i, `${where}.outputs`));
+    if (program.separate ? outputs.length !== program.varyings.length
+                         : program.varyings.length < 1) {
+      throw new RecordError(`${where}: ${outputs.length} outputs for ${program.where}'s `
+                            + `${program.varyings.length} ${program.separate ? "separate" : "interleaved"} varyings`);
+    }
+    const feedback = this.feedback(program.separate ? outputs : outputs.slice(0, 1));
+    const fence = outputs[0].bufferFence;
+    return { run: () => {
+      bind();
+      gl.enable(gl.RASTERIZER_DISCARD);
+      gl.bindTransformFeedback(gl.TRANSFORM_FEEDBACK, feedback);
+      gl.beginTransformFeedback(gl.POINTS);
+      gl.drawArrays(gl.POINTS, 0, count);
+      gl.endTransformFeedback();
+      gl.bindTransformFeedback(gl.TRANSFORM_FEEDBACK, null);
+      gl.disable(gl.RASTERIZER_DISCARD);
+      this.last = fence;
+    } };
+  }
+
+  compileDraw(op, where) {
+    const gl = this.gl;
+    const program = this.programOf(op.program, where);
+    const frame = this.frameOf(op.frame, where);
+    const count = this.count(op.count, where);
+    if (!MODES.includes(op.mode)) throw new RecordError(`${where}: mode ${JSON.stringify(op.mode)}`);
+    const mode = gl[op.mode];
+    const bind = this.binder(program, op, where);
+    return { run: () => {
+      gl.bindFramebuffer(gl.FRAMEBUFFER, frame.framebuffer);
+      gl.viewport(0, 0, frame.width, frame.height);
+      gl.enable(gl.DEPTH_TEST);
+      bind();
+      gl.drawArrays(mode, 0, count);
+      gl.disable(gl.DEPTH_TEST);
+      gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+      this.last = frame.fence;
+    } };
+  }
+
+  compileClear(op, where) {
+    const gl = this.gl;
+    const frame = this.frameOf(op.frame, where);
+    const colour = op.colour;
+    if (!Array.isArray(colour) || colour.length !== 4 || !colour.every(Number.isFinite)) {
+      throw new RecordError(`${where}: colour ${JSON.stringify(colour)}`);
+    }
+    const [r, g, b, a] = colour;
+    return { run: () => {
+      gl.bindFramebuffer(gl.FRAMEBUFFER, frame.framebuffer);
+      gl.viewport(0, 0, frame.width, frame.height);
+      gl.clearColor(r, g, b, a);
+      gl.clearDepth(1.0);
+      gl.depthMask(true);
+      gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
+      gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+      this.last = frame.fence;
+    } };
+  }
+
+  compileCheck(op, where) {
+    const gl = this.gl;
+    const array = this.array(op.clock, where);
+    if (array.dtype !== "f4" || array.components !== 4) {
+      throw new RecordError(`${where}: the clock ${array.label} is not one float vec4`);
+    }
+    const clock = this.clock;
+    return { run: () => {
+      gl.bindBuffer(gl.COPY_READ_BUFFER, array.buffer);
+      gl.getBufferSubData(gl.COPY_READ_BUFFER, 0, clock);
+      gl.bindBuffer(gl.COPY_READ_BUFFER, null);
+      // (dt, t, first bad step, its speed); a NaN speed is recorded as -1
+      if (clock[2] >= 0) {
+        const speed = clock[3] < 0 ? "not finite" : `${clock[3].toPrecision(4)}`;
+        throw new JobError(`diverged at step ${Math.trunc(clock[2])} (max speed ${speed})`);
+      }
+    } };
+  }
+
+  /** A closure that puts the op's inputs on texture units, their samplers on those units and
+   *  its uniforms in place, every location resolved now. */
+  binder(program, op, where) {
+    const gl = this.gl;
+    const inputs = Object.entries(op.inputs ?? {}).map(([name, input], unit) => {
+      let texture;
+      if (input && "array" in input) texture = this.array(input.array, `${where}.inputs.${name}`).texture;
+      else if (input && "texture" in input) texture = this.textureOf(input.texture, `${where}.inputs.${name}`).texture;
+      else throw new RecordError(`${where}: input ${name} names neither an array nor a texture`);
+      return { unit, texture, location: this.location(program, name) };
+    });
+    const limit = gl.getParameter(gl.MAX_VERTEX_TEXTURE_IMAGE_UNITS);
+    if (inputs.length > limit) {
+      throw new JobError(`${where}: ${inputs.length} inputs, this device reads ${limit} a pass`);
+    }
+    const setters = Object.entries(op.uniforms ?? {}).map(
+      ([name, value]) => this.setter(program, name, value, `${where}.uniforms.${name}`));
+    const handle = program.program;
+    return () => {
+      gl.useProgram(handle);
+      for (let k = 0; k < inputs.length; k++) {
+        const input = inputs[k];
+        gl.activeTexture(gl.TEXTURE0 + input.unit);
+        gl.bindTexture(gl.TEXTURE_2D, input.texture);
+        gl.uniform1i(input.location, input.unit);
+      }
+      for (let k = 0; k < setters.length; k++) setters[k]();
+    };
+  }
+
+  setter(program, name, value, where) {
+    const gl = this.gl;
+    if (!Array.isArray(value) || value.length !== 2 || !UNIFORM_TYPES.includes(value[0])) {
+      throw new RecordError(`${where}: ${JSON.stringify(value)} is not [type, value]`);
+    }
+    const [type, v] = value;
+    const location = this.location(program, name);
+    const numbers = (length, Kind) => {
+      if (!Array.isArray(v) || v.length !== length || !v.every(Number.isFinite)) {
+        throw new RecordError(`${where}: ${type} needs ${length} numbers`);
+      }
+      return new Kind(v);
+    };
+    const scalar = () => {
+      if (!Number.isFinite(v)) throw new RecordError(`${where}: ${JSON.stringify(v)}`);
+      return v;
+    };
+    switch (type) {
+      case "int": { const x = scalar(); return () => gl.uniform1i(location, x); }
+      case "uint": { const x = scalar(); return () => gl.uniform1ui(location, x); }
+      case "float": { const x = scalar(); return () => gl.uniform1f(location, x); }
+      case "bool": {
+        if (typeof v !== "boolean" && !Number.isFinite(v)) throw new RecordError(`${where}: ${v}`);
+        const x = v ? 1 : 0;
+        return () => gl.uniform1i(location, x);
+      }
+      case "vec3": { const x = numbers(3, Float32Array); return () => gl.uniform3fv(location, x); }
+      case "ivec3": { const x = numbers(3, Int32Array); return () => gl.uniform3iv(location, x); }
+      default: { // mat4, column-major as GL takes it
+        const x = numbers(16, Float32Array);
+        return () => gl.uniformMatrix4fv(location, false, x);
+      }
+    }
+  }
+
+  /** A uniform's location, resolved once per program; null for one the compiler removed,
+   *  which GL ignores as gl.py skips it. */
+  location(program, name) {
+    if (!program.locations.has(name)) {
+      program.locations.set(name, this.gl.getUniformLocation(program.program, name));
+    }
+    return program.locations.get(name);
+  }
+
+  /** One transform-feedback object per list of outputs, made once: a pass binds it whole. */
+  feedback(outputs) {
+    const gl = this.gl;
+    const key = outputs.map((a) => a.index).join(",");
+    if (!this.feedbacks.has(key)) {
+      const feedback = gl.createTransformFeedback();
+      gl.bindTransformFeedback(gl.TRANSFORM_FEEDBACK, feedback);
+      outputs.forEach((a, k) => gl.bindBufferBase(gl.TRANSFORM_FEEDBACK_BUFFER, k, a.buffer));
+      gl.bindTransformFeedback(gl.TRANSFORM_FEEDBACK, null);
+      this.feedbacks.set(key, feedback);
+    }
+    return this.feedbacks.get(key);
+  }
+
+  array(index, where) { return this.item(this.arrays, index, "array", where); }
+  programOf(index, where) { return this.item(this.programs, index, "program", where); }
+  textureOf(index, where) { return this.item(this.textures, index, "texture", where); }
+  frameOf(index, where) { return this.item(this.frames, index, "frame", where); }
+
+  item(list, index, kind, where) {
+    if (!Number.isInteger(index) || index < 0 || index >= list.length) {
+      throw new RecordError(`${where}: ${kind} ${JSON.stringify(index)} of ${list.length}`);
+    }
+    return list[index];
+  }
+
+  count(value, where) {
+    if (!isCount(value)) throw new RecordError(`${where}: count ${JSON.stringify(value)}`);
+    return value;
+  }
+
+  // ------------------------------------------------------------------ GL work
+
+  /** The sync op: the array's buffer copied into its texture on the GPU (gl.py's sync). */
+  copy(array) {
+    const gl = this.gl;
+    const f = array.format;
+    gl.bindBuffer(gl.PIXEL_UNPACK_BUFFER, array.buffer);
+    gl.activeTexture(gl.TEXTURE0);
+    gl.bindTexture(gl.TEXTURE_2D, array.texture);
+    gl.texSubImage2D(gl.TEXTURE_2D, 0, 0, 0, array.width, array.height, f.format, f.type, 0);
+    gl.bindBuffer(gl.PIXEL_UNPACK_BUFFER, null);
+    this.last = array.textureFence;
+  }
+
+  present(frame) {
+    const gl = this.gl;
+    const canvas = gl.canvas;
+    gl.bindFramebuffer(gl.READ_FRAMEBUFFER, frame.framebuffer);
+    gl.bindFramebuffer(gl.DRAW_FRAMEBUFFER, null);
+    gl.blitFramebuffer(0, 0, frame.width, frame.height, 0, 0, canvas.width, canvas.height,
+                       gl.COLOR_BUFFER_BIT, gl.NEAREST);
+    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    this.last = this.canvasFence;
+  }
+
+  readBuffer(buffer) {
+    const gl = this.gl;
+    gl.bindBuffer(gl.COPY_READ_BUFFER, buffer);
+    gl.getBufferSubData(gl.COPY_READ_BUFFER, 0, this.fenceBytes);
+    gl.bindBuffer(gl.COPY_READ_BUFFER, null);
+  }
+
+  readPixel(framebuffer) {
+    const gl = this.gl;
+    gl.bindFramebuffer(gl.READ_FRAMEBUFFER, framebuffer);
+    gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, this.pixel);
+    gl.bindFramebuffer(gl.READ_FRAMEBUFFER, null);
+  }
+
+  fenceTexture(array) {
+    const gl = this.gl;
+    const fence = this.fencePrograms[array.dtype];
+    gl.useProgram(fence.program);
+    gl.activeTexture(gl.TEXTURE0);
+    gl.bindTexture(gl.TEXTURE_2D, array.texture);
+    gl.uniform1i(fence.location, 0);
+    gl.enable(gl.RASTERIZER_DISCARD);
+    gl.bindTransformFeedback(gl.TRANSFORM_FEEDBACK, this.fenceFeedback);
+    gl.beginTransformFeedback(gl.POINTS);
+    gl.drawArrays(gl.POINTS, 0, 1);
+    gl.endTransformFeedback();
+    gl.bindTransformFeedback(gl.TRANSFORM_FEEDBACK, null);
+    gl.disable(gl.RASTERIZER_DISCARD);
+    this.readBuffer(this.fenceBuffer);
+  }
+
+  /** A sync point: returns once all GL work issued so far has finished, by reading back a
+   *  few bytes of what was written last (a pass's output, a copied texture, a frame). */
+  finish() {
+    if (this.last !== null) {
+      this.last.wait();
+      this.last = null; // nothing is outstanding until the next op writes
+    }
+  }
+
+  // ------------------------------------------------------------------ running
+
+  get repetitions() { return this.repetitionOps.length; }
+
+  setup() {
+    for (const op of this.setupOps) if (op.run) op.run();
+    this.finish();
+    this.checkErrors("setup");
+  }
+
+  /** Run repetition ``index``: returns the milliseconds of each stage (``this.stages`` names
+   *  the slots), each timed from a sync point to the next; ``this.total`` is the whole
+   *  repetition's, sync point to sync point. */
+  run(index) {
+    const ops = this.repetitionOps[index];
+    const ms = this.ms;
+    ms.fill(0);
+    this.finish();
+    const start = performance.now();
+    let slot = -1;
+    let since = start;
+    for (let k = 0; k < ops.length; k++) {
+      const op = ops[k];
+      if (op.run !== undefined) {
+        op.run();
+      } else {
+        // a stage boundary: one sync point ends the stage before and starts the next
+        if (slot >= 0 || op.stage >= 0) {
+          this.finish();
+          const now = performance.now();
+          if (slot >= 0) ms[slot] += now - since;
+          since = now;
+        }
+        slot = op.stage;
+      }
+    }
+    this.finish();
+    const end = performance.now();
+    if (slot >= 0) ms[slot] += end - since;
+    this.total = end - start;
+    this.checkErrors(`repetition ${index}`);
+    return ms;
+  }
+
+  checkErrors(when) {
+    const gl = this.gl;
+    if (gl.isContextLost()) throw new ContextLost();
+    const error = gl.getError();
+    if (error !== gl.NO_ERROR) {
+      const names = { [gl.INVALID_ENUM]: "INVALID_ENUM", [gl.INVALID_VALUE]: "INVALID_VALUE",
+                      [gl.INVALID_OPERATION]: "INVALID_OPERATION", [gl.OUT_OF_MEMORY]: "OUT_OF_MEMORY",
+                      [gl.INVALID_FRAMEBUFFER_OPERATION]: "INVALID_FRAMEBUFFER_OPERATION" };
+      throw new JobError(`GL error ${names[error] ?? `0x${error.toString(16)}`} in ${when}`);
+    }
+  }
+
+  /** The record's results arrays, read back from their buffers: {name: Uint8Array}. */
+  results() {
+    const gl = this.gl;
+    const out = {};
+    for (const [name, array] of this.resultArrays) {
+      const bytes = new Uint8Array(array.bytes);
+      gl.bindBuffer(gl.COPY_READ_BUFFER, array.buffer);
+      gl.getBufferSubData(gl.COPY_READ_BUFFER, 0, bytes);
+      gl.bindBuffer(gl.COPY_READ_BUFFER, null);
+      out[name] = bytes;
+    }
+    return out;
+  }
+
+  /** Every GL object of the loaded record deleted (the executor's own sync point stays). */
+  release() {
+    const gl = this.gl;
+    if (this.record === null) return;
+    for (const feedback of this.feedbacks.values()) gl.deleteTransformFeedback(feedback);
+    for (const p of this.programs) gl.deleteProgram(p.program);
+    for (const a of this.arrays) { gl.deleteBuffer(a.buffer); gl.deleteTexture(a.texture); }
+    for (const t of this.textures) gl.deleteTexture(t.texture);
+    for (const f of this.frames) {
+      gl.deleteFramebuffer(f.framebuffer);
+      gl.deleteRenderbuffer(f.colour);
+      gl.deleteRenderbuffer(f.depth);
+    }
+    this.record = null;
+    this.programs = this.arrays = this.textures = this.frames = [];
+    this.feedbacks = new Map();
+    this.last = null;
+  }
+}
+
+// --------------------------------------------------------------------------- its own cost
+
+/** A record of one pass over one element and its copy, ``repeats`` times, each its own
+ *  stage: what the executor costs a pass when the pass itself costs nothing. */
+export function overheadRecord(repeats) {
+  const vertex = `#version 300 es
+precision highp float;
+uniform highp sampler2D u_in;
+out float v_out;
+void main() { v_out = texelFetch(u_in, ivec2(0), 0).x + 1.0; }
+`;
+  const one = { n: 1, components: 1, dtype: "f4", width: 1, height: 1 };
+  const zero = btoa("\0\0\0\0");
+  const pass = { op: "pass", program: 0, count: 1, inputs: { u_in: { array: 0 } }, outputs: [1],
+                 uniforms: {} };
+  const repetition = [{ op: "stage", name: "pass" }, pass, { op: "sync", array: 1 }];
+  return {
+    format: FORMAT, texWidth: 2048,
+    programs: [{ vertex, fragment: null, varyings: ["v_out"], capture: "separate" }],
+    arrays: [{ ...one, label: "in" }, { ...one, label: "out" }],
+    textures: [], frames: [],
+    setup: [{ op: "upload", array: 0, data: zero }],
+    repetitions: Array.from({ length: repeats }, () => repetition),
+    results: {},
+  };
+}
+
+/** The executor's own cost of one pass, in ms: the median of one-element passes, each with
+ *  its copy and its sync point, timed alone (after a few warm-ups). */
+export function measureOverhead(executor, warmup = 5, repeats = 40) {
+  executor.load(overheadRecord(warmup + repeats));
+  try {
+    executor.setup();
+    const samples = [];
+    for (let r = 0; r < warmup + repeats; r++) {
+      const ms = executor.run(r);
+      if (r >= warmup) samples.push(ms[0]);
+    }
+    return median(samples);
+  } finally {
+    executor.release();
+  }
+}
+
+// --------------------------------------------------------------------------- helpers
+
+export function median(values) {
+  const sorted = [...values].sort((a, b) => a - b);
+  const mid = sorted.length >> 1;
+  return sorted.length % 2 ? sorted[mid] : 0.5 * (sorted[mid - 1] + sorted[mid]);
+}
+
+function isCount(value) {
+  return Number.isInteger(value) && value >= 0;
+}
+
+function firstLine(text) {
+  return String(text ?? "").split("\n").map((s) => s.trim()).find(Boolean) ?? "(no log)";
+}
+
+/** Base64 to bytes, checked against the size the record promises. */
+function decode(text, size, where) {
+  if (typeof text !== "string") throw new RecordError(`${where}: data is not base64 text`);
+  let binary;
+  try {
+    binary = atob(text);
+  } catch {
+    throw new RecordError(`${where}: data is not base64`);
+  }
+  if (binary.length !== size) {
+    throw new RecordError(`${where}: ${binary.length} bytes of data, the array holds ${size}`);
+  }
+  const bytes = new Uint8Array(size);
+  for (let i = 0; i < size; i++) bytes[i] = binary.charCodeAt(i);
+  return bytes;
+}
+
+function typedView(bytes, dtype) {
+  const Kind = { f4: Float32Array, i4: Int32Array, u4: Uint32Array }[dtype];
+  return new Kind(bytes.buffer, bytes.byteOffset, bytes.byteLength / 4);
+}
+
+/** Bytes to base64, in chunks (a long array would overflow fromCharCode's arguments). */
+export function encode(bytes) {
+  let binary = "";
+  for (let i = 0; i < bytes.length; i += 0x8000) {
+    binary += String.fromCharCode.apply(null, bytes.subarray(i, i + 0x8000));
+  }
+  return btoa(binary);
+}

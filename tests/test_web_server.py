@@ -1,0 +1,418 @@
+"""The web runner's server, without a browser: what it serves, what it refuses, and that the
+rows it stores are whole, once, and never interleaved.  Every server listens on 127.0.0.1, on
+a free port, and is stopped by the end of its test."""
+
+from __future__ import annotations
+
+import http.client
+import json
+import socket
+import threading
+
+import pytest
+from web_fakes import FakeJobs, N, too_big
+
+from fluidbench.bench import results
+from fluidbench.errors import InputError
+from fluidbench.web import server as web
+from fluidbench.web.record import FORMAT
+from fluidbench.web.server import MAX_BODY, STATIC, Server
+
+
+@pytest.fixture
+def served(tmp_path):
+    with Server(FakeJobs(), tmp_path / "out", "quick", port=0) as app:
+        yield app
+    with pytest.raises(OSError):  # stopped: nothing listens on its port any more
+        socket.create_connection(("127.0.0.1", app.port), timeout=2).close()
+
+
+def request(app, method, path, body=None, headers=None):
+    connection = http.client.HTTPConnection("127.0.0.1", app.port, timeout=20)
+    try:
+        connection.request(method, path, body=body, headers=headers or {})
+        response = connection.getresponse()
+        return response.status, dict(response.getheaders()), response.read()
+    finally:
+        connection.close()
+
+
+def post(app, payload, raw=None):
+    body = raw if raw is not None else json.dumps(payload).encode()
+    status, _, data = request(app, "POST", "/results", body,
+                              {"Content-Type": "application/json"})
+    return status, json.loads(data)
+
+
+def rows_of(app, repeat_count=2, run="20261216T120000.000000Z-abcdef", **change):
+    """Valid rows of the fake's doubling job (sorting, bitonic), one per repetition."""
+    job = next(j for j in app.jobs if j["id"] == "double")
+    rows = []
+    for repeat in range(repeat_count):
+        row = {**job["columns"], "experiment": "sorting", "variant": "bitonic",
+               "device": "SwiftShader", "renderer": "WebGL2 SwiftShader (HeadlessChrome 156)",
+               "stage": "sort", "repeat": repeat, "ms": 1.5 + repeat, "clock": "wall",
+               "commit": app.commit, "timestamp": "2026-12-16T12:00:00+00:00",
+               "profile": "quick", "point": job["point"], "run": run}
+        row.update(change)
+        rows.append(row)
+    return rows
+
+
+def raw_exchange(app, data):
+    """``data`` sent as it is, the whole answer read (the server closes the connection)."""
+    with socket.create_connection(("127.0.0.1", app.port), timeout=10) as s:
+        s.sendall(data)
+        reply = b""
+        while chunk := s.recv(65536):
+            reply += chunk
+    return reply.decode()
+
+
+def stored(app, experiment="sorting"):
+    path = results.csv_path(app.out, experiment)
+    return results.read_one(path) if path.exists() else None
+
+
+def still_serving(app):
+    status, _, body = request(app, "GET", "/")
+    return status == 200 and app.token.encode() in body
+
+
+# --------------------------------------------------------------------------- what it serves
+
+
+def test_page_carries_a_fresh_token_and_loads_nothing_from_elsewhere(served, tmp_path):
+    status, headers, body = request(served, "GET", "/")
+    assert status == 200 and headers["Content-Type"].startswith("text/html")
+    assert f'<meta name="fluidbench-token" content="{served.token}">'.encode() in body
+    assert "default-src 'self'" in headers["Content-Security-Policy"]
+    for name in ("executor.js", "page.js", "style.css"):
+        status, headers, body = request(served, "GET", f"/{name}")
+        assert status == 200 and body == (STATIC / name).read_bytes()
+    for name in STATIC.iterdir():  # no file of the page names another host
+        text = name.read_text()
+        assert "http://" not in text and "https://" not in text and "//cdn" not in text
+    with Server(FakeJobs(), tmp_path / "other", "quick", port=0) as other:
+        assert other.token != served.token
+
+
+@pytest.mark.parametrize("path", [
+    "/../server.py", "/%2e%2e/server.py", "/%2E%2E%2Fserver.py", "/..%2f..%2fetc%2fpasswd",
+    "//etc/passwd", "/etc/passwd", "/static/../record.py", "/index.html/../../record.py",
+    "/./index.html/", "/%00", "/%2fetc%2fpasswd", "/.%2e/.%2e/.%2e/etc/passwd",
+    "http://127.0.0.1/../../etc/passwd",
+])
+def test_static_paths_outside_the_folder_are_refused(served, path):
+    status, _, body = request(served, "GET", path)
+    assert status == 404, path
+    assert b"root:" not in body and b"import" not in body
+    assert still_serving(served)
+
+
+def test_links_and_subfolders_in_the_static_folder_are_not_served(tmp_path):
+    static = tmp_path / "static"
+    static.mkdir()
+    (static / "index.html").write_text("<p>{{token}}</p>")
+    secret = tmp_path / "secret.js"
+    secret.write_text("the secret")
+    (static / "link.js").symlink_to(secret)
+    (static / "sub").mkdir()
+    (static / "sub" / "x.js").write_text("below")
+    with Server(FakeJobs(), tmp_path / "out", "quick", port=0, static=static) as app:
+        for path in ("/link.js", "/sub/x.js", "/sub%2fx.js", "/sub"):
+            status, _, body = request(app, "GET", path)
+            assert status == 404 and b"secret" not in body and b"below" not in body, path
+        assert still_serving(app)
+
+
+def test_jobs_and_records_come_from_the_source(served):
+    status, _, body = request(served, "GET", "/api/jobs?device=SwiftShader")
+    listing = json.loads(body)
+    assert status == 200
+    assert listing["profile"] == "quick" and listing["device_label"] is None
+    assert listing["resume"] is False and listing["commit"] == results.commit()
+    assert [j["id"] for j in listing["jobs"]] == ["preview", "double", "compute", "triangle"]
+    assert not any(j["done"] for j in listing["jobs"])
+    status, _, body = request(served, "GET", "/api/record?id=double")
+    record = json.loads(body)
+    assert status == 200 and record["format"] == FORMAT and record["results"]["doubled"] == 1
+    assert request(served, "GET", "/api/record?id=nothing")[0] == 404
+    assert request(served, "GET", "/api/record")[0] == 400
+    assert request(served, "GET", "/api/jobs?device=%0a")[0] == 400
+    assert still_serving(served)
+
+
+def test_the_source_is_called_from_one_thread(tmp_path):
+    threads = set()
+
+    class Recording(FakeJobs):
+        def jobs(self, profile):
+            threads.add(threading.get_ident())
+            return super().jobs(profile)
+
+        def record(self, job_id):
+            threads.add(threading.get_ident())
+            return super().record(job_id)
+
+    with Server(Recording(), tmp_path / "out", "quick", port=0) as app:
+        calls = [threading.Thread(target=request, args=(app, "GET", "/api/record?id=double"))
+                 for _ in range(4)]
+        for call in calls:
+            call.start()
+        for call in calls:
+            call.join()
+        with Server(Recording(), tmp_path / "again", "quick", port=0):
+            pass
+    assert len(threads) == 1 and threading.get_ident() not in threads
+    assert web.on_source_thread(threading.get_ident) in threads
+
+
+def test_a_point_the_source_cannot_record_is_422_with_its_reason(tmp_path):
+    with Server(FakeJobs(records={"double": too_big()}), tmp_path / "out", "quick",
+                port=0) as app:
+        status, _, body = request(app, "GET", "/api/record?id=double")
+        assert status == 422 and "exceed the device's limit" in json.loads(body)["error"]
+
+
+def test_a_source_that_breaks_is_500_and_the_server_goes_on(tmp_path):
+    lines = []
+    with Server(FakeJobs(records={"double": RuntimeError("a bug")}), tmp_path / "out",
+                "quick", port=0, log=lines.append) as app:
+        status, _, body = request(app, "GET", "/api/record?id=double")
+        assert status == 500 and "RuntimeError: a bug" in json.loads(body)["error"]
+        assert still_serving(app)
+    assert any("a bug" in line for line in lines)
+
+
+# --------------------------------------------------------------------------- posts refused
+
+
+@pytest.mark.parametrize("token", [None, "", "wrong", 7])
+def test_a_post_without_the_token_is_403_and_writes_nothing(served, token):
+    payload = {"batch": "b1", "rows": rows_of(served)}
+    if token is not None:
+        payload["token"] = token
+    status, answer = post(served, payload)
+    assert status == 403 and "token" in answer["error"]
+    assert stored(served) is None and not (served.out / "web").exists()
+    assert still_serving(served)
+
+
+def test_an_oversized_post_is_413_before_its_body_is_read(served):
+    reply = raw_exchange(served, b"POST /results HTTP/1.1\r\nHost: x\r\n"
+                                 + f"Content-Length: {MAX_BODY + 1}\r\n\r\n".encode())
+    assert reply.startswith("HTTP/1.0 413") and "at most" in reply
+    assert stored(served) is None
+    status, answer = post(served, None, raw=b"x" * 10)
+    assert status == 400
+    assert still_serving(served)
+
+
+def test_a_post_without_a_length_is_refused(served):
+    reply = raw_exchange(served, b"POST /results HTTP/1.1\r\nHost: x\r\n"
+                                 b"Transfer-Encoding: chunked\r\n\r\n")
+    assert reply.startswith("HTTP/1.0 411")
+    assert still_serving(served)
+
+
+def _bad_rows(app):
+    """(what is wrong, rows) pairs: each post must be refused whole."""
+    good = rows_of(app)
+
+    def one(**change):
+        rows = rows_of(app)
+        for key, value in change.items():
+            if value is _DROP:
+                rows[1].pop(key)
+            else:
+                rows[1][key] = value
+        return rows
+
+    return [
+        ("unknown column", one(colour="red")),
+        ("unknown experiment", one(experiment="no_such_experiment")),
+        ("experiment not a name", one(experiment="../../etc")),
+        ("variant of no job", one(variant="quantum")),
+        ("stage not the job's", one(stage="density")),
+        ("stage not a stage", one(stage="lunch")),
+        ("frame for a job without it", one(stage="frame")),
+        ("negative ms", one(ms=-1.0)),
+        ("zero ms", one(ms=0)),
+        ("ms as text", one(ms="fast")),
+        ("ms a boolean", one(ms=True)),
+        ("empty ms without a note", one(ms="")),
+        ("clock unknown", one(clock="sundial")),
+        ("N not an integer", one(N=4096.5)),
+        ("N past the limit", one(N=1 << 40)),
+        ("C negative", one(C=-1)),
+        ("S past the limit", one(S=4096)),
+        ("S a boolean", one(S=True)),
+        ("repeat past the job's repeats", one(repeat=2)),
+        ("repeat missing", one(repeat=_DROP)),
+        ("device missing", one(device="")),
+        ("device on two lines", one(device="Pixel\n7")),
+        ("device too long", one(device="x" * 1001)),
+        ("note with a control character", one(note="a\x1bb")),
+        ("point of no job", one(point="variant=bitonic N=1")),
+        ("another profile", one(profile="full")),
+        ("coverage not finite", one(coverage="Infinity")),
+        ("a row not an object", [good[0], "row"]),
+        ("two experiments in one batch",
+         [good[0], {**good[1], "experiment": "frame", "variant": "report",
+                    "point": next(j for j in app.jobs if j["id"] == "triangle")["point"],
+                    "stage": "render"}]),
+    ]
+
+
+_DROP = object()
+
+
+def test_malformed_or_invalid_rows_are_400_and_nothing_is_written(served):
+    for what, rows in _bad_rows(served):
+        status, answer = post(served, {"token": served.token, "batch": "b1", "rows": rows})
+        assert status == 400, what
+        assert "\n" not in answer["error"] and answer["error"], what
+        assert stored(served) is None and stored(served, "frame") is None, what
+    for raw in (b"not json", b"[1, 2]", b'{"token": NaN}', b"\xff\xfe", b""):
+        assert post(served, None, raw=raw)[0] == 400, raw
+    for payload in ({"token": served.token, "batch": "b1", "rows": []},
+                    {"token": served.token, "batch": "b1", "rows": {"a": 1}},
+                    {"token": served.token, "batch": "../x", "rows": rows_of(served)},
+                    {"token": served.token, "rows": rows_of(served)}):
+        assert post(served, payload)[0] == 400, payload
+    assert stored(served) is None and not (served.out / "web").exists()
+    assert still_serving(served)
+    status, answer = post(served, {"token": served.token, "batch": "b1",
+                                   "rows": rows_of(served)})
+    assert status == 200 and answer["stored"] == 2
+
+
+def test_a_row_without_a_time_needs_its_reason(served):
+    row = {**rows_of(served, 1)[0], "ms": "", "note": "not available in WebGL2"}
+    status, answer = post(served, {"token": served.token, "batch": "b1", "rows": [row]})
+    assert status == 200
+    frame = stored(served)
+    assert frame["ms"].isna().all() and frame["note"].tolist() == ["not available in WebGL2"]
+
+
+def test_a_device_label_is_the_only_device_taken(tmp_path):
+    with Server(FakeJobs(), tmp_path / "out", "quick", port=0,
+                device_label="Pixel 7 (Mali-G710)") as app:
+        status, _ = post(app, {"token": app.token, "batch": "b1", "rows": rows_of(app)})
+        assert status == 400
+        listing = json.loads(request(app, "GET", "/api/jobs")[2])
+        assert listing["device_label"] == "Pixel 7 (Mali-G710)"
+        rows = rows_of(app, device="Pixel 7 (Mali-G710)")
+        assert post(app, {"token": app.token, "batch": "b1", "rows": rows})[0] == 200
+        assert stored(app)["device"].tolist() == ["Pixel 7 (Mali-G710)"] * 2
+
+
+# --------------------------------------------------------------------------- posts stored
+
+
+def test_rows_are_appended_to_the_experiments_csv(served):
+    status, answer = post(served, {"token": served.token, "batch": "b1",
+                                   "rows": rows_of(served)})
+    assert status == 200 and answer == {"ok": True, "stored": 2, "duplicate": False}
+    frame = stored(served)
+    assert frame["experiment"].tolist() == ["sorting", "sorting"]
+    assert frame["ms"].tolist() == [1.5, 2.5] and frame["N"].tolist() == [N, N]
+    assert frame["repeat"].tolist() == [0, 1] and frame["clock"].tolist() == ["wall"] * 2
+    assert served.stored_rows == 2 and served.stored_batches == 1
+
+
+def test_a_retried_batch_is_stored_once_even_by_a_new_server(served, tmp_path):
+    payload = {"token": served.token, "batch": "run1.0", "rows": rows_of(served)}
+    assert post(served, payload) == (200, {"ok": True, "stored": 2, "duplicate": False})
+    assert post(served, payload) == (200, {"ok": True, "stored": 0, "duplicate": True})
+    assert len(stored(served)) == 2
+    with Server(FakeJobs(), served.out, "quick", port=0) as again:
+        assert post(again, {**payload, "token": again.token})[1]["duplicate"] is True
+        other = {"token": again.token, "batch": "run1.1", "rows": rows_of(again)}
+        assert post(again, other)[1]["stored"] == 2
+    assert len(stored(served)) == 4
+    assert (served.out / "web" / "batches.txt").read_text().split() == ["run1.0", "run1.1"]
+
+
+def test_concurrent_posts_lose_nothing_and_do_not_interleave(served):
+    posts, per_post = 8, 40
+    answers = []
+
+    def send(k):
+        rows = []
+        for r in range(per_post):
+            rows.extend(rows_of(served, 1, run=f"20261216T1200{k:02d}.000000Z-{k:06x}",
+                                ms=1000.0 * k + r + 1))
+        answers.append(post(served, {"token": served.token, "batch": f"b{k}", "rows": rows}))
+
+    threads = [threading.Thread(target=send, args=(k,)) for k in range(posts)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert sorted(status for status, _ in answers) == [200] * posts
+    frame = stored(served)
+    assert len(frame) == posts * per_post
+    runs = frame["run"].tolist()
+    # each post's rows are one unbroken block, in the order it sent them
+    blocks = [runs[i] for i in range(len(runs)) if i == 0 or runs[i] != runs[i - 1]]
+    assert len(blocks) == posts == len(set(blocks))
+    for run in blocks:
+        ms = frame.loc[frame["run"] == run, "ms"].tolist()
+        assert ms == sorted(ms) and len(ms) == per_post
+    assert sorted((served.out / "web" / "batches.txt").read_text().split()) \
+        == sorted(f"b{k}" for k in range(posts))
+
+
+def test_resume_marks_the_points_this_device_measured_completely(tmp_path):
+    out = tmp_path / "out"
+    with Server(FakeJobs(), out, "quick", port=0) as app:
+        assert post(app, {"token": app.token, "batch": "b1", "rows": rows_of(app)})[0] == 200
+        # a torn point: one repetition of two
+        triangle = next(j for j in app.jobs if j["id"] == "triangle")
+        row = {**rows_of(app, 1)[0], "experiment": "frame", "variant": "report",
+               "point": triangle["point"], "stage": "render"}
+        assert post(app, {"token": app.token, "batch": "b2", "rows": [row]})[0] == 200
+    with Server(FakeJobs(), out, "quick", port=0, resume=True) as app:
+        done = {j["id"]: j["done"] for j in
+                json.loads(request(app, "GET", "/api/jobs?device=SwiftShader")[2])["jobs"]}
+        assert done == {"preview": False, "double": True, "compute": False, "triangle": False}
+        other = json.loads(request(app, "GET", "/api/jobs?device=Adreno%20740")[2])["jobs"]
+        assert not any(j["done"] for j in other)
+    with Server(FakeJobs(), out, "full", port=0, resume=True) as app:  # another profile
+        listing = json.loads(request(app, "GET", "/api/jobs?device=SwiftShader")[2])
+        assert not any(j["done"] for j in listing["jobs"])
+    with Server(FakeJobs(), out, "quick", port=0, resume=True,
+                device_label="SwiftShader") as app:  # the label decides, not the page
+        jobs = json.loads(request(app, "GET", "/api/jobs?device=other")[2])["jobs"]
+        assert [j["id"] for j in jobs if j["done"]] == ["double"]
+
+
+def test_the_preview_job_takes_no_rows(served):
+    preview = next(j for j in served.jobs if j["id"] == "preview")
+    row = {**rows_of(served, 1)[0], "experiment": "frame", "variant": "preview",
+           "point": preview["point"], "stage": "render"}
+    assert post(served, {"token": served.token, "batch": "b1", "rows": [row]})[0] == 400
+
+
+# --------------------------------------------------------------------------- set-up errors
+
+
+def test_a_port_in_use_or_out_of_range_is_one_line(tmp_path):
+    with Server(FakeJobs(), tmp_path / "out", "quick", port=0) as app:
+        with pytest.raises(InputError, match="cannot listen on 127.0.0.1"):
+            Server(FakeJobs(), tmp_path / "out", "quick", port=app.port)
+    with pytest.raises(InputError, match="not a port"):
+        Server(FakeJobs(), tmp_path / "out", "quick", port=70000)
+
+
+def test_a_broken_job_list_fails_at_the_start(tmp_path):
+    with pytest.raises(TypeError, match="experiment must be a str"):
+        Server(FakeJobs([{"id": "x"}]), tmp_path / "out", "quick", port=0)
+
+
+def test_lan_addresses_and_the_qr_code():
+    assert all(not a.startswith("127.") for a in web.lan_addresses())
+    code = web.qr_text("http://192.0.2.1:8000/").splitlines()
+    assert len(code) > 10 and all(len(line) == len(code[0]) for line in code)

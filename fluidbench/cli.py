@@ -502,6 +502,78 @@ def _cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- serve
+
+
+def _args_serve(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default 127.0.0.1, this machine only; 0.0.0.0: "
+                        "every network, for a phone on this one)")
+    p.add_argument("--port", type=positive_int("--port"), default=8000,
+                   help="port (default 8000; 0 picks a free one)")
+    _profile_arg(p)
+    p.add_argument("--device-label", type=device_label,
+                   help="the device column of every row (default: the GPU name the browser "
+                        "gives)")
+    p.add_argument("--resume", action="store_true",
+                   help="the page skips points this device already measured completely with "
+                        "this profile")
+    p.add_argument("--out", default="reports", help="output folder (default reports/)")
+    p.add_argument("--headless", action="store_true",
+                   help="this machine's headless Chromium runs the page; exits once every row "
+                        "is stored")
+    p.add_argument("--chromium", default="/usr/bin/chromium",
+                   help="with --headless: the Chromium to drive (default /usr/bin/chromium)")
+
+
+def _cmd_serve(args: argparse.Namespace) -> int:
+    import functools
+
+    from fluidbench.web import headless, server
+
+    say = functools.partial(print, flush=True)
+    if args.headless and (why := headless.unavailable(args.chromium)):
+        raise InputError(f"--headless: {why}")
+    app = server.Server(server.native_source(), args.out, args.profile, args.host, args.port,
+                        args.device_label, args.resume, log=None if args.headless else say)
+    jobs = [job for job in app.jobs if job["id"] != server.PREVIEW]
+    unavailable = sum(not job["available"] for job in jobs)
+    say(f"{len(jobs)} jobs of profile {args.profile}"
+        + (f" ({unavailable} not available in WebGL2: posted with a note)" if unavailable else "")
+        + f"; rows go to {app.out / 'data'}")
+    try:
+        if args.headless:
+            app.start()
+            say(f"headless Chromium runs {app.url}")
+            page = headless.run(app.url, args.chromium, on_line=say)
+            if app.stored_rows != page.rows:
+                raise headless.PageError(f"the page posted {page.rows} rows, the server stored "
+                                         f"{app.stored_rows}")
+            failed = f", {page.failed} jobs without a time (see notes)" if page.failed else ""
+            say(f"stored {app.stored_rows} rows in {app.stored_batches} batches from "
+                f"{page.device}{failed}")
+            return 0
+        if app.host in ("0.0.0.0", ""):
+            addresses = server.lan_addresses()
+            say(f"listening on every network, port {app.port}")
+            for address in addresses:
+                say(f"  on a phone on this network open http://{address}:{app.port}/")
+            if addresses:
+                say(server.qr_text(f"http://{addresses[0]}:{app.port}/"))
+            else:
+                say(f"  (this machine's address could not be read: open http://ITS-ADDRESS:"
+                    f"{app.port}/)")
+        else:
+            say(f"open {app.url} in a browser with WebGL2 and press Run")
+        say("Ctrl-C stops the server")
+        app.serve_forever()
+        return 0
+    finally:
+        app.stop()
+        if not args.headless:
+            say(f"stored {app.stored_rows} rows in {app.stored_batches} batches")
+
+
 COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
                           Callable[[argparse.Namespace], int]]] = {
     "simulate": ("run a scene and write its final state", _args_simulate, _cmd_simulate),
@@ -521,6 +593,8 @@ COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
     "report": ("figures, tables and REPORT.md from results CSVs", _args_plot, _cmd_report),
     "reproduce": ("run every experiment, then write the report", _args_reproduce,
                   _cmd_reproduce),
+    "serve": ("serve the page that runs the jobs in a browser (a phone's) and stores its rows",
+              _args_serve, _cmd_serve),
 }
 
 

@@ -6,6 +6,7 @@ Playwright cannot be had (`make test` installs both)."""
 from __future__ import annotations
 
 import base64
+import subprocess
 
 import numpy as np
 import pytest
@@ -208,3 +209,29 @@ def test_resume_skips_what_this_device_measured(page, tmp_path):
         assert page.inner_text("#results").count("already measured here") == 2
         assert [job for call, job in source.calls if call == "record"] == ["preview"]
     assert len(results.read_one(out / "data" / "sorting.csv")) == 3 + 1
+
+
+def serve(tmp_path, fake, *args):
+    return subprocess.run(web_fakes.serve_argv(fake, "--port", "0", *args), capture_output=True,
+                          text=True, timeout=180, cwd=tmp_path)
+
+
+def test_serve_headless_runs_the_page_and_exits_0_once_every_row_is_stored(tmp_path):
+    out = tmp_path / "out"
+    result = serve(tmp_path, "FakeJobs", "--headless", "--profile", "quick", "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert sum(line.startswith("job ") for line in lines) == 3  # one line a job
+    assert "stored 7 rows in 3 batches from SwiftShader" in lines[-1]
+    assert any("executor overhead" in line for line in lines)
+    assert len(results.read_one(out / "data" / "sorting.csv")) == 3
+    assert len(results.read_one(out / "data" / "frame.csv")) == 4
+
+
+def test_serve_headless_with_a_failing_page_exits_2_with_one_line(tmp_path):
+    result = serve(tmp_path, "broken", "--headless", "--out", str(tmp_path / "out"))
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
+    assert "the page failed" in lines[0] and "unknown op \"frobnicate\"" in lines[0]
+    assert not (tmp_path / "out" / "data" / "sorting.csv").exists()

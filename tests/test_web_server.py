@@ -6,11 +6,15 @@ from __future__ import annotations
 
 import http.client
 import json
+import signal
 import socket
+import subprocess
+import sys
 import threading
+import urllib.request
 
 import pytest
-from web_fakes import FakeJobs, N, too_big
+from web_fakes import FakeJobs, N, serve_argv, too_big
 
 from fluidbench.bench import results
 from fluidbench.errors import InputError
@@ -416,3 +420,56 @@ def test_lan_addresses_and_the_qr_code():
     assert all(not a.startswith("127.") for a in web.lan_addresses())
     code = web.qr_text("http://192.0.2.1:8000/").splitlines()
     assert len(code) > 10 and all(len(line) == len(code[0]) for line in code)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--port", "-1"], ["--port"]),
+    (["--port", "99999"], ["not a port"]),
+    (["--out", "/proc/nope"], ["--out"]),
+    (["--profile", "huge"], ["--profile"]),
+    (["--device-label", "a\tb"], ["--device-label"]),
+    (["--headless", "--chromium", "/no/such/chromium"], ["--headless", "no Chromium"]),
+])
+def test_serve_bad_input_is_one_line_and_exit_2(tmp_path, args, words):
+    result = subprocess.run(serve_argv("FakeJobs", *args), capture_output=True, text=True,
+                            timeout=120, cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
+    for word in words:
+        assert word in lines[0]
+
+
+def test_serve_says_where_it_listens_and_stops_on_ctrl_c(tmp_path):
+    process = subprocess.Popen(serve_argv("FakeJobs", "--port", "0", "--out", str(tmp_path)),
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               cwd=tmp_path)
+    try:
+        lines = [process.stdout.readline() for _ in range(3)]
+        assert "3 jobs of profile default (1 not available in WebGL2" in lines[0]
+        url = lines[1].split()[1]
+        assert url.startswith("http://127.0.0.1:") and "press Run" in lines[1]
+        with urllib.request.urlopen(url, timeout=20) as page:
+            assert b'name="fluidbench-token"' in page.read()
+        process.send_signal(signal.SIGINT)
+        out, err = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.communicate()
+    assert process.returncode == 130
+    assert "stored 0 rows in 0 batches" in out
+    assert len(err.strip().splitlines()) == 1 and "interrupted" in err
+
+
+def test_serve_without_a_job_source_says_so(tmp_path):
+    try:
+        import fluidbench.web.jobs  # noqa: F401
+    except ModuleNotFoundError:
+        pass
+    else:
+        pytest.skip("this version has the native job source")
+    result = subprocess.run([sys.executable, "-m", "fluidbench.cli", "serve", "--port", "0"],
+                            capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert result.returncode == 2 and "no job source" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1

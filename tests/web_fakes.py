@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import base64
 import copy
+import sys
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -188,3 +190,12 @@ def broken() -> FakeJobs:
     record["repetitions"][1].append({"op": "frobnicate"})
     return FakeJobs([job("double", "sorting", "bitonic", ["sort"], {"N": N})],
                     {"double": record})
+
+
+def serve_argv(fake: str, *args: str) -> list[str]:
+    """The command line of ``fluidbench serve ARGS`` in a process of its own whose job source
+    is this module's ``fake`` (a class or a function making one)."""
+    wrapper = (f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
+               f"import web_fakes, fluidbench.web.server as s; s.native_source = web_fakes.{fake}; "
+               "from fluidbench.cli import main; raise SystemExit(main(sys.argv[1:]))")
+    return [sys.executable, "-c", wrapper, "serve", *args]

@@ -67,7 +67,6 @@ _HEADERS = {
     "Referrer-Policy": "no-referrer",
 }
 _RANGES = {"N": MAX_PARTICLES, "C": MAX_CELLS, "S": MAX_SAMPLES}
-_TEXT = tuple(c for c in results.COLUMNS if c not in results.INTEGERS + results.NUMBERS)
 _JOB_KEYS = {"id": str, "experiment": str, "variant": str, "point": str, "stages": list,
              "frame": bool, "warmup": int, "repeats": int, "columns": dict, "available": bool,
              "reason": str}
@@ -506,18 +505,9 @@ def _one(query: Mapping[str, list[str]], key: str) -> str | None:
 
 
 def lan_addresses() -> list[str]:
-    """This machine's IPv4 addresses other than loopback, for a phone on the same network
-    (read from the interfaces; nothing is sent anywhere)."""
-    found: list[str] = []
-    with contextlib.suppress(OSError):
-        for info in socket.getaddrinfo(socket.gethostname(), None, socket.AF_INET):
-            found.append(str(info[4][0]))
-    found.extend(_interface_addresses())
-    return [a for a in dict.fromkeys(found) if not a.startswith("127.")]
-
-
-def _interface_addresses() -> list[str]:
-    """The address of each network interface (Linux's SIOCGIFADDR)."""
+    """This machine's IPv4 addresses other than loopback, for a phone on the same network:
+    each interface's, read with Linux's SIOCGIFADDR (no name is resolved, nothing is sent;
+    elsewhere the list is empty and the user reads the address off the system)."""
     try:
         import fcntl
         import struct
@@ -530,7 +520,7 @@ def _interface_addresses() -> list[str]:
             with contextlib.suppress(OSError):
                 reply = fcntl.ioctl(s.fileno(), 0x8915, request)  # SIOCGIFADDR
                 found.append(socket.inet_ntoa(reply[20:24]))
-    return found
+    return [a for a in dict.fromkeys(found) if not a.startswith("127.")]
 
 
 def qr_text(url: str) -> str:

@@ -143,6 +143,7 @@ export class Executor {
                                     location: gl.getUniformLocation(built.program, "u_source") };
     }
     this.canvasFence = { wait: () => this.readPixel(null) };
+    this.maxInputs = gl.getParameter(gl.MAX_VERTEX_TEXTURE_IMAGE_UNITS);
     this.record = null;
   }
 
@@ -420,6 +421,12 @@ export class Executor {
       throw new RecordError(`${where}: ${outputs.length} outputs for ${program.where}'s `
                             + `${program.varyings.length} ${program.separate ? "separate" : "interleaved"} varyings`);
     }
+    for (const out of outputs) {
+      if (count > out.width * out.height) {
+        throw new RecordError(`${where}: ${count} invocations write ${out.label}, which holds `
+                              + `${out.width * out.height}`);
+      }
+    }
     const feedback = this.feedback(program.separate ? outputs : outputs.slice(0, 1));
     const fence = outputs[0].bufferFence;
     return { run: () => {
@@ -505,9 +512,8 @@ export class Executor {
       else throw new RecordError(`${where}: input ${name} names neither an array nor a texture`);
       return { unit, texture, location: this.location(program, name) };
     });
-    const limit = gl.getParameter(gl.MAX_VERTEX_TEXTURE_IMAGE_UNITS);
-    if (inputs.length > limit) {
-      throw new JobError(`${where}: ${inputs.length} inputs, this device reads ${limit} a pass`);
+    if (inputs.length > this.maxInputs) {
+      throw new JobError(`${where}: ${inputs.length} inputs, this device reads ${this.maxInputs} a pass`);
     }
     const setters = Object.entries(op.uniforms ?? {}).map(
       ([name, value]) => this.setter(program, name, value, `${where}.uniforms.${name}`));

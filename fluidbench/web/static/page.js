@@ -129,6 +129,7 @@ function fail(error) {
   const message = oneLine(error?.message ?? String(error));
   state.phase = "failed";
   state.error = message;
+  $("run").disabled = true;
   show("status", message, "failed");
   say(`failed: ${message}`);
 }

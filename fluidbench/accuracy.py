@@ -184,32 +184,144 @@ def time_step_divergence(scene: Scene, time: float, refine: int = 8) -> TimeStep
 class Hydrostatic:
     slope_ratio: float  # fitted dp/d(depth) over rho0 g: 1 for exact hydrostatics
     error: float  # mean |p - rho0 g depth| / (rho0 g H) below the surface layer
+    count: int = 0  # particles fitted
 
 
-def hydrostatic_error(scene: Scene, position: np.ndarray, pressure: np.ndarray) -> Hydrostatic:
-    """Pressure of a settled column against rho0 g depth.
+#: Where a particle of a column lies: within h of no wall, of one, or of two or more (an edge
+#: or a corner), the walls being the domain's six.
+REGIONS = ("interior", "walls", "edges")
 
-    The free surface is the top particle layer plus half a spacing; particles within h of it
-    are left out, since their kernel support sticks out of the fluid (particle deficiency) and
-    the clamped Tait pressure reads zero there rather than rho0 g depth.
-    """
+
+def wall_regions(scene: Scene, position: np.ndarray) -> np.ndarray:
+    """Per particle, the index into :data:`REGIONS` (0 interior, 1 walls, 2 edges/corners)."""
+    local = np.asarray(position, dtype=np.float64) - scene.domain.lo
+    h = scene.sph.smoothing_length
+    walls = np.count_nonzero(local < h, axis=1) + np.count_nonzero(
+        scene.domain.extent - local < h, axis=1)
+    return np.minimum(walls, 2)
+
+
+def _column_depth(scene: Scene, position: np.ndarray) -> tuple[np.ndarray, float]:
+    """Depth below the free surface (the top particle layer plus half a spacing) and the
+    column's height H (to the bottom layer minus half a spacing)."""
     g = float(np.linalg.norm(scene.sph.gravity))
     if g == 0.0:
         raise ValueError("hydrostatic pressure needs gravity")
     up = -np.asarray(scene.sph.gravity) / g
     height = np.asarray(position, dtype=np.float64) @ up
-    floor = float(height.min()) - 0.5 * scene.spacing
     surface = float(height.max()) + 0.5 * scene.spacing
-    depth = surface - height
+    return surface - height, surface - (float(height.min()) - 0.5 * scene.spacing)
+
+
+def hydrostatic_error(scene: Scene, position: np.ndarray, pressure: np.ndarray,
+                      within: np.ndarray | None = None) -> Hydrostatic:
+    """Pressure of a column at rest against rho0 g depth (of the particles ``within``, a
+    mask, or all).
+
+    The free surface is the top particle layer plus half a spacing; particles within h of it
+    are left out, since their kernel support sticks out of the fluid (particle deficiency) and
+    the clamped Tait pressure reads zero there rather than rho0 g depth.
+    """
+    depth, column = _column_depth(scene, position)
     below = depth > scene.sph.smoothing_length
+    if within is not None:
+        below &= within
     if np.count_nonzero(below) < 2:
         raise ValueError("column too shallow: no particle lies deeper than h below its surface")
+    g = float(np.linalg.norm(scene.sph.gravity))
     rho0 = scene.sph.rest_density
+    pressure = np.asarray(pressure, dtype=np.float64)
     expected = rho0 * g * depth[below]
-    slope = np.polyfit(depth[below], np.asarray(pressure, dtype=np.float64)[below], 1)[0]
-    column = surface - floor
+    slope = np.polyfit(depth[below], pressure[below], 1)[0]
     err = np.mean(np.abs(pressure[below] - expected)) / (rho0 * g * column)
-    return Hydrostatic(slope_ratio=float(slope / (rho0 * g)), error=float(err))
+    return Hydrostatic(slope_ratio=float(slope / (rho0 * g)), error=float(err),
+                       count=int(np.count_nonzero(below)))
+
+
+def hydrostatic_regions(scene: Scene, position: np.ndarray, pressure: np.ndarray
+                        ) -> dict[str, Hydrostatic]:
+    """:func:`hydrostatic_error` in each of :data:`REGIONS` (a region with fewer than two
+    particles below the surface layer is left out)."""
+    regions = wall_regions(scene, position)
+    depth, _ = _column_depth(scene, position)
+    out = {}
+    for index, name in enumerate(REGIONS):
+        mine = regions == index
+        if np.count_nonzero(mine & (depth > scene.sph.smoothing_length)) >= 2:
+            out[name] = hydrostatic_error(scene, position, pressure, mine)
+    return out
+
+
+def pressure_profile(scene: Scene, position: np.ndarray, pressure: np.ndarray,
+                     bins: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """Mean depth and mean pressure head p / (rho0 g) of the particles in ``bins`` depth
+    bins (the curve of the validation figure)."""
+    depth, _ = _column_depth(scene, position)
+    g = float(np.linalg.norm(scene.sph.gravity))
+    edges = np.linspace(0.0, depth.max(), bins + 1)
+    which = np.clip(np.digitize(depth, edges) - 1, 0, bins - 1)
+    filled = [b for b in range(bins) if np.any(which == b)]
+    head = np.array([pressure[which == b].mean() for b in filled]) / (
+        scene.sph.rest_density * g)
+    return np.array([depth[which == b].mean() for b in filled]), head
+
+
+@dataclass(frozen=True)
+class RestingColumn:
+    """A column run from its initial state with nothing but its own physics."""
+
+    time: float  # s simulated
+    dt: float
+    mean_speed: float  # mean |v| at the end (m/s)
+    max_speed: float  # largest |v| at the end
+    peak_speed: float  # largest |v| over the last ``hold`` seconds
+    rise: float  # highest any particle came above the initial surface, over the run (m)
+    hydrostatic: Hydrostatic  # of the pressure averaged over the hold, at the mean positions
+    regions: dict[str, Hydrostatic]
+    depth: np.ndarray  # the pressure profile: bin depths (m)
+    pressure_head: np.ndarray  # and the mean pressure over rho0 g (m)
+
+
+def rest_column(scene: Scene, time: float = 1.0, hold: float = 0.2,
+                sample: float = 0.01) -> RestingColumn:
+    """Run a column ``time`` seconds from its initial state (no relaxation, no damping beyond
+    the scene's own) and measure how still and how hydrostatic it is.
+
+    The state is read every ``sample`` seconds: the highest particle over the whole run gives
+    ``rise``; the pressures and positions of the samples in the last ``hold`` seconds are
+    averaged for the hydrostatic fit (WCSPH pressure is noisy from step to step).
+    """
+    from fluidbench.pipeline import Simulation
+
+    dt = scene.sph.dt
+    every = max(1, round(sample / dt))
+    samples = max(1, round(time / dt / every))
+    held = max(1, min(samples, round(hold / dt / every)))
+    g = float(np.linalg.norm(scene.sph.gravity))
+    up = -np.asarray(scene.sph.gravity) / g
+    surface = float((scene.positions @ up).max())
+    sim = Simulation(scene.without_surface())
+    rise, peak = -math.inf, 0.0
+    positions, pressures = [], []
+    try:
+        for k in range(samples):
+            sim.step(every)
+            state = sim.state()
+            rise = max(rise, float((state["position"] @ up).max()) - surface)
+            if k >= samples - held:
+                speed = np.linalg.norm(state["velocity"], axis=1)
+                peak = max(peak, float(speed.max()))
+                positions.append(state["position"])
+                pressures.append(state["pressure"].astype(np.float64))
+    finally:
+        sim.release()
+    position, pressure = np.mean(positions, axis=0), np.mean(pressures, axis=0)
+    depth, head = pressure_profile(scene, position, pressure)
+    return RestingColumn(time=samples * every * dt, dt=dt, mean_speed=float(speed.mean()),
+                         max_speed=float(speed.max()), peak_speed=peak, rise=rise,
+                         hydrostatic=hydrostatic_error(scene, position, pressure),
+                         regions=hydrostatic_regions(scene, position, pressure),
+                         depth=depth, pressure_head=head)
 
 
 @dataclass(frozen=True)
@@ -252,16 +364,7 @@ def settle_column(scene: Scene, relax_steps: int = 2000, damp_every: int = 50,
         sim.release()
     position, pressure = np.mean(positions, axis=0), np.mean(pressures, axis=0)
     fit = hydrostatic_error(scene, position, pressure)
-    g = float(np.linalg.norm(scene.sph.gravity))
-    up = -np.asarray(scene.sph.gravity) / g
-    height = position @ up
-    depth = float(height.max()) + 0.5 * scene.spacing - height
-    edges = np.linspace(0.0, depth.max(), bins + 1)
-    which = np.clip(np.digitize(depth, edges) - 1, 0, bins - 1)
-    filled = [b for b in range(bins) if np.any(which == b)]
-    head = np.array([pressure[which == b].mean() for b in filled]) / (
-        scene.sph.rest_density * g)
-    centre = np.array([depth[which == b].mean() for b in filled])
+    centre, head = pressure_profile(scene, position, pressure, bins)
     return SettledColumn(fit, centre, head, float(np.mean(speeds)), relax_steps,
                          hold_steps)
 

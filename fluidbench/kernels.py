@@ -19,6 +19,19 @@ if TYPE_CHECKING:
 
 GAMMA = 7.0  # Tait exponent for water (Becker & Teschner 2007)
 QUERIES = ("corner8", "cell27")
+#: How the kernels are normalised: "continuum" (each integrates to 1 over its support, as
+#: Mueller et al. give them) or "lattice" (rescaled so that the scene's own cubic lattice sums
+#: to rest density and its pressure gradient's first moment is the identity)
+NORMALIZATIONS = ("continuum", "lattice")
+#: The kernels: "mueller" (Mueller et al. 2003: poly6 density, spiky pressure gradient) or
+#: "wendland" (Wendland C2, Dehnen & Aly 2012: one kernel for the density and, as its own
+#: gradient, for the pressure force, so the pressure force is the gradient of the fluid's
+#: compression energy, and a kernel whose Fourier transform is positive, so a lattice under
+#: pressure is stable against pairing)
+KERNELS = ("mueller", "wendland")
+#: The solid walls: "continuum" (a half-space of fluid at rest density beyond each wall,
+#: integrated analytically) or "mirror" (the fluid's own mirror images across each wall)
+WALL_MODELS = ("continuum", "mirror")
 
 
 def poly6_coef(h: float) -> float:
@@ -34,6 +47,16 @@ def spiky_grad_coef(h: float) -> float:
 def viscosity_laplacian_coef(h: float) -> float:
     """lap W_viscosity(r) = 45 / (pi h^5) (1 - q)."""
     return 45.0 / (math.pi * h**5)
+
+
+def wendland_coef(h: float) -> float:
+    """W_wendland(r) = 21 / (2 pi h^3) (1 - q)^4 (1 + 4 q) (Wendland C2 in 3D, support h)."""
+    return 21.0 / (2.0 * math.pi * h**3)
+
+
+def wendland_grad_coef(h: float) -> float:
+    """grad W_wendland(r) = -210 / (pi h^4) (1 - q)^3 (r / h) r_hat."""
+    return 210.0 / (math.pi * h**4)
 
 
 def tait_b(rest_density: float, speed_of_sound: float) -> float:
@@ -63,6 +86,28 @@ def spiky_gradient(d: np.ndarray, h: float) -> np.ndarray:
     return np.where(r > 0.0, -spiky_grad_coef(h) * q**2 * d / safe, 0.0)
 
 
+def wendland(r: np.ndarray, h: float) -> np.ndarray:
+    q = np.clip(np.asarray(r) / h, 0.0, 1.0)
+    return wendland_coef(h) * (1.0 - q) ** 4 * (1.0 + 4.0 * q)
+
+
+def wendland_gradient(d: np.ndarray, h: float) -> np.ndarray:
+    """grad W_wendland at offsets d = x_i - x_j (..., 3): zero at r = 0."""
+    r = np.linalg.norm(d, axis=-1, keepdims=True)
+    q = np.clip(1.0 - r / h, 0.0, None)
+    return -wendland_grad_coef(h) / h * q**3 * d
+
+
+def density_kernel(r: np.ndarray, h: float, kernel: str) -> np.ndarray:
+    """The density kernel of ``[sph] kernel``: poly6 or Wendland C2."""
+    return wendland(r, h) if kernel == "wendland" else poly6(r, h)
+
+
+def pressure_gradient(d: np.ndarray, h: float, kernel: str) -> np.ndarray:
+    """The pressure force's kernel gradient of ``[sph] kernel``: spiky or Wendland C2's."""
+    return wendland_gradient(d, h) if kernel == "wendland" else spiky_gradient(d, h)
+
+
 def viscosity_laplacian(r: np.ndarray, h: float) -> np.ndarray:
     return viscosity_laplacian_coef(h) * np.clip(1.0 - r / h, 0.0, None)
 
@@ -75,6 +120,48 @@ def tait_pressure(density: np.ndarray, rest_density: float, speed_of_sound: floa
     """
     ratio = density / rest_density
     return np.maximum(tait_b(rest_density, speed_of_sound) * (ratio**GAMMA - 1.0), 0.0)
+
+
+# --------------------------------------------------------------------------- normalisation
+#
+# On a cubic lattice at h = 2 spacings the continuum-normalised kernels are off by a few per
+# cent: the poly6 sum over the lattice is 1.0098 rho0 (with c = 20 m/s, 4000 Pa of pressure,
+# the whole hydrostatic head of a 0.4 m column), and the spiky gradient's first moment
+# sum_j V_j (x_j - x_i) (x) grad W_ij is 0.956 of the identity, so a pressure gradient carries
+# 0.956 of rho g and a column must build 1.046 rho0 g depth to stand.  "lattice" divides the
+# density kernel and the pressure gradient by these two lattice sums of the scene's h and
+# spacing: the initial lattice is at rest density and a linear pressure field's discrete
+# gradient is exact on it (and within a fraction of a per cent on the lattice a column
+# compresses to).
+
+
+def _lattice_offsets(h: float, spacing: float) -> np.ndarray:
+    reach = int(math.ceil(h / spacing))
+    ticks = np.arange(-reach, reach + 1, dtype=np.float64) * spacing
+    grid = np.meshgrid(ticks, ticks, ticks, indexing="ij")
+    return np.stack([g.reshape(-1) for g in grid], axis=1)
+
+
+def lattice_density_sum(h: float, spacing: float, kernel: str = "mueller") -> float:
+    """sum_j spacing^3 W(|x_j|) over the cubic lattice: 1 for an exact quadrature."""
+    r = np.linalg.norm(_lattice_offsets(h, spacing), axis=1)
+    return float(spacing**3 * density_kernel(r, h, kernel).sum())
+
+
+def lattice_gradient_moment(h: float, spacing: float, kernel: str = "mueller") -> float:
+    """The xx entry of sum_j spacing^3 (x_j - x_i) (x) grad W(x_i - x_j) over the cubic
+    lattice (a multiple of the identity by the lattice's symmetry): 1 for an exact quadrature."""
+    x = _lattice_offsets(h, spacing)
+    return float(spacing**3 * np.sum(x[:, 0] * pressure_gradient(-x, h, kernel)[:, 0]))
+
+
+def normalization(sph: SPH, spacing: float) -> tuple[float, float]:
+    """The factors (density kernel, pressure gradient) of ``sph.normalization``."""
+    if sph.normalization == "continuum":
+        return 1.0, 1.0
+    h = sph.smoothing_length
+    return (1.0 / lattice_density_sum(h, spacing, sph.kernel),
+            1.0 / lattice_gradient_moment(h, spacing, sph.kernel))
 
 
 # --------------------------------------------------------------------------- walls
@@ -205,10 +292,14 @@ def shader_defines(scene: Scene) -> dict[str, object]:
     h = sph.smoothing_length
     extent = domain.extent
     cell = extent / np.asarray(grid.cells, dtype=np.float64)
+    density_norm, gradient_norm = normalization(sph, scene.spacing)
     defines: dict[str, object] = {
         "H": h,
         "POLY6_COEF": poly6_coef(h),
         "SPIKY_COEF": spiky_grad_coef(h),
+        "KERNEL_WENDLAND": int(sph.kernel == "wendland"),
+        "WENDLAND_COEF": wendland_coef(h),
+        "WENDLAND_GRAD_COEF": wendland_grad_coef(h),
         "VISC_COEF": viscosity_laplacian_coef(h),
         "MASS": scene.particle_mass,
         "RHO0": sph.rest_density,
@@ -231,5 +322,8 @@ def shader_defines(scene: Scene) -> dict[str, object]:
         "SOUND_SPEED": sph.speed_of_sound,
         "DT_VISCOUS": min(viscous_dt(h, sph.rest_density, sph.viscosity), 1e30),
         "WALLS": ALL_WALLS,
+        "WALL_MIRROR": int(sph.wall_model == "mirror"),
+        "DENSITY_NORM": density_norm,
+        "GRADIENT_NORM": gradient_norm,
     }
     return defines

@@ -156,6 +156,12 @@ class SPH:
     # "touched": the walls the fluid cannot reach before the next check are compiled out;
     # "all": every wall's terms are always evaluated (what scene_cost compares against)
     walls: str = "touched"
+    #: the solid walls: a continuum of fluid beyond them, or the fluid's own mirror images
+    wall_model: str = "continuum"
+    #: kernels normalised over the continuum, or over the scene's own lattice
+    normalization: str = "continuum"
+    #: Mueller's poly6 and spiky kernels, or Wendland C2 for the density and its gradient
+    kernel: str = "mueller"
 
 
 @dataclass(frozen=True)
@@ -172,6 +178,9 @@ class FluidBox:
     max: tuple[float, float, float]
     spacing: float
     velocity: tuple[float, float, float]
+    #: the lattice compressed along gravity to the Tait density of each depth below the box's
+    #: top: water at rest in hydrostatic equilibrium, instead of weightless water let go
+    hydrostatic: bool = False
 
     def lattice(self) -> np.ndarray:
         """Cell-centred cubic lattice: points at min + spacing * (i + 1/2) inside the box."""
@@ -340,7 +349,13 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
         cfl=s.number("cfl", kernels.CFL_NUMBER, gt=0.0, le=1.0),
         adaptive_dt=dt_raw == "cfl",
         walls=s.choice("walls", WALL_TERMS, "touched"),
+        wall_model=s.choice("wall_model", kernels.WALL_MODELS, "continuum"),
+        normalization=s.choice("normalization", kernels.NORMALIZATIONS, "continuum"),
+        kernel=s.choice("kernel", kernels.KERNELS, "mueller"),
     )
+    if sph.kernel == "wendland" and sph.wall_model != "mirror":
+        raise s.fail("kernel", '= "wendland" needs wall_model = "mirror" (the continuum walls '
+                     "are integrals of the poly6 and spiky kernels)")
     if sph.smoothing_length > float(np.min(domain.extent)):
         raise s.fail("smoothing_length", f"= {sph.smoothing_length:g} is out of range: must be "
                      f"<= the smallest domain extent {float(np.min(domain.extent)):g}")
@@ -367,13 +382,18 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
     for index, item in enumerate(fluid_raw):
         f = _Table(item, f"fluid[{index}]", source)
         box = FluidBox(f.vec3("min"), f.vec3("max"), f.number("spacing", gt=0.0),
-                       f.vec3("velocity", [0.0, 0.0, 0.0]))
+                       f.vec3("velocity", [0.0, 0.0, 0.0]), f.boolean("hydrostatic", False))
+        if box.hydrostatic and np.count_nonzero(sph.gravity) != 1:
+            raise f.fail("hydrostatic", f"= true needs gravity along one axis, got sph.gravity "
+                         f"= {list(sph.gravity)}")
         f.finish()
         lo, hi = np.asarray(box.min), np.asarray(box.max)
         if np.any(lo < domain.lo) or np.any(hi > domain.lo + domain.extent):
             raise f.fail("min", f"/max = {list(box.min)}..{list(box.max)} lies outside the domain "
                          f"{list(domain.min)}..{list(domain.max)}")
         points = box.lattice()
+        if box.hydrostatic and len(points):
+            points = hydrostatic_lattice(points, box, sph)
         if len(points) == 0:
             raise f.fail("max", f"box {list(box.min)}..{list(box.max)} holds no particle at "
                          f"spacing {box.spacing:g}: each extent must be >= spacing")
@@ -410,6 +430,10 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
         if not math.isclose(other, spacing, rel_tol=1e-12):
             raise table.fail("spacing", f"= {other:g} must equal the first spacing {spacing:g} "
                              "(one particle mass m = rest_density * spacing^3 per scene)")
+    if sph.normalization == "lattice" and sph.smoothing_length <= spacing * (1 + 1e-9):
+        raise s.fail("normalization", f'= "lattice" needs smoothing_length '
+                     f"{sph.smoothing_length:g} > the spacing {spacing:g} (a lattice with no "
+                     "neighbour within h has no gradient to normalise)")
 
     surface = None
     if top.has("surface"):
@@ -452,6 +476,33 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
                   surface=surface, camera=camera, backend=backend, raw=raw, source=source)
     _warn_coverage(scene)
     return scene
+
+
+def hydrostatic_lattice(points: np.ndarray, box: FluidBox, sph: SPH) -> np.ndarray:
+    """The box's lattice compressed along gravity so that each layer's spacing is the
+    spacing over rho(d) / rho0, rho(d) the Tait density that carries rho0 g d at depth d
+    below the box's top; the bottom layer keeps its place.
+
+    With the uncompressed depth s and the compressed depth d, mass conservation
+    ds = (rho(d) / rho0) dd, rho(d) = rho0 (1 + k d)^(1/gamma), k = rho0 g / B, integrates to
+    d(s) = ((1 + k (1 + 1/gamma) s)^(gamma / (gamma + 1)) - 1) / k.
+    """
+    axis = int(np.flatnonzero(sph.gravity)[0])
+    g = abs(sph.gravity[axis])
+    down = 1.0 if sph.gravity[axis] > 0 else -1.0
+    lo, hi = box.min[axis], box.max[axis]
+    top, bottom = (hi, lo) if down < 0 else (lo, hi)
+    gamma = kernels.GAMMA
+    k = sph.rest_density * g / kernels.tait_b(sph.rest_density, sph.speed_of_sound)
+
+    def depth(s: np.ndarray) -> np.ndarray:
+        return ((1.0 + k * (1.0 + 1.0 / gamma) * s) ** (gamma / (gamma + 1.0)) - 1.0) / k
+
+    column = depth(np.asarray(hi - lo))
+    out = np.array(points, dtype=np.float64, copy=True)
+    s = np.abs(top - out[:, axis])
+    out[:, axis] = bottom - down * (column - depth(s))
+    return out
 
 
 def _point_list(table: _Table, key: str, default: np.ndarray | None) -> np.ndarray:

@@ -1,8 +1,8 @@
 #version 310 es
-// Stage 5 (report section 2.2, first pass): SPH density rho_i = sum_j m W_poly6(|x_i - x_j|)
-// over the query's cells, i itself included, plus the walls' share (walls_inc.glsl), then the
-// Tait pressure (clamped at zero).  The compute twin (backend = "compute") is the same code, and
-// also writes every particle's neighbour list (query_inc.glsl) for the force pass: at
+// Stage 5 (report section 2.2, first pass): SPH density rho_i = sum_j m W(|x_i - x_j|)
+// over the query's cells, i itself included, plus the walls' share (walls_inc.glsl: the
+// continuum's, or the sum over the fluid's mirror images), then the Tait pressure (clamped at
+// zero).  W is poly6 or Wendland C2 (kernels_inc.glsl).  The compute twin (backend = "compute") is the same code, and also writes every particle's neighbour list (query_inc.glsl) for the force pass: at
 // neighbours[i (NEAR_CAP + 1)] the count, then the first NEAR_CAP neighbours.
 // defines: LOCAL_SIZE=256 NEAR_CAP=64
 #if defined VERTEX_SHADER || defined COMPUTE_SHADER
@@ -23,6 +23,7 @@ uniform highp isampler2D u_cell_start;
 out vec2 v_density_pressure;
 #endif
 #include "query_inc.glsl"
+#include "kernels_inc.glsl"
 #include "walls_inc.glsl"
 void main() {
     ELEMENT_INDEX(i, u_count);
@@ -44,11 +45,11 @@ void main() {
 #endif
         float q2 = r2 * (1.0 / (H * H));
         if (q2 < 1.0) {
-            float w = 1.0 - q2;
-            sum += w * w * w;
+            sum += density_shape(q2);
         }
     }
-    float rho = MASS * POLY6_COEF * sum + walls_density(p);
+    sum += mirror_density_sum(p);
+    float rho = MASS * DENSITY_COEF * sum + walls_density(p);
     float ratio = rho / RHO0;
     float pressure = max(EOS_B * (pow(ratio, GAMMA) - 1.0), 0.0);
 #if defined COMPUTE_SHADER

@@ -5,8 +5,9 @@
 // (poly6 density, spiky pressure gradient): a weakly compressible fluid gains energy from them
 // that the physical viscosity alone does not remove (measured: a resting pool heats up).
 //
-// Walls: their mirrored fluid pushes with the particle's own pressure (walls_inc.glsl); a
-// particle that would still cross a wall is put back on it and loses its outward normal
+// Walls (walls_inc.glsl): the continuum beyond them pushes with the particle's own pressure,
+// or the fluid's mirror images add their pair terms like any neighbour; a particle that would
+// still cross a wall is put back on it and loses its outward normal
 // velocity (times RESTITUTION), so no particle ever leaves the domain.  The compute twin
 // (backend = "compute") is the same code; it reads each neighbour's rho and p from the w of its
 // position and velocity, where the density pass put them.
@@ -44,6 +45,7 @@ out vec4 v_velocity;
 uniform float u_dt;
 #endif
 #include "query_inc.glsl"
+#include "kernels_inc.glsl"
 #include "walls_inc.glsl"
 // (rho, p) of particle j, whose position and velocity texels are xj and vj
 #if defined COMPUTE_SHADER
@@ -58,30 +60,24 @@ uniform float u_dt;
 // pass makes its own.  A particle with more neighbours than a list holds takes every
 // candidate again.
 
-// The pair terms of particle i (at p, velocity v, density and pressure rp) with particle j
-// (nothing when j is i itself, beyond h, or coincident with i).
-void add_pair(int j, vec3 p, vec3 v, vec2 rp, inout vec3 f_pressure, inout vec3 f_viscosity,
-              inout vec3 a_artificial) {
-    vec4 xj = FETCH(u_position, j);
-    vec4 vt = FETCH(u_velocity, j);
-    vec2 rpj = DENSITY_PRESSURE(j, xj, vt);
-    vec3 vj = vt.xyz;
-    vec3 d = p - xj.xyz;
+// The pair terms of particle i (at p, velocity v, density and pressure rp) with a particle j
+// at offset d = x_i - x_j, of velocity vj, density and pressure rpj (nothing when j is i
+// itself, beyond h, or coincident with i).
+void add_pair_terms(vec3 d, vec3 vj, vec2 rpj, vec3 v, vec2 rp, inout vec3 f_pressure,
+                    inout vec3 f_viscosity, inout vec3 a_artificial) {
     float r2 = dot(d, d);
     // r = 0 (i itself, or a coincident particle): the spiky gradient's
     // direction is undefined and the viscosity term is zero for i itself.
     if (NEAR(r2)) {
         float r = sqrt(r2);
-        float q = 1.0 - r / H;
-        // the symmetric form a = -sum m (p_i / rho_i^2 + p_j / rho_j^2) grad W_spiky
+        vec3 grad = (-GRAD_COEF * gradient_shape(r)) * d;
+        // the symmetric form a = -sum m (p_i / rho_i^2 + p_j / rho_j^2) grad W
         // (Monaghan 1992), times rho_i here.  Mueller's (p_i + p_j) / (2 rho_j) is
         // as symmetric but estimates half the pressure gradient in the fluid's interior,
         // so a column must build twice rho0 g depth to stand (measured: 2.2x).
-        f_pressure += (MASS * rp.x * (rp.y / (rp.x * rp.x) + rpj.y / (rpj.x * rpj.x)))
-                      * SPIKY_COEF
-                      * q * q * (d / r);
+        f_pressure -= (MASS * rp.x * (rp.y / (rp.x * rp.x) + rpj.y / (rpj.x * rpj.x))) * grad;
 #if USE_VISCOSITY
-        f_viscosity += (MASS / rpj.x) * VISC_COEF * q * (vj - v);
+        f_viscosity += (MASS / rpj.x) * VISC_COEF * (1.0 - r / H) * (vj - v);
 #endif
 #if USE_ARTIFICIAL_VISCOSITY
         // Monaghan 1992: Pi = -alpha c mu / rho_mean for approaching pairs
@@ -90,10 +86,50 @@ void add_pair(int j, vec3 p, vec3 v, vec2 rp, inout vec3 f_pressure, inout vec3 
             float mu = H * vr / (r2 + 0.01 * H * H);
             float pi_ij = -ARTIFICIAL_VISCOSITY * SOUND_SPEED * mu
                           / (0.5 * (rp.x + rpj.x));
-            a_artificial += (MASS * pi_ij * SPIKY_COEF * q * q) * (d / r);
+            a_artificial -= (MASS * pi_ij) * grad;
         }
 #endif
     }
+}
+
+// The pair terms of particle i with the sorted particle j.
+void add_pair(int j, vec3 p, vec3 v, vec2 rp, inout vec3 f_pressure, inout vec3 f_viscosity,
+              inout vec3 a_artificial) {
+    vec4 xj = FETCH(u_position, j);
+    vec4 vt = FETCH(u_velocity, j);
+    add_pair_terms(p - xj.xyz, vt.xyz, DENSITY_PRESSURE(j, xj, vt), v, rp, f_pressure,
+                   f_viscosity, a_artificial);
+}
+
+// The pair terms of particle i with the mirror images of the fluid across the walls within h
+// (walls_inc.glsl): the image of j lies at x_i - flip (R(x_i) - x_j), moves with flip v_j
+// (free slip) and has j's pressure carried across the wall by dp/dn = rho g . n.
+void add_mirror_pairs(vec3 p, vec3 v, vec2 rp, inout vec3 f_pressure, inout vec3 f_viscosity,
+                      inout vec3 a_artificial) {
+#if WALL_MIRROR && WALLS != 0
+    for (int c = 1; c < 27; ++c) {
+        ivec3 code = mirror_code(c);
+        vec3 image, flip;
+        if (!mirror_image(p, p, code, image, flip)) {
+            continue;
+        }
+        FOR_EACH_CANDIDATE(image, j) {
+            vec4 xj = FETCH(u_position, j);
+            vec3 d = image - xj.xyz;
+            if (NEAR(dot(d, d))) {
+                vec4 vt = FETCH(u_velocity, j);
+                vec2 rpj = DENSITY_PRESSURE(j, xj, vt);
+#if USE_GRAVITY
+                vec3 xj_image, unused;
+                mirror_image(xj.xyz, p, code, xj_image, unused);
+                rpj.y = max(rpj.y + rpj.x * dot(GRAVITY, xj_image - xj.xyz), 0.0);
+#endif
+                add_pair_terms(flip * d, flip * vt.xyz, rpj, v, rp, f_pressure, f_viscosity,
+                               a_artificial);
+            }
+        }
+    }
+#endif
 }
 
 void main() {
@@ -134,7 +170,8 @@ void main() {
             add_pair(j, p, v, rp, f_pressure, f_viscosity, a_artificial);
         }
     }
-    // mirrored wall fluid: p_j = p_i, rho_j = rho_i in the symmetric pressure term
+    add_mirror_pairs(p, v, rp, f_pressure, f_viscosity, a_artificial);
+    // the continuum beyond the walls: p_j = p_i, rho_j = rho_i in the symmetric pressure term
     f_pressure += (2.0 * rp.y / rp.x) * walls_gradient(p);
     vec3 a = (f_pressure + VISCOSITY * f_viscosity) / rp.x + a_artificial;
 #if USE_GRAVITY

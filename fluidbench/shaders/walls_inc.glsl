@@ -1,4 +1,6 @@
-// The domain's six walls as a continuum of fluid mirrored beyond them (pressure mirroring as
+// The domain's six walls, in one of two models (WALL_MIRROR, [sph] wall_model).
+//
+// "continuum" (WALL_MIRROR 0): the domain's six walls as a continuum of fluid mirrored beyond them (pressure mirroring as
 // in Akinci et al. 2012, integrated analytically for a planar wall), so a particle next to a
 // wall sees the density and the pressure push of the fluid that is missing there.  Without
 // this, particles on the floor have half their neighbours, must be compressed twofold to carry
@@ -11,6 +13,9 @@
 // nothing (both forms return 0 there), so a compiled-out wall changes no result.
 #ifndef WALLS
 #define WALLS 63
+#endif
+#ifndef WALL_MIRROR
+#define WALL_MIRROR 0
 #endif
 
 float wall_density(float d) {
@@ -66,7 +71,7 @@ void axis_walls(vec3 p, out vec3 share, out vec3 push) {
 // the product over axes of the share each axis's walls leave, which is exact for a separable
 // kernel and counts an edge 3/4 and a corner 7/8 missing instead of 1 and 3/2.
 float walls_density(vec3 p) {
-#if WALLS == 0
+#if WALLS == 0 || WALL_MIRROR
     return 0.0;
 #else
     vec3 share, push;
@@ -79,7 +84,7 @@ float walls_density(vec3 p) {
 // sum over walls of |grad rho_wall| times the wall's inward normal, each wall's push scaled by
 // the share of its half-space that lies beyond no other wall
 vec3 walls_gradient(vec3 p) {
-#if WALLS == 0
+#if WALLS == 0 || WALL_MIRROR
     return vec3(0.0);
 #else
     vec3 share, push;
@@ -87,4 +92,65 @@ vec3 walls_gradient(vec3 p) {
     vec3 inside = 1.0 - share;
     return push * vec3(inside.y * inside.z, inside.x * inside.z, inside.x * inside.y);
 #endif
+}
+
+// "mirror" (WALL_MIRROR 1): beyond each wall lies the mirror image of the fluid itself (ghost
+// particles, as in Libersky et al. 1993 and Colagrossi & Landrini 2003, free slip), and where
+// walls meet, the images across both or all three (a box is tiled by its reflections).  A
+// particle within h of a wall sums its neighbours around its own image R(x_i), since
+// |x_i - R(x_j)| = |R(x_i) - x_j|: the fluid it would see beyond the wall, exactly as the
+// interior sees it.  A lattice that meets the walls half a spacing away therefore has the
+// interior's density at the walls, edges and corners alike, where a continuum beyond a wall
+// added 2.4 % (a quarter of the kernel's mass lies within a spacing of the wall, where a
+// continuum and a lattice differ most), and the product of each wall's share 3 % at an edge.
+// An image's pressure is its particle's plus rho_j g . (R(x_j) - x_j): the wall's Neumann
+// condition dp/dn = rho g . n (a static wall, Adami et al. 2012), so that a pressure gradient
+// carries on across the wall as the momentum equation says it must.
+//
+// code, per axis: 0 no reflection, 1 across the wall at 0, 2 across the wall at EXTENT.  A
+// reflection is in reach when the particle is within h of that wall and the wall is among
+// WALLS; mirror_image returns whether every reflection of the code is, the image of x and
+// the sign each component of a vector takes across it (-1 on the reflected axes).
+bool mirror_image(vec3 x, vec3 p, ivec3 code, out vec3 image, out vec3 flip) {
+    image = x;
+    flip = vec3(1.0);
+    bool reach = true;
+    for (int axis = 0; axis < 3; ++axis) {
+        if (code[axis] == 1) {
+            reach = reach && (WALLS & (1 << (2 * axis))) != 0 && p[axis] < H;
+            image[axis] = -x[axis];
+            flip[axis] = -1.0;
+        } else if (code[axis] == 2) {
+            reach = reach && (WALLS & (2 << (2 * axis))) != 0 && EXTENT[axis] - p[axis] < H;
+            image[axis] = 2.0 * EXTENT[axis] - x[axis];
+            flip[axis] = -1.0;
+        }
+    }
+    return reach;
+}
+
+ivec3 mirror_code(int c) {
+    return ivec3(c % 3, (c / 3) % 3, c / 9);
+}
+
+// sum over the images of density_shape (the density kernel without its constant) of the fluid
+// around particle p: its density's share beyond the walls
+float mirror_density_sum(vec3 p) {
+    float sum = 0.0;
+#if WALL_MIRROR && WALLS != 0
+    for (int c = 1; c < 27; ++c) {
+        vec3 image, flip;
+        if (!mirror_image(p, p, mirror_code(c), image, flip)) {
+            continue;
+        }
+        FOR_EACH_CANDIDATE(image, j) {
+            vec3 d = image - FETCH(u_position, j).xyz;
+            float q2 = dot(d, d) * (1.0 / (H * H));
+            if (q2 < 1.0) {
+                sum += density_shape(q2);
+            }
+        }
+    }
+#endif
+    return sum;
 }

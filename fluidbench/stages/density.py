@@ -75,15 +75,72 @@ def neighbour_pairs(scene: Scene, positions: np.ndarray) -> tuple[np.ndarray, np
     return i[keep], j[keep]
 
 
+#: Reflection codes of the mirror walls (walls_inc.glsl): per axis 0 none, 1 across the wall
+#: at 0, 2 across the wall at the domain's extent; every combination but the identity.
+MIRROR_CODES = [(c % 3, (c // 3) % 3, c // 9) for c in range(1, 27)]
+
+
+def reflect(x: np.ndarray, code: tuple[int, int, int], extent: np.ndarray) -> np.ndarray:
+    """The mirror image of domain-local points x (..., 3) across the walls of ``code``."""
+    image = np.array(x, dtype=np.float64, copy=True)
+    for axis, side in enumerate(code):
+        if side == 1:
+            image[..., axis] = -image[..., axis]
+        elif side == 2:
+            image[..., axis] = 2.0 * extent[axis] - image[..., axis]
+    return image
+
+
+def mirror_flip(code: tuple[int, int, int]) -> np.ndarray:
+    """The sign each vector component takes across the walls of ``code``."""
+    return np.where(np.asarray(code) > 0, -1.0, 1.0)
+
+
+def mirror_pairs(scene: Scene, positions: np.ndarray
+                 ) -> list[tuple[tuple[int, int, int], np.ndarray, np.ndarray]]:
+    """For every reflection code, the pairs (i, j) with the image R(x_i) within h of x_j
+    (distance 0 included) over the scene's query around R(x_i), for the particles i within h
+    of every wall of the code: (code, i, j)."""
+    h = scene.sph.smoothing_length
+    extent = scene.domain.extent
+    spec = GridSpec.of(scene)
+    out = []
+    for code in MIRROR_CODES:
+        reach = np.ones(len(positions), dtype=bool)
+        for axis, side in enumerate(code):
+            if side == 1:
+                reach &= positions[:, axis] < h
+            elif side == 2:
+                reach &= extent[axis] - positions[:, axis] < h
+        owners = np.nonzero(reach)[0]
+        if owners.size == 0:
+            continue
+        image = reflect(positions[owners], code, extent)
+        a, j = query_pairs(spec, image, positions)
+        d = image[a] - positions[j]
+        keep = np.einsum("ij,ij->i", d, d) < h * h
+        out.append((code, owners[a[keep]], j[keep]))
+    return out
+
+
 def density_reference(scene: Scene, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Float64 density (fluid over the scene's query, plus the walls) and pressure at
-    domain-local positions."""
+    """Float64 density (fluid over the scene's query, plus the walls: the continuum's share
+    or the mirror images') and pressure at domain-local positions."""
     positions = np.asarray(positions, dtype=np.float64)
     i, j = neighbour_pairs(scene, positions)
     r = np.linalg.norm(positions[i] - positions[j], axis=1)
     sph = scene.sph
     h = sph.smoothing_length
-    weights = scene.particle_mass * kernels.poly6(r, h)
-    rho = np.bincount(i, weights=weights, minlength=len(positions))
-    rho += kernels.walls_density(positions, scene.domain.extent, h, sph.rest_density)
+    extent = scene.domain.extent
+    density_norm, _ = kernels.normalization(sph, scene.spacing)
+    mass = scene.particle_mass * density_norm
+    rho = np.bincount(i, weights=mass * kernels.density_kernel(r, h, sph.kernel),
+                      minlength=len(positions))
+    if sph.wall_model == "mirror":
+        for code, a, b in mirror_pairs(scene, positions):
+            r = np.linalg.norm(reflect(positions[a], code, extent) - positions[b], axis=1)
+            rho += np.bincount(a, weights=mass * kernels.density_kernel(r, h, sph.kernel),
+                              minlength=len(positions))
+    else:
+        rho += kernels.walls_density(positions, extent, h, sph.rest_density)
     return rho, kernels.tait_pressure(rho, sph.rest_density, sph.speed_of_sound)

@@ -8,7 +8,15 @@ import numpy as np
 from fluidbench import kernels
 from fluidbench.gl import GpuArray, Kernel, Pass, PingPong
 from fluidbench.scene import Scene
-from fluidbench.stages.density import NEAR_CAP, NeighbourList, density_reference, neighbour_pairs
+from fluidbench.stages.density import (
+    NEAR_CAP,
+    NeighbourList,
+    density_reference,
+    mirror_flip,
+    mirror_pairs,
+    neighbour_pairs,
+    reflect,
+)
 
 
 class ForceIntegrate:
@@ -58,32 +66,59 @@ class ForceIntegrateCompute:
             array.front.sync()
 
 
-def acceleration_reference(scene: Scene, positions: np.ndarray, velocities: np.ndarray,
-                           rho: np.ndarray, pressure: np.ndarray) -> np.ndarray:
-    """Pressure (symmetric form, spiky gradient) and Mueller 2003 viscosity accelerations,
-    Monaghan's artificial viscosity, the walls' push and gravity, in float64."""
+def _pair_accelerations(scene: Scene, i: np.ndarray, d: np.ndarray, v_i: np.ndarray,
+                        v_j: np.ndarray, rho_i: np.ndarray, rho_j: np.ndarray,
+                        p_i: np.ndarray, p_j: np.ndarray, n: int) -> np.ndarray:
+    """The pair terms of force.glsl's add_pair_terms summed per particle i, as accelerations:
+    pressure (symmetric form, spiky gradient), Mueller 2003 viscosity and Monaghan's
+    artificial viscosity, for pairs at offsets d = x_i - x_j with 0 < |d| < h."""
     h, sph = scene.sph.smoothing_length, scene.sph
-    i, j = neighbour_pairs(scene, positions)
-    d = positions[i] - positions[j]
-    m = scene.particle_mass
-    # f_p = -rho_i sum m (p_i / rho_i^2 + p_j / rho_j^2) grad W_spiky ; zero at r = 0
-    coef = m * rho[i] * (pressure[i] / rho[i] ** 2 + pressure[j] / rho[j] ** 2)
-    fp = -coef[:, None] * kernels.spiky_gradient(d, h)
     r = np.linalg.norm(d, axis=1)
-    lap = np.where(r > 0, kernels.viscosity_laplacian(r, h), 0.0)
-    fv = sph.viscosity * (m / rho[j] * lap)[:, None] * (velocities[j] - velocities[i])
-    # Monaghan 1992 artificial viscosity, on approaching pairs only (an acceleration already)
-    vr = np.einsum("ij,ij->i", velocities[i] - velocities[j], d)
+    near = (r > 0.0) & (r < h)
+    i, d, r, v_i, v_j, rho_i, rho_j, p_i, p_j = (x[near] for x in (i, d, r, v_i, v_j, rho_i,
+                                                                  rho_j, p_i, p_j))
+    m = scene.particle_mass
+    _, gradient_norm = kernels.normalization(sph, scene.spacing)
+    grad = gradient_norm * kernels.pressure_gradient(d, h, sph.kernel)
+    # -sum m (p_i / rho_i^2 + p_j / rho_j^2) grad W ; zero at r = 0
+    accel = -(m * (p_i / rho_i**2 + p_j / rho_j**2))[:, None] * grad
+    lap = kernels.viscosity_laplacian(r, h)
+    accel += (sph.viscosity * m / (rho_j * rho_i) * lap)[:, None] * (v_j - v_i)
+    # Monaghan 1992 artificial viscosity, on approaching pairs only
+    vr = np.einsum("ij,ij->i", v_i - v_j, d)
     mu = h * vr / (r**2 + 0.01 * h**2)
     pi_ij = np.where(vr < 0.0, -sph.artificial_viscosity * sph.speed_of_sound * mu
-                     / (0.5 * (rho[i] + rho[j])), 0.0)
-    accel = np.zeros_like(positions)
-    np.add.at(accel, i, -(m * pi_ij)[:, None] * kernels.spiky_gradient(d, h))
-    force = np.zeros_like(positions)
-    np.add.at(force, i, fp + fv)
-    walls = kernels.walls_gradient(positions, scene.domain.extent, h, sph.rest_density)
-    force += (2.0 * pressure / rho)[:, None] * walls
-    return force / rho[:, None] + accel + np.asarray(sph.gravity)
+                     / (0.5 * (rho_i + rho_j)), 0.0)
+    accel -= (m * pi_ij)[:, None] * grad
+    out = np.zeros((n, 3))
+    np.add.at(out, i, accel)
+    return out
+
+
+def acceleration_reference(scene: Scene, positions: np.ndarray, velocities: np.ndarray,
+                           rho: np.ndarray, pressure: np.ndarray) -> np.ndarray:
+    """Pressure, viscosity and artificial viscosity over the fluid's pairs and the walls'
+    (the continuum's push, or the pairs with the fluid's mirror images: free slip, pressure
+    carried across by dp/dn = rho g . n), and gravity, in float64."""
+    sph = scene.sph
+    h, n = sph.smoothing_length, len(positions)
+    extent = scene.domain.extent
+    gravity = np.asarray(sph.gravity)
+    i, j = neighbour_pairs(scene, positions)
+    accel = _pair_accelerations(scene, i, positions[i] - positions[j], velocities[i],
+                                velocities[j], rho[i], rho[j], pressure[i], pressure[j], n)
+    if sph.wall_model == "mirror":
+        for code, a, b in mirror_pairs(scene, positions):
+            flip = mirror_flip(code)
+            d = flip * (reflect(positions[a], code, extent) - positions[b])
+            shift = reflect(positions[b], code, extent) - positions[b]
+            p_image = np.maximum(pressure[b] + rho[b] * (shift @ gravity), 0.0)
+            accel += _pair_accelerations(scene, a, d, velocities[a], flip * velocities[b],
+                                         rho[a], rho[b], pressure[a], p_image, n)
+    else:
+        walls = kernels.walls_gradient(positions, extent, h, sph.rest_density)
+        accel += (2.0 * pressure / rho**2)[:, None] * walls
+    return accel + gravity
 
 
 def step_reference(scene: Scene, positions: np.ndarray, velocities: np.ndarray,

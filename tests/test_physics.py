@@ -249,3 +249,36 @@ def test_column_stays_still_and_hydrostatic(ctx, width, height, bound):
     for name, fit in column.regions.items():
         assert fit.slope_ratio == pytest.approx(1.0, abs=bound), name
         assert fit.error < bound, name
+
+
+# --------------------------------------------------------------------------- the report
+
+
+def test_validation_section_states_the_convergence_rate(tmp_path):
+    """The validation section's error-against-N fit: errors made to fall as N^-1/3 (the
+    spacing) read a slope of -1/3, and the table shows every region and front error."""
+    import pandas as pd
+
+    from fluidbench.bench import report, validation
+
+    rows = []
+    for n in (1000, 8000, 64000):
+        error = 0.1 * (n / 1000) ** (-1 / 3)
+        common = {"experiment": "validation", "device": "dev", "N": n, "query": "cell27",
+                  "dt": 1e-4, "stage": "step", "ms": 1.0, "repeat": 0}
+        rows.append({**common, "variant": "column", "slope_ratio": 1.0, "hydro_error": error,
+                     "speed": 0.001, "max_speed": 0.002, "rise": -0.1,
+                     "regions": f"interior 1.0 {error} walls 1.0 {error}".replace(
+                         f"{error} walls", f"{error};walls"), "curve": "0.1 0.1;0.2 0.2"})
+        rows.append({**common, "variant": "surge-front", "front_error": 2 * error,
+                     "bound_ratio": 0.5, "fronts": f"2.25 1.219 {2 * error};1.125 2.95 0.01",
+                     "curve": "0 1;1 1.5;2 2.5"})
+    runs = validation._runs(pd.DataFrame(rows))
+    slope, last = validation.convergence(runs, "column", "hydro_error")
+    assert slope == pytest.approx(-1 / 3) and last == pytest.approx(0.025)
+    ctx = report.Context(pd.DataFrame(rows), {}, tmp_path, [])
+    (tmp_path / "figures").mkdir()
+    text = validation.section(ctx)
+    assert "error ~ N^-0.33" in text and "interior 1.000 / 10.00%" in text
+    assert "+20.0% at T = 1.219 (a = 2.25 in)" in text
+    assert (tmp_path / "figures" / "validation_physics.png").exists()

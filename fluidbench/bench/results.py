@@ -38,6 +38,9 @@ COLUMNS = (
     # validation: the dam-break front against Martin & Moyce and the shallow-water bound, the
     # settled column against rho0 g depth, its mean speed, and the measured curve ("x y;...")
     "front_error", "bound_ratio", "slope_ratio", "hydro_error", "speed", "curve",
+    # validation's resting column (fastest speed, rise above its surface, per-region fits
+    # "region slope error;...") and its fronts' relative errors ("a_in T error;...")
+    "max_speed", "rise", "regions", "fronts",
 )
 
 #: The columns every results CSV has, whatever version wrote it.

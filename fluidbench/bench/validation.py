@@ -2,15 +2,23 @@
 
 Variants (each a whole run; its repetition's ``step`` time is the mean per step):
 
-    surge-front   the dam-break scaled to N, without its surface, run to T_END s; its front
-                  (the farthest particle plus half a spacing) against Martin & Moyce (1952):
-                  ``front_error`` is mean |Z - Z_mm| at their times (Z = z / a,
-                  T = t sqrt(2 g / a)), ``bound_ratio`` the largest (z - a) / (2 sqrt(g H) t),
-                  which the shallow-water dam break bounds by 1
-    column        the column scaled to N, settled by dynamic relaxation and then held
-                  (:func:`fluidbench.accuracy.settle_column`); ``slope_ratio`` is the fitted
-                  slope of its time-averaged pressure against depth over rho0 g (1 = exact
-                  hydrostatics), ``hydro_error`` the mean |p - rho0 g depth| / (rho0 g H)
+    column          the shipped column scaled to N, run REST_TIME s from its initial state with
+                    nothing but its own physics (:func:`fluidbench.accuracy.rest_column`):
+                    ``speed`` and ``max_speed`` (mean and largest |v| at the end), ``rise``
+                    (highest above the initial surface, in spacings), ``slope_ratio`` and
+                    ``hydro_error`` of the pressure averaged over the last HOLD s against
+                    rho0 g depth, and the same per region (interior, walls, edges/corners)
+    column-cfl      the same at the largest dt the CFL bound accepts with particles up to
+                    REST_SPEED (lambda h / (c + REST_SPEED))
+    pool            a column wider (0.6 m) than tall (0.4 m), otherwise the column's
+    column-relaxed  the column settled by dynamic relaxation (velocities zeroed every 0.01 s
+                    for 0.4 s) and held 0.2 s (:func:`fluidbench.accuracy.settle_column`):
+                    the way a column was measured before it could rest by itself
+    surge-front     the ``martin-moyce`` scene scaled to N, run to T = 3; its front (the
+                    farthest particle plus half a spacing) against Martin & Moyce (1952):
+                    ``front_error`` is the largest |Z / Z_mm - 1| over their times T in 1..3
+                    of both column sizes (``fronts`` has each), ``bound_ratio`` the largest
+                    (z - a) / (2 sqrt(g H) t), which the shallow-water dam break bounds by 1
 
 The measured curve, Z against T or pressure head against depth, is kept in the ``curve``
 column as "x y" pairs separated by ";", so the figure is drawn from the CSV alone.
@@ -18,6 +26,7 @@ column as "x y" pairs separated by ";", so the figure is drawn from the CSV alon
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping
 from typing import Any
@@ -25,23 +34,30 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from fluidbench import accuracy
+from fluidbench import accuracy, kernels
 from fluidbench.bench import workloads
 from fluidbench.scene import Scene
 
 NAME = "validation"
-T_END = 0.3  # s: the dam-break's front reaches the far wall (z = 1 m) at about 0.32 s
-RELAX, HOLD, DAMP_EVERY = 0.4, 0.2, 0.01  # s of simulated time for settle_column
+REST_TIME, HOLD = 1.0, 0.2  # s: how long a column runs, and over how much its pressure is held
+REST_SPEED = 0.05  # m/s: the fastest a particle of a resting column may move
+T_MM = (1.0, 3.0)  # the Martin & Moyce times compared (T = t sqrt(2 g / a))
+RELAX, RELAX_HOLD, DAMP_EVERY = 0.4, 0.2, 0.01  # s of simulated time for settle_column
+#: the pool: a column wider than tall, of the column's physics and resolution
+POOL = {"domain.max": [0.6, 0.6, 0.2], "grid.cells": [15, 15, 5],
+        "fluid": [{"min": [0.0, 0.0, 0.0], "max": [0.6, 0.4, 0.2], "spacing": 0.02,
+                   "hydrostatic": True}]}
 
 workloads.FAMILIES[NAME] = workloads.Family(
-    NAME, "the simulator against known answers: a dam-break front and a settled column",
+    NAME, "the simulator against known answers: resting columns and a dam-break front",
     {"N": workloads._N, "query": workloads._QUERY}, ("step",),
     lambda p: 4000 * workloads._sort_cost(p["N"]) / max(p["N"], 1), "surge-front")
 
 
-def _scene(name: str, params: Mapping[str, Any]) -> Scene:
-    scene = workloads.scaled_scene({"scene": name, "N": params["N"], "C": 0,
-                                    "query": params["query"]})
+def _scene(name: str, params: Mapping[str, Any], values: Mapping[str, Any] | None = None
+           ) -> Scene:
+    base = Scene.load(name).with_values(values) if values else Scene.load(name)
+    scene = base.scaled(int(params["N"])).with_values({"grid.query": params["query"]})
     return scene.without_surface()
 
 
@@ -55,6 +71,13 @@ def parse_curve(text: object) -> tuple[np.ndarray, np.ndarray]:
         return np.empty(0), np.empty(0)
     pairs = np.array([[float(v) for v in pair.split()] for pair in text.split(";")])
     return pairs[:, 0], pairs[:, 1]
+
+
+def parse_table(text: object) -> list[list[str]]:
+    """The ``regions`` or ``fronts`` column back as rows of fields."""
+    if not isinstance(text, str) or not text:
+        return []
+    return [part.split() for part in text.split(";")]
 
 
 class _WholeRun:
@@ -79,26 +102,74 @@ def _per_step(start: float, steps: int) -> dict[str, float]:
     return {"step": (time.perf_counter() - start) * 1e3 / max(1, steps)}
 
 
+def front_errors(front: accuracy.SurgeFront) -> list[tuple[float, float, float]]:
+    """(a_in, T, Z / Z_mm - 1) at every Martin & Moyce time in T_MM the run reached."""
+    mm = accuracy.martin_moyce()
+    keep = (mm["T"] >= T_MM[0]) & (mm["T"] <= T_MM[1]) & (mm["T"] <= front.T.max())
+    z = np.interp(mm["T"][keep], front.T, front.Z)
+    return [(float(a), float(t), float(zs / zm - 1.0))
+            for a, t, zs, zm in zip(mm["a_in"][keep], mm["T"][keep], z, mm["Z"][keep],
+                                    strict=True)]
+
+
 class SurgeFrontWorkload(_WholeRun):
     def __init__(self, params: Mapping[str, Any]) -> None:
-        super().__init__(_scene("dam-break", params))
+        super().__init__(_scene("martin-moyce", params))
+        box = self.scene.fluid[0]
+        a = box.max[0] - box.min[0]
+        self.t_end = T_MM[1] / math.sqrt(2.0 * float(np.linalg.norm(self.scene.sph.gravity)) / a)
         self.front: accuracy.SurgeFront | None = None
 
     def run(self) -> dict[str, float]:
         start = time.perf_counter()
-        self.front = accuracy.run_surge_front(self.scene, T_END)
-        return _per_step(start, round(T_END / self.scene.sph.dt))
+        self.front = accuracy.run_surge_front(self.scene, self.t_end, samples=60)
+        return _per_step(start, round(self.t_end / self.scene.sph.dt))
 
     def info(self) -> dict[str, Any]:
         front = self.front
         assert front is not None, "info() follows a run()"
+        errors = front_errors(front)
         return self._describe(int(self.scene.grid.cells[0]),
-                              front_error=round(front.mean_abs_error, 4),
+                              front_error=round(max(abs(e) for _, _, e in errors), 4)
+                              if errors else "",
                               bound_ratio=round(front.shallow_water_ratio, 4),
+                              fronts=";".join(f"{a:g} {t:g} {e:.4f}" for a, t, e in errors),
                               curve=_curve(front.T, front.Z))
 
 
-class ColumnWorkload(_WholeRun):
+class RestingColumnWorkload(_WholeRun):
+    """A column run from its initial state (no relaxation): how still, how hydrostatic."""
+
+    def __init__(self, params: Mapping[str, Any], values: Mapping[str, Any] | None = None,
+                 cfl_dt: bool = False) -> None:
+        scene = _scene("column", params, values)
+        if cfl_dt:
+            sph = scene.sph
+            scene = scene.with_values({"sph.dt": kernels.cfl_dt(
+                sph.smoothing_length, sph.speed_of_sound, REST_SPEED, sph.cfl)})
+        super().__init__(scene)
+        self.column: accuracy.RestingColumn | None = None
+
+    def run(self) -> dict[str, float]:
+        start = time.perf_counter()
+        self.column = accuracy.rest_column(self.scene, REST_TIME, HOLD)
+        return _per_step(start, round(self.column.time / self.scene.sph.dt))
+
+    def info(self) -> dict[str, Any]:
+        column = self.column
+        assert column is not None, "info() follows a run()"
+        fit = column.hydrostatic
+        return self._describe(
+            int(self.scene.grid.cells[1]), slope_ratio=round(fit.slope_ratio, 4),
+            hydro_error=round(fit.error, 4), speed=round(column.mean_speed, 5),
+            max_speed=round(column.peak_speed, 5),
+            rise=round(column.rise / self.scene.spacing, 4),
+            regions=";".join(f"{name} {r.slope_ratio:.4f} {r.error:.4f}"
+                             for name, r in column.regions.items()),
+            curve=_curve(column.depth, column.pressure_head))
+
+
+class RelaxedColumnWorkload(_WholeRun):
     def __init__(self, params: Mapping[str, Any]) -> None:
         super().__init__(_scene("column", params))
         self.column: accuracy.SettledColumn | None = None
@@ -109,7 +180,7 @@ class ColumnWorkload(_WholeRun):
         start = time.perf_counter()
         self.column = accuracy.settle_column(
             self.scene, relax_steps=round(RELAX / dt), damp_every=every,
-            hold_steps=round(HOLD / dt), sample_every=every)
+            hold_steps=round(RELAX_HOLD / dt), sample_every=every)
         return _per_step(start, self.column.relax_steps + self.column.hold_steps)
 
     def info(self) -> dict[str, Any]:
@@ -122,8 +193,13 @@ class ColumnWorkload(_WholeRun):
                               curve=_curve(column.depth, column.pressure_head))
 
 
+workloads.register(NAME, "column")(lambda params: RestingColumnWorkload(params))
+workloads.register(NAME, "column-cfl")(lambda params: RestingColumnWorkload(params, cfl_dt=True))
+workloads.register(NAME, "pool")(lambda params: RestingColumnWorkload(params, POOL))
+workloads.register(NAME, "column-relaxed")(RelaxedColumnWorkload)
 workloads.register(NAME, "surge-front")(SurgeFrontWorkload)
-workloads.register(NAME, "column")(ColumnWorkload)
+
+COLUMNS = ("column", "column-cfl", "pool", "column-relaxed")
 
 
 # --------------------------------------------------------------------------- report
@@ -132,14 +208,27 @@ workloads.register(NAME, "column")(ColumnWorkload)
 def _runs(rows: pd.DataFrame) -> pd.DataFrame:
     """One line per device, variant and point (the last repetition's metrics)."""
     keep = [c for c in ("device", "variant", "N", "query", "dt", "front_error", "bound_ratio",
-                        "slope_ratio", "hydro_error", "speed", "curve") if c in rows.columns]
+                        "slope_ratio", "hydro_error", "speed", "max_speed", "rise", "regions",
+                        "fronts", "curve") if c in rows.columns]
     return rows[keep].drop_duplicates(subset=["device", "variant", "N", "query"], keep="last")
+
+
+def convergence(runs: pd.DataFrame, variant: str, metric: str) -> tuple[float, float] | None:
+    """The slope p of log(error) against log(N) (error ~ N^p) over a variant's runs of one
+    device and query, and the largest N's error; None with fewer than two sizes."""
+    mine = runs[(runs["variant"] == variant)].dropna(subset=[metric])
+    mine = mine[pd.to_numeric(mine[metric], errors="coerce") > 0]
+    if mine["N"].nunique() < 2:
+        return None
+    n, error = mine["N"].astype(float).to_numpy(), mine[metric].astype(float).to_numpy()
+    slope = float(np.polyfit(np.log(n), np.log(error), 1)[0])
+    return slope, float(error[np.argmax(n)])
 
 
 def plot(runs: pd.DataFrame, out: Any) -> list[Any]:
     from fluidbench.bench import plots
 
-    fig, (front_ax, column_ax) = plots.plt.subplots(1, 2, figsize=(10.5, 4.2))
+    fig, (front_ax, column_ax, conv_ax) = plots.plt.subplots(1, 3, figsize=(15, 4.2))
     mm = accuracy.martin_moyce()
     for a_in, marker in zip(sorted(set(mm["a_in"])), ("o", "s"), strict=False):
         mine = mm["a_in"] == a_in
@@ -155,37 +244,66 @@ def plot(runs: pd.DataFrame, out: Any) -> list[Any]:
     front_ax.plot(t, 1.0 + 2.0 * t, "k--", lw=1, label="shallow-water bound 2 sqrt(gH)")
     front_ax.set_xlabel("T = t sqrt(2g / a)")
     front_ax.set_ylabel("Z = z / a")
-    front_ax.set_title("dam-break surge front", fontsize=9)
-    front_ax.set_ylim(0.9, 3.0)
+    front_ax.set_title("dam-break surge front (no time shift)", fontsize=9)
+    front_ax.set_ylim(0.9, 5.0)
     front_ax.set_xlim(0.0, max(t_max, 1.0) * 1.05)
     depth_max = 0.0
-    for _, run in runs[runs["variant"] == "column"].iterrows():
+    for _, run in runs[runs["variant"].isin(COLUMNS)].iterrows():
         depth, head = parse_curve(run["curve"])
         depth_max = max(depth_max, float(depth.max()) if depth.size else 0.0)
         column_ax.plot(depth, head, "o-", ms=3,
-                       label=f"{run['device']}, {run['query']}, N = {int(run['N'])}")
+                       label=f"{run['device']}, {run['variant']}, N = {int(run['N'])}")
     line = np.linspace(0.0, max(depth_max, 0.1), 2)
     column_ax.plot(line, line, "k--", lw=1, label="rho0 g depth")
     column_ax.set_xlabel("depth below the free surface (m)")
     column_ax.set_ylabel("time-averaged pressure / (rho0 g) (m)")
-    column_ax.set_title("settled column", fontsize=9)
-    for ax in (front_ax, column_ax):
+    column_ax.set_title("resting columns", fontsize=9)
+    for variant, metric, label in (
+            ("column", "hydro_error", "column: mean |p - rho0 g d| / rho0 g H"),
+            ("surge-front", "front_error", "dam-break: largest |Z / Z_mm - 1|, T in 1..3")):
+        mine = runs[runs["variant"] == variant].dropna(subset=[metric]).sort_values("N")
+        mine = mine[pd.to_numeric(mine[metric], errors="coerce") > 0]
+        if mine.empty:
+            continue
+        fit = convergence(runs, variant, metric)
+        slope = f" (slope {fit[0]:.2f})" if fit else ""
+        conv_ax.plot(mine["N"].astype(float), mine[metric].astype(float), "o-",
+                     label=label + slope)
+    conv_ax.set_xscale("log")
+    conv_ax.set_yscale("log")
+    conv_ax.set_xlabel("particles N")
+    conv_ax.set_ylabel("error")
+    conv_ax.set_title("convergence with resolution", fontsize=9)
+    for ax in (front_ax, column_ax, conv_ax):
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
     return plots._save(fig, out, f"{NAME}_physics")
 
 
 def _front_words(run: pd.Series) -> str:
-    error, ratio = float(run["front_error"]), float(run["bound_ratio"])
-    return (f"mean abs(Z - Z_mm) = {error:.3g} at the Martin & Moyce times; the front's largest "
-            f"speed over the shallow-water bound is x{ratio:.2f} "
+    ratio = float(run["bound_ratio"])
+    errors = ", ".join(f"{float(e):+.1%} at T = {t} (a = {a} in)"
+                       for a, t, e in parse_table(run.get("fronts")))
+    return (f"Z / Z_mm - 1: {errors or 'no data reached'}; the front's largest speed over "
+            f"the shallow-water bound is x{ratio:.2f} "
             + ("(within it)" if ratio <= 1.0 else "(**beyond it**: faster than physics allows)"))
 
 
 def _column_words(run: pd.Series) -> str:
     slope, error = float(run["slope_ratio"]), float(run["hydro_error"])
-    return (f"pressure slope {slope:.3g} x rho0 g (1 = exact), mean abs(p - rho0 g depth) "
-            f"{error:.3g} of rho0 g H, mean speed {float(run['speed']):.3g} m/s while held")
+    words = (f"pressure slope {slope:.3g} x rho0 g, mean abs(p - rho0 g depth) {error:.2%} of "
+             f"rho0 g H")
+    regions = parse_table(run.get("regions"))
+    if regions:
+        words += " (" + ", ".join(f"{name} {float(s):.3f} / {float(e):.2%}"
+                                  for name, s, e in regions) + ")"
+    words += f"; mean speed {float(run['speed']):.2g} m/s"
+    if run["variant"] != "column-relaxed":
+        words += (f", fastest {float(run['max_speed']):.2g} m/s, highest "
+                  f"{float(run['rise']):+.2f} spacings from the initial surface")
+    else:
+        words += " while held (after dynamic relaxation)"
+    return words
 
 
 def section(ctx: Any) -> str | None:
@@ -202,13 +320,26 @@ def section(ctx: Any) -> str | None:
         words = _front_words(run) if run["variant"] == "surge-front" else _column_words(run)
         body.append([run["device"], run["variant"], f"{int(run['N'])}", str(run["query"]),
                      f"{float(run['dt']):.3g}", words])
+    rates = []
+    for variant, metric, what in (("column", "hydro_error", "the column's pressure error"),
+                                  ("surge-front", "front_error", "the dam-break front's error")):
+        fit = convergence(runs, variant, metric)
+        if fit is not None:
+            trend = "falls" if fit[0] < 0 else "does **not** fall"
+            rates.append(f"- {what} {trend} with resolution: error ~ N^{fit[0]:.2f} "
+                         f"({fit[1]:.3g} at the largest N)")
     return "\n\n".join([
         "## Physics against known answers",
         f"![physics against known answers](figures/{NAME}_physics.png)",
-        "The dam-break (column a = 0.4 m wide, 2a high) against the surge-front data of "
-        "Martin & Moyce (1952, Phil. Trans. R. Soc. A 244, Figure 3, n^2 = 2), and a column "
-        "settled by dynamic relaxation (velocities zeroed every 0.01 s for 0.4 s, then "
-        "0.2 s free, pressures averaged) against rho0 g depth "
-        "(fluidbench/bench/validation.py). No parameter was tuned toward the data.",
+        "Resting columns run 1 s from their initial state (the hydrostatic lattice) with "
+        "nothing but their own physics, at the scene's dt and at the largest dt the CFL bound "
+        "accepts (column-cfl), one of them wider than tall (pool); their pressure, averaged "
+        "over the last 0.2 s, against rho0 g depth, per region (interior / walls / "
+        "edges and corners: slope, mean error). column-relaxed is the earlier measurement, "
+        "after dynamic relaxation (velocities zeroed every 0.01 s for 0.4 s), for comparison. "
+        "The dam-break (column a wide, 2a high, the martin-moyce scene) against the surge-front "
+        "data of Martin & Moyce (1952, Phil. Trans. R. Soc. A 244, Figure 3, n^2 = 2) at both "
+        "of their column sizes, with no time shift (fluidbench/bench/validation.py). No "
+        "parameter was tuned toward the data.",
+        "\n".join(rates) if rates else "(fewer than two resolutions: no convergence rate)",
         report.markdown_table(["device", "test", "N", "query", "dt (s)", "result"], body)])
-

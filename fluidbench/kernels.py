@@ -23,6 +23,10 @@ QUERIES = ("corner8", "cell27")
 #: Mueller et al. give them) or "lattice" (rescaled so that the scene's own cubic lattice sums
 #: to rest density and its pressure gradient's first moment is the identity)
 NORMALIZATIONS = ("continuum", "lattice")
+#: The physics options that hold still water still, as the column and martin-moyce scenes set
+#: them (the still-water variants of speed_accuracy and scene_cost)
+STILL_WATER = {"sph.wall_model": "mirror", "sph.wall_condition": "no-slip",
+               "sph.kernel": "wendland", "sph.normalization": "lattice"}
 #: The kernels: "mueller" (Mueller et al. 2003: poly6 density, spiky pressure gradient) or
 #: "wendland" (Wendland C2, Dehnen & Aly 2012: one kernel for the density and, as its own
 #: gradient, for the pressure force, so the pressure force is the gradient of the fluid's
@@ -32,6 +36,10 @@ KERNELS = ("mueller", "wendland")
 #: The solid walls: "continuum" (a half-space of fluid at rest density beyond each wall,
 #: integrated analytically) or "mirror" (the fluid's own mirror images across each wall)
 WALL_MODELS = ("continuum", "mirror")
+#: What mirror walls do to the fluid's tangential velocity: nothing ("free-slip": an image
+#: moves as its particle, normal component reversed) or stop it ("no-slip": an image moves
+#: against its particle, so viscosity sees a wall at rest)
+WALL_CONDITIONS = ("free-slip", "no-slip")
 
 
 def poly6_coef(h: float) -> float:
@@ -323,6 +331,7 @@ def shader_defines(scene: Scene) -> dict[str, object]:
         "DT_VISCOUS": min(viscous_dt(h, sph.rest_density, sph.viscosity), 1e30),
         "WALLS": ALL_WALLS,
         "WALL_MIRROR": int(sph.wall_model == "mirror"),
+        "WALL_NO_SLIP": int(sph.wall_condition == "no-slip"),
         "DENSITY_NORM": density_norm,
         "GRADIENT_NORM": gradient_norm,
     }

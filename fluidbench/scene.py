@@ -158,6 +158,8 @@ class SPH:
     walls: str = "touched"
     #: the solid walls: a continuum of fluid beyond them, or the fluid's own mirror images
     wall_model: str = "continuum"
+    #: mirror walls: free slip, or no slip (the image moves against its particle)
+    wall_condition: str = "free-slip"
     #: kernels normalised over the continuum, or over the scene's own lattice
     normalization: str = "continuum"
     #: Mueller's poly6 and spiky kernels, or Wendland C2 for the density and its gradient
@@ -350,9 +352,13 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
         adaptive_dt=dt_raw == "cfl",
         walls=s.choice("walls", WALL_TERMS, "touched"),
         wall_model=s.choice("wall_model", kernels.WALL_MODELS, "continuum"),
+        wall_condition=s.choice("wall_condition", kernels.WALL_CONDITIONS, "free-slip"),
         normalization=s.choice("normalization", kernels.NORMALIZATIONS, "continuum"),
         kernel=s.choice("kernel", kernels.KERNELS, "mueller"),
     )
+    if sph.wall_condition == "no-slip" and sph.wall_model != "mirror":
+        raise s.fail("wall_condition", '= "no-slip" needs wall_model = "mirror" (the continuum '
+                     "beyond a wall has no velocity)")
     if sph.kernel == "wendland" and sph.wall_model != "mirror":
         raise s.fail("kernel", '= "wendland" needs wall_model = "mirror" (the continuum walls '
                      "are integrals of the poly6 and spiky kernels)")

@@ -18,11 +18,12 @@ from fluidbench.stages.force import step_reference
 
 OPTIONS = [
     {"sph.wall_model": "mirror"},
+    {"sph.wall_model": "mirror", "sph.wall_condition": "no-slip"},
     {"sph.wall_model": "mirror", "sph.normalization": "lattice"},
     {"sph.wall_model": "mirror", "sph.kernel": "wendland", "sph.normalization": "lattice"},
     {"sph.normalization": "lattice"},
 ]
-OPTION_IDS = ["mirror", "mirror-lattice", "wendland", "continuum-lattice"]
+OPTION_IDS = ["mirror", "no-slip", "mirror-lattice", "wendland", "continuum-lattice"]
 
 
 def particles_scene(points, velocities=None, spacing=0.05, **overrides):
@@ -67,6 +68,9 @@ def lattice_box(lo, hi, spacing=0.02, **overrides):
     ("sph.kernel", "cubic", r"sph.kernel = 'cubic' is not one of mueller, wendland"),
     ("sph.normalization", "grid", r"sph.normalization = 'grid' is not one of continuum, lattice"),
     ("sph.kernel", "wendland", r'sph.kernel = "wendland" needs wall_model = "mirror"'),
+    ("sph.wall_condition", "no-slip",
+     r'sph.wall_condition = "no-slip" needs wall_model = "mirror"'),
+    ("sph.wall_condition", "sticky", r"sph.wall_condition = 'sticky' is not one of free-slip"),
 ])
 def test_physics_settings_are_validated(key, value, message):
     with pytest.raises(SceneError, match=message):
@@ -155,8 +159,9 @@ def test_options_match_reference_on_random_particles(ctx, rng, backend, options,
 
 @pytest.mark.parametrize("backend", ["vertex", "compute"])
 @pytest.mark.parametrize("options", [{"sph.wall_model": "mirror"},
-                                     {"sph.wall_model": "mirror", "sph.kernel": "wendland"}],
-                         ids=["mirror", "wendland"])
+                                     {"sph.wall_model": "mirror", "sph.kernel": "wendland",
+                                      "sph.wall_condition": "no-slip"}],
+                         ids=["mirror", "wendland-no-slip"])
 def test_options_match_reference_on_walls_cell_faces_and_corners(ctx, backend, options):
     # on the domain's faces, edges and corners (domain.max included) and on every cell face
     ticks = np.linspace(0.0, 1.0, 11)
@@ -251,6 +256,23 @@ def test_column_stays_still_and_hydrostatic(ctx, width, height, bound):
         assert fit.error < bound, name
 
 
+def test_dam_break_front_at_low_resolution(ctx):
+    """Martin & Moyce's 2.25-in column at 8 particles across (N = 512), to T = 3: the front
+    never retreats, stays within the shallow-water bound, and within 25 % of their data at
+    every time in T = 1 ... 3 (measured: -1.5 ... -16 %; -11.7 % at worst with 12 particles
+    across, -8.3 % with 14: the validation experiment's error falls as the resolution
+    grows)."""
+    from fluidbench.bench import validation
+
+    scene = validation.martin_moyce_scene().scaled(500)
+    a = scene.fluid[0].max[0]
+    front = accuracy.run_surge_front(scene, 3.0 / math.sqrt(2 * 9.81 / a), samples=30)
+    errors = [e for a_in, _, e in validation.front_errors(front) if a_in == 2.25]
+    assert len(errors) == 3 and max(abs(e) for e in errors) < 0.25
+    assert 0.0 < front.shallow_water_ratio < 1.0
+    assert np.all(np.diff(front.Z) >= -1e-6)
+
+
 # --------------------------------------------------------------------------- the report
 
 
@@ -282,3 +304,35 @@ def test_validation_section_states_the_convergence_rate(tmp_path):
     assert "error ~ N^-0.33" in text and "interior 1.000 / 10.00%" in text
     assert "+20.0% at T = 1.219 (a = 2.25 in)" in text
     assert (tmp_path / "figures" / "validation_physics.png").exists()
+
+
+# --------------------------------------------------------------------------- energy
+
+
+def test_sloshing_box_loses_energy_and_never_gains_it(ctx):
+    """A closed box whose water starts as a column at one end (the column's physics): kinetic
+    + potential + Tait compression energy falls as it sloshes: no 0.02 s sample above the one
+    before by more than 0.5 % of the energy the column can release (the density read with a
+    state lags a step; measured: every sample below the last, by 0.26 % at least), and by the
+    end a third of that energy is gone (measured 98 % in 0.6 s)."""
+    from test_stability import mechanical_energy, total_energy
+
+    scene = Scene.load("column").with_values({
+        "domain.max": [0.3, 0.3, 0.1], "grid.cells": [7, 7, 2],
+        "fluid": [{"min": [0.0, 0.0, 0.0], "max": [0.1, 0.2, 0.1], "spacing": 0.02,
+                   "hydrostatic": True}]})
+    sim = Simulation(scene)
+    sim.prepare()
+    state = sim.state()
+    energies = [total_energy(scene, state)]
+    # what the column can release: its potential energy above that of the same water lying
+    # flat over the whole floor (0.2 / 3 m deep)
+    flat = 0.5 * (0.2 / 3) * 9.81 * scene.particle_mass * scene.n
+    available = mechanical_energy(scene, state) - flat
+    for _ in range(30):
+        sim.step(100)
+        energies.append(total_energy(scene, sim.state()))
+    sim.release()
+    rises = np.diff(energies)
+    assert rises.max() < 0.005 * available, f"gained {rises.max() / available:.2%}"
+    assert energies[0] - energies[-1] > available / 3

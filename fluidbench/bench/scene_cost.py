@@ -15,6 +15,9 @@ Variants (each the same scaled scene; each adds one reduction to the one before)
                    of its memory), marching cubes takes normals by central differences
     every4         the surface every 4th step (``[surface] every = 4``)
     physics        no ``[surface]`` table: no field or mesh buffers, no field or mesh passes
+    mirror         ``physics`` with ``sph.wall_model = "mirror"``: what the mirror walls cost
+    still-water    ``mirror`` with the Wendland C2 kernel, the lattice normalisation and no-slip
+                   walls: the physics the column and martin-moyce scenes run
 
 ``everything`` runs the physics inviscid too (1e-30 changes no digit a float32 holds), so
 ``inviscid`` against ``everything`` isolates the compiled-out term.  A repetition is E steps
@@ -28,6 +31,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from fluidbench import kernels
 from fluidbench.bench import workloads
 
 NAME = "scene_cost"
@@ -45,6 +49,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "phi-alone": _PHI,
     "every4": {**_PHI, "surface.every": 4},
     "physics": {**_WALLS, "surface": None},
+    "mirror": {**_WALLS, "surface": None, "sph.wall_model": "mirror"},
+    "still-water": {**_WALLS, "surface": None, **kernels.STILL_WATER},
 }
 
 workloads.FAMILIES[NAME] = workloads.Family(

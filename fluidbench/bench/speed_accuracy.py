@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from fluidbench import accuracy
+from fluidbench import accuracy, kernels
 from fluidbench.bench import workloads
 from fluidbench.scene import Scene
 
@@ -112,6 +112,10 @@ def errors(scene: Scene, state: Mapping[str, np.ndarray]) -> dict[str, float]:
 workloads.register("accuracy", "report")(lambda params: AccuracyWorkload(params, None))
 workloads.register("accuracy", "geometry")(
     lambda params: AccuracyWorkload(params, {"surface.method": "geometry"}))
+#: the physics that holds still water still (mirror no-slip walls, Wendland C2, the lattice
+#: normalisation: the column scene's), on the report's pipeline
+workloads.register("accuracy", "still-water")(
+    lambda params: AccuracyWorkload(params, kernels.STILL_WATER))
 
 
 # --------------------------------------------------------------------------- analysis

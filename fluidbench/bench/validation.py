@@ -14,11 +14,13 @@ Variants (each a whole run; its repetition's ``step`` time is the mean per step)
     column-relaxed  the column settled by dynamic relaxation (velocities zeroed every 0.01 s
                     for 0.4 s) and held 0.2 s (:func:`fluidbench.accuracy.settle_column`):
                     the way a column was measured before it could rest by itself
-    surge-front     the ``martin-moyce`` scene scaled to N, run to T = 3; its front (the
-                    farthest particle plus half a spacing) against Martin & Moyce (1952):
-                    ``front_error`` is the largest |Z / Z_mm - 1| over their times T in 1..3
-                    of both column sizes (``fronts`` has each), ``bound_ratio`` the largest
+    surge-front     the ``martin-moyce`` scene (their column of a = 2.25 in, at its own size)
+                    scaled to N, run to T = 3; its front (the farthest particle plus half a
+                    spacing) against Martin & Moyce (1952): ``front_error`` is the largest
+                    |Z / Z_mm - 1| over their times T in 1..3 of the same column size
+                    (``fronts`` has every time of both sizes), ``bound_ratio`` the largest
                     (z - a) / (2 sqrt(g H) t), which the shallow-water dam break bounds by 1
+    surge-front-small  the same at half the size, their column of a = 1.125 in
 
 The measured curve, Z against T or pressure head against depth, is kept in the ``curve``
 column as "x y" pairs separated by ";", so the figure is drawn from the CSV alone.
@@ -112,11 +114,29 @@ def front_errors(front: accuracy.SurgeFront) -> list[tuple[float, float, float]]
                                     strict=True)]
 
 
+def martin_moyce_scene(size: float = 1.0) -> Scene:
+    """The ``martin-moyce`` scene with every length (and dt, as sqrt of a length would keep
+    the Froude scaling but the CFL bound h / c shrinks with h) times ``size``."""
+    base = Scene.load("martin-moyce")
+    if size == 1.0:
+        return base
+    box = base.fluid[0]
+    extent = base.domain.extent * size
+    return base.with_values({
+        "domain.max": (base.domain.lo + extent).tolist(),
+        "sph.smoothing_length": base.sph.smoothing_length * size, "sph.dt": base.sph.dt * size,
+        "fluid": [{"min": list(box.min), "max": [lo + (hi - lo) * size for lo, hi in
+                                                  zip(box.min, box.max, strict=True)],
+                   "spacing": box.spacing * size, "hydrostatic": box.hydrostatic}]})
+
+
 class SurgeFrontWorkload(_WholeRun):
-    def __init__(self, params: Mapping[str, Any]) -> None:
-        super().__init__(_scene("martin-moyce", params))
+    def __init__(self, params: Mapping[str, Any], size: float = 1.0) -> None:
+        scene = martin_moyce_scene(size).scaled(int(params["N"]))
+        super().__init__(scene.with_values({"grid.query": params["query"]}))
         box = self.scene.fluid[0]
         a = box.max[0] - box.min[0]
+        self.a_in = a / 0.0254
         self.t_end = T_MM[1] / math.sqrt(2.0 * float(np.linalg.norm(self.scene.sph.gravity)) / a)
         self.front: accuracy.SurgeFront | None = None
 
@@ -129,9 +149,9 @@ class SurgeFrontWorkload(_WholeRun):
         front = self.front
         assert front is not None, "info() follows a run()"
         errors = front_errors(front)
+        own = [abs(e) for a, _, e in errors if math.isclose(a, self.a_in, rel_tol=1e-3)]
         return self._describe(int(self.scene.grid.cells[0]),
-                              front_error=round(max(abs(e) for _, _, e in errors), 4)
-                              if errors else "",
+                              front_error=round(max(own), 4) if own else "",
                               bound_ratio=round(front.shallow_water_ratio, 4),
                               fronts=";".join(f"{a:g} {t:g} {e:.4f}" for a, t, e in errors),
                               curve=_curve(front.T, front.Z))
@@ -197,9 +217,11 @@ workloads.register(NAME, "column")(lambda params: RestingColumnWorkload(params))
 workloads.register(NAME, "column-cfl")(lambda params: RestingColumnWorkload(params, cfl_dt=True))
 workloads.register(NAME, "pool")(lambda params: RestingColumnWorkload(params, POOL))
 workloads.register(NAME, "column-relaxed")(RelaxedColumnWorkload)
-workloads.register(NAME, "surge-front")(SurgeFrontWorkload)
+workloads.register(NAME, "surge-front")(lambda params: SurgeFrontWorkload(params))
+workloads.register(NAME, "surge-front-small")(lambda params: SurgeFrontWorkload(params, 0.5))
 
 COLUMNS = ("column", "column-cfl", "pool", "column-relaxed")
+FRONTS = ("surge-front", "surge-front-small")
 
 
 # --------------------------------------------------------------------------- report
@@ -235,10 +257,10 @@ def plot(runs: pd.DataFrame, out: Any) -> list[Any]:
         front_ax.scatter(mm["T"][mine], mm["Z"][mine], marker=marker, color="k", s=18,
                          zorder=3, label=f"Martin & Moyce 1952, a = {a_in:g} in")
     t_max = 0.0
-    for _, run in runs[runs["variant"] == "surge-front"].iterrows():
+    for _, run in runs[runs["variant"].isin(FRONTS)].iterrows():
         t, z = parse_curve(run["curve"])
         t_max = max(t_max, float(t.max()) if t.size else 0.0)
-        front_ax.plot(t, z, label=f"{run['device']}, {run['query']}, N = {int(run['N'])}")
+        front_ax.plot(t, z, label=f"{run['device']}, {run['variant']}, N = {int(run['N'])}")
     t = np.linspace(0.0, max(t_max, 1.0), 50)
     # z = a + 2 sqrt(g H) t with H = 2a: Z = 1 + 2 T
     front_ax.plot(t, 1.0 + 2.0 * t, "k--", lw=1, label="shallow-water bound 2 sqrt(gH)")
@@ -260,7 +282,8 @@ def plot(runs: pd.DataFrame, out: Any) -> list[Any]:
     column_ax.set_title("resting columns", fontsize=9)
     for variant, metric, label in (
             ("column", "hydro_error", "column: mean |p - rho0 g d| / rho0 g H"),
-            ("surge-front", "front_error", "dam-break: largest |Z / Z_mm - 1|, T in 1..3")):
+            ("surge-front", "front_error", "dam-break a = 2.25 in: largest |Z / Z_mm - 1|"),
+            ("surge-front-small", "front_error", "dam-break a = 1.125 in: largest |Z / Z_mm - 1|")):
         mine = runs[runs["variant"] == variant].dropna(subset=[metric]).sort_values("N")
         mine = mine[pd.to_numeric(mine[metric], errors="coerce") > 0]
         if mine.empty:
@@ -317,12 +340,14 @@ def section(ctx: Any) -> str | None:
     plot(runs, ctx.out / "figures")
     body = []
     for _, run in runs.sort_values(["variant", "device", "query", "N"]).iterrows():
-        words = _front_words(run) if run["variant"] == "surge-front" else _column_words(run)
+        words = _front_words(run) if run["variant"] in FRONTS else _column_words(run)
         body.append([run["device"], run["variant"], f"{int(run['N'])}", str(run["query"]),
                      f"{float(run['dt']):.3g}", words])
     rates = []
-    for variant, metric, what in (("column", "hydro_error", "the column's pressure error"),
-                                  ("surge-front", "front_error", "the dam-break front's error")):
+    for variant, metric, what in (
+            ("column", "hydro_error", "the column's pressure error"),
+            ("surge-front", "front_error", "the dam-break front's error (a = 2.25 in)"),
+            ("surge-front-small", "front_error", "the dam-break front's error (a = 1.125 in)")):
         fit = convergence(runs, variant, metric)
         if fit is not None:
             trend = "falls" if fit[0] < 0 else "does **not** fall"
@@ -337,9 +362,10 @@ def section(ctx: Any) -> str | None:
         "over the last 0.2 s, against rho0 g depth, per region (interior / walls / "
         "edges and corners: slope, mean error). column-relaxed is the earlier measurement, "
         "after dynamic relaxation (velocities zeroed every 0.01 s for 0.4 s), for comparison. "
-        "The dam-break (column a wide, 2a high, the martin-moyce scene) against the surge-front "
-        "data of Martin & Moyce (1952, Phil. Trans. R. Soc. A 244, Figure 3, n^2 = 2) at both "
-        "of their column sizes, with no time shift (fluidbench/bench/validation.py). No "
-        "parameter was tuned toward the data.",
+        "The dam-break (column a wide, 2a high, the martin-moyce scene: their columns of "
+        "a = 2.25 and 1.125 in at their own size, water's viscosity, no-slip walls) against "
+        "the surge-front data of Martin & Moyce (1952, Phil. Trans. R. Soc. A 244, Figure 3, "
+        "n^2 = 2), with no time shift; the largest error is against the same column size "
+        "(fluidbench/bench/validation.py). No parameter was tuned toward the data.",
         "\n".join(rates) if rates else "(fewer than two resolutions: no convergence rate)",
         report.markdown_table(["device", "test", "N", "query", "dt (s)", "result"], body)])

@@ -103,7 +103,8 @@ void add_pair(int j, vec3 p, vec3 v, vec2 rp, inout vec3 f_pressure, inout vec3 
 
 // The pair terms of particle i with the mirror images of the fluid across the walls within h
 // (walls_inc.glsl): the image of j lies at x_i - flip (R(x_i) - x_j), moves with flip v_j
-// (free slip) and has j's pressure carried across the wall by dp/dn = rho g . n.
+// (free slip) or -v_j (WALL_NO_SLIP: a wall at rest, whose tangential velocity the fluid
+// takes, Adami et al. 2012) and has j's pressure carried across the wall by dp/dn = rho g.n.
 void add_mirror_pairs(vec3 p, vec3 v, vec2 rp, inout vec3 f_pressure, inout vec3 f_viscosity,
                       inout vec3 a_artificial) {
 #if WALL_MIRROR && WALLS != 0
@@ -124,7 +125,12 @@ void add_mirror_pairs(vec3 p, vec3 v, vec2 rp, inout vec3 f_pressure, inout vec3
                 mirror_image(xj.xyz, p, code, xj_image, unused);
                 rpj.y = max(rpj.y + rpj.x * dot(GRAVITY, xj_image - xj.xyz), 0.0);
 #endif
-                add_pair_terms(flip * d, flip * vt.xyz, rpj, v, rp, f_pressure, f_viscosity,
+#if WALL_NO_SLIP
+                vec3 v_image = -vt.xyz;
+#else
+                vec3 v_image = flip * vt.xyz;
+#endif
+                add_pair_terms(flip * d, v_image, rpj, v, rp, f_pressure, f_viscosity,
                                a_artificial);
             }
         }

@@ -17,6 +17,9 @@
 #ifndef WALL_MIRROR
 #define WALL_MIRROR 0
 #endif
+#ifndef WALL_NO_SLIP
+#define WALL_NO_SLIP 0
+#endif
 
 float wall_density(float d) {
     if (d >= H) {
@@ -95,7 +98,7 @@ vec3 walls_gradient(vec3 p) {
 }
 
 // "mirror" (WALL_MIRROR 1): beyond each wall lies the mirror image of the fluid itself (ghost
-// particles, as in Libersky et al. 1993 and Colagrossi & Landrini 2003, free slip), and where
+// particles, as in Libersky et al. 1993 and Colagrossi & Landrini 2003), and where
 // walls meet, the images across both or all three (a box is tiled by its reflections).  A
 // particle within h of a wall sums its neighbours around its own image R(x_i), since
 // |x_i - R(x_j)| = |R(x_i) - x_j|: the fluid it would see beyond the wall, exactly as the

@@ -98,8 +98,8 @@ def _pair_accelerations(scene: Scene, i: np.ndarray, d: np.ndarray, v_i: np.ndar
 def acceleration_reference(scene: Scene, positions: np.ndarray, velocities: np.ndarray,
                            rho: np.ndarray, pressure: np.ndarray) -> np.ndarray:
     """Pressure, viscosity and artificial viscosity over the fluid's pairs and the walls'
-    (the continuum's push, or the pairs with the fluid's mirror images: free slip, pressure
-    carried across by dp/dn = rho g . n), and gravity, in float64."""
+    (the continuum's push, or the pairs with the fluid's mirror images: free or no slip,
+    pressure carried across by dp/dn = rho g . n), and gravity, in float64."""
     sph = scene.sph
     h, n = sph.smoothing_length, len(positions)
     extent = scene.domain.extent
@@ -113,8 +113,9 @@ def acceleration_reference(scene: Scene, positions: np.ndarray, velocities: np.n
             d = flip * (reflect(positions[a], code, extent) - positions[b])
             shift = reflect(positions[b], code, extent) - positions[b]
             p_image = np.maximum(pressure[b] + rho[b] * (shift @ gravity), 0.0)
-            accel += _pair_accelerations(scene, a, d, velocities[a], flip * velocities[b],
-                                         rho[a], rho[b], pressure[a], p_image, n)
+            v_image = -velocities[b] if sph.wall_condition == "no-slip" else flip * velocities[b]
+            accel += _pair_accelerations(scene, a, d, velocities[a], v_image, rho[a], rho[b],
+                                         pressure[a], p_image, n)
     else:
         walls = kernels.walls_gradient(positions, extent, h, sph.rest_density)
         accel += (2.0 * pressure / rho**2)[:, None] * walls

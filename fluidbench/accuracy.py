@@ -434,6 +434,18 @@ def surge_front(scene: Scene, times: np.ndarray, fronts: np.ndarray) -> SurgeFro
                       shallow_water_ratio=float(ratio))
 
 
+def front_errors(front: SurgeFront, times: tuple[float, float] = (1.0, 3.0)
+                 ) -> list[tuple[float, float, float]]:
+    """(a_in, T, Z / Z_mm - 1) at every Martin & Moyce time within ``times`` (T) that the
+    simulated front reached, for both of their column sizes."""
+    mm = martin_moyce()
+    keep = (mm["T"] >= times[0]) & (mm["T"] <= times[1]) & (mm["T"] <= front.T.max())
+    z = np.interp(mm["T"][keep], front.T, front.Z)
+    return [(float(a), float(t), float(zs / zm - 1.0))
+            for a, t, zs, zm in zip(mm["a_in"][keep], mm["T"][keep], z, mm["Z"][keep],
+                                    strict=True)]
+
+
 def run_surge_front(scene: Scene, t_end: float, samples: int = 40) -> SurgeFront:
     """Run a dam-break scene to ``t_end`` seconds, sampling the front ``samples`` times."""
     from fluidbench.pipeline import Simulation

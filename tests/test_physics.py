@@ -336,3 +336,17 @@ def test_sloshing_box_loses_energy_and_never_gains_it(ctx):
     rises = np.diff(energies)
     assert rises.max() < 0.005 * available, f"gained {rises.max() / available:.2%}"
     assert energies[0] - energies[-1] > available / 3
+
+
+def test_splishsplash_validation_row_says_why_it_did_not_run(monkeypatch):
+    """Without the peers extra the SPlisHSPlasH row has no time and names the reason."""
+    from fluidbench.bench import peers, validation
+
+    monkeypatch.setattr(peers.Tool, "missing", lambda self: "pysplishsplash is not installed")
+    scene = validation._scene("column", {"N": 300, "query": "cell27"})
+    workload = validation.SPlisHSPlasHWorkload(scene, "column", 1.0)
+    assert math.isnan(workload.run()["step"])
+    info = workload.info()
+    workload.close()
+    assert info["note"] == "pysplishsplash is not installed" and info["N"] == scene.n
+    assert "slope_ratio" not in info

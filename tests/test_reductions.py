@@ -63,13 +63,15 @@ def test_scene_cost_variants(ctx):
         try:
             assert workload.run()["frame"] > 0
             measured[variant] = (workload.info()["memory"], workload.sim)
-            if variant == "physics":
+            if "surface" in scene_cost.VARIANTS[variant]:  # no [surface] table
                 assert workload.sim.surface is None
             else:
                 assert workload.sim.surface.every == workload.period
         finally:
             workload.close()
     assert measured["physics"][0] < measured["everything"][0] == measured["inviscid"][0]
+    # mirror walls compute their images: no memory beyond the physics'
+    assert measured["mirror"][0] == measured["still-water"][0] == measured["physics"][0]
     # phi alone: the field's two copies (buffer and texture) a quarter as large
     field_bytes = measured["fluid-bounds"][1].surface.grid.n * 2 * 4
     assert measured["fluid-bounds"][0] - measured["phi-alone"][0] == 3 * field_bytes

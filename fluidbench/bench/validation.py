@@ -37,7 +37,7 @@ import numpy as np
 import pandas as pd
 
 from fluidbench import accuracy, kernels
-from fluidbench.bench import workloads
+from fluidbench.bench import results, workloads
 from fluidbench.scene import Scene
 
 NAME = "validation"
@@ -106,12 +106,7 @@ def _per_step(start: float, steps: int) -> dict[str, float]:
 
 def front_errors(front: accuracy.SurgeFront) -> list[tuple[float, float, float]]:
     """(a_in, T, Z / Z_mm - 1) at every Martin & Moyce time in T_MM the run reached."""
-    mm = accuracy.martin_moyce()
-    keep = (mm["T"] >= T_MM[0]) & (mm["T"] <= T_MM[1]) & (mm["T"] <= front.T.max())
-    z = np.interp(mm["T"][keep], front.T, front.Z)
-    return [(float(a), float(t), float(zs / zm - 1.0))
-            for a, t, zs, zm in zip(mm["a_in"][keep], mm["T"][keep], z, mm["Z"][keep],
-                                    strict=True)]
+    return accuracy.front_errors(front, T_MM)
 
 
 def martin_moyce_scene(size: float = 1.0) -> Scene:
@@ -213,15 +208,88 @@ class RelaxedColumnWorkload(_WholeRun):
                               curve=_curve(column.depth, column.pressure_head))
 
 
+class SPlisHSPlasHWorkload:
+    """SPlisHSPlasH WCSPH on the same validation scene, in its own subprocess (the ``peers``
+    extra, :class:`fluidbench.bench.peers.splishsplash.SPlisHSPlasHRun`), measured by the same
+    metrics.  Where it cannot run, the row has no time and says why in ``note``, as the
+    peers experiment's rows do."""
+
+    def __init__(self, scene: Scene, kind: str, duration: float) -> None:
+        import os
+
+        from fluidbench.bench.peers import TOOLS, PeerProcess, PeerUnavailable
+
+        self.scene, self.kind, self.note = scene, kind, ""
+        self.peer: Any = None
+        self.last: dict[str, Any] = {}
+        self.unavailable = PeerUnavailable
+        tool = TOOLS["splishsplash-wcsph"]
+        threads = os.cpu_count() or 1
+        params = {"scene": dict(scene.raw), "kind": kind, "time": duration, "sample": 0.01,
+                  "hold": HOLD, "N": scene.n, "threads": threads}
+        why = tool.missing()
+        if why:
+            self.note = why
+            return
+        try:
+            self.peer = PeerProcess("fluidbench.bench.peers.splishsplash", "splishsplash-run",
+                                    params, tool.env(threads), timeout=900.0,
+                                    start_timeout=900.0)
+        except PeerUnavailable as exc:
+            self.note = str(exc)
+
+    def setup(self) -> None:
+        """Each run starts from SPlisHSPlasH's initial state (one run a process)."""
+
+    def run(self) -> dict[str, float]:
+        if self.peer is not None:
+            try:
+                return self.peer.run()
+            except self.unavailable as exc:
+                self.note, self.peer = str(exc), None
+        return {"step": math.nan}
+
+    def info(self) -> dict[str, Any]:
+        if self.peer is not None:
+            try:
+                self.last = self.peer.info()
+            except self.unavailable as exc:
+                self.note, self.peer = str(exc), None
+        info = {"N": self.scene.n, "scene": self.scene.name, "query": "",
+                "dt": self.scene.sph.dt, "renderer": "SPlisHSPlasH WCSPH (not run)",
+                **self.last}
+        if self.kind == "front" and "fronts" in info:
+            box = self.scene.fluid[0]
+            a_in = (box.max[0] - box.min[0]) / 0.0254
+            own = [abs(float(e)) for a, _, e in parse_table(info["fronts"])
+                   if math.isclose(float(a), a_in, rel_tol=1e-3)]
+            info["front_error"] = round(max(own), 4) if own else ""
+        if self.note:
+            info["note"] = self.note
+        return {k: v for k, v in info.items() if k in results.COLUMNS}
+
+    def close(self) -> None:
+        if self.peer is not None:
+            self.peer.close()
+
+
+def _splishsplash_front(params: Mapping[str, Any]) -> SPlisHSPlasHWorkload:
+    front = SurgeFrontWorkload(params)
+    return SPlisHSPlasHWorkload(front.scene, "front", front.t_end)
+
+
 workloads.register(NAME, "column")(lambda params: RestingColumnWorkload(params))
 workloads.register(NAME, "column-cfl")(lambda params: RestingColumnWorkload(params, cfl_dt=True))
 workloads.register(NAME, "pool")(lambda params: RestingColumnWorkload(params, POOL))
 workloads.register(NAME, "column-relaxed")(RelaxedColumnWorkload)
 workloads.register(NAME, "surge-front")(lambda params: SurgeFrontWorkload(params))
 workloads.register(NAME, "surge-front-small")(lambda params: SurgeFrontWorkload(params, 0.5))
+workloads.register(NAME, "splishsplash-column")(
+    lambda params: SPlisHSPlasHWorkload(_scene("column", params), "column", REST_TIME))
+workloads.register(NAME, "splishsplash-surge-front")(_splishsplash_front)
 
-COLUMNS = ("column", "column-cfl", "pool", "column-relaxed")
-FRONTS = ("surge-front", "surge-front-small")
+COLUMNS = ("column", "column-cfl", "pool", "column-relaxed", "splishsplash-column")
+FRONTS = ("surge-front", "surge-front-small", "splishsplash-surge-front")
 
 
 # --------------------------------------------------------------------------- report
@@ -231,7 +299,7 @@ def _runs(rows: pd.DataFrame) -> pd.DataFrame:
     """One line per device, variant and point (the last repetition's metrics)."""
     keep = [c for c in ("device", "variant", "N", "query", "dt", "front_error", "bound_ratio",
                         "slope_ratio", "hydro_error", "speed", "max_speed", "rise", "regions",
-                        "fronts", "curve") if c in rows.columns]
+                        "fronts", "curve", "note") if c in rows.columns]
     return rows[keep].drop_duplicates(subset=["device", "variant", "N", "query"], keep="last")
 
 
@@ -340,7 +408,12 @@ def section(ctx: Any) -> str | None:
     plot(runs, ctx.out / "figures")
     body = []
     for _, run in runs.sort_values(["variant", "device", "query", "N"]).iterrows():
-        words = _front_words(run) if run["variant"] in FRONTS else _column_words(run)
+        note = run.get("note")
+        measured = pd.notna(run.get("bound_ratio")) or pd.notna(run.get("slope_ratio"))
+        if not measured:
+            words = f"not run: {note}" if isinstance(note, str) and note else "not run"
+        else:
+            words = _front_words(run) if run["variant"] in FRONTS else _column_words(run)
         body.append([run["device"], run["variant"], f"{int(run['N'])}", str(run["query"]),
                      f"{float(run['dt']):.3g}", words])
     rates = []

@@ -6,7 +6,13 @@ row records the support radius either way); the fluid block yields exactly fluid
 cell-centred lattice; the box walls sit r outside the domain, which puts the outermost particles
 one diameter from the boundary particles (Akinci et al. 2012), SPlisHSPlasH's own spacing; a
 fixed time step dt (no CFL); poly6 density and spiky gradient, fluidbench's kernels; WCSPH with
-the Tait stiffness B = rho0 c^2 / gamma and exponent gamma; standard viscosity.
+the Tait stiffness B = rho0 c^2 / gamma and exponent gamma; standard viscosity, whose
+coefficient is a kinematic viscosity (m^2/s), so it gets fluidbench's mu / rho0 (fluidbench's
+viscosity is a dynamic one, Pa s: the same number would be a thousand times as viscous).
+
+:class:`SPlisHSPlasHRun` runs one whole validation scene (a resting column, a dam-break) in
+the same way and measures it with fluidbench's own metrics (:mod:`fluidbench.accuracy`), for
+the validation experiment's SPlisHSPlasH rows.
 
 SPlisHSPlasH owns the main loop (``runSimulation``) and calls back into Python after every step;
 the callback answers the parent's commands, and a step is timed from the callback's return to
@@ -83,7 +89,7 @@ def scene_json(scene: Any, method: str, box: str) -> dict[str, Any]:
         },
         "Materials": [{"id": "Fluid", "density0": sph.rest_density,
                        "viscosityMethod": STANDARD_VISCOSITY,
-                       "Standard viscosity": {"viscosity": sph.viscosity}}],
+                       "Standard viscosity": {"viscosity": sph.viscosity / sph.rest_density}}],
         "RigidBodies": [{"geometryFile": box, "translation": [float(v) - r for v in lo],
                          "scale": [float(v) + 2 * r for v in extent], "isDynamic": False,
                          "isWall": True}],
@@ -92,14 +98,14 @@ def scene_json(scene: Any, method: str, box: str) -> dict[str, Any]:
 
 
 class SPlisHSPlasHStep:
-    def __init__(self, params: Mapping[str, Any], method: str) -> None:
+    def __init__(self, params: Mapping[str, Any], method: str, scene: Any = None) -> None:
         import json
 
         import pysplishsplash as sph
 
         self.sph, self.method = sph, method
         self.threads = int(params.get("threads", 1))
-        self.scene = step_scene(int(params["N"]))
+        self.scene = scene if scene is not None else step_scene(int(params["N"]))
         self.folder = Path(tempfile.mkdtemp(prefix="fluidbench-splishsplash-"))
         (self.folder / "box.obj").write_text(_BOX_OBJ)
         scene_file = self.folder / "scene.json"
@@ -189,7 +195,115 @@ class SPlisHSPlasHStep:
             handle(self, command, channel)
 
 
+class SPlisHSPlasHRun(SPlisHSPlasHStep):
+    """One whole run of a validation scene (``params["scene"]``, a fluidbench scene's table)
+    by SPlisHSPlasH WCSPH, answered as one repetition: ``time`` s from its own initial state,
+    the state read every ``sample`` s.  ``kind`` "column": how still (speeds at the end, the
+    rise above the initial surface) and how hydrostatic (the pressure, from its density by the
+    same Tait law, averaged over the last ``hold`` s, per region); "front": the surge front
+    (the farthest particle plus its radius) against Martin & Moyce.  SPlisHSPlasH lays out its
+    own lattice (never compressed to hydrostatic) with 0.8 of the lattice's mass, its
+    particles' volume ("mass is slightly reduced to prevent pressure at the beginning")."""
+
+    def __init__(self, params: Mapping[str, Any]) -> None:
+        from fluidbench.scene import Scene
+
+        scene = Scene.from_dict(params["scene"])
+        super().__init__(params, "wcsph", scene)
+        self.kind = str(params["kind"])
+        dt = scene.sph.dt
+        self.every = max(1, round(float(params["sample"]) / dt))
+        self.samples = max(1, round(float(params["time"]) / dt / self.every))
+        self.held = max(1, min(self.samples, round(float(params.get("hold", 0.2)) / dt
+                                                   / self.every)))
+        self.remaining = 0
+        self.done = 0
+        self.initial: dict[str, np.ndarray] = {}
+        self.records: list[dict[str, np.ndarray]] = []
+        self.metrics: dict[str, Any] = {}
+        self.started = 0.0
+
+    def _state(self) -> dict[str, np.ndarray]:
+        fluid = self.sim.getFluidModel(0)
+        n = fluid.numActiveParticles()
+        return {"position": np.array([fluid.getPosition(i) for i in range(n)]),
+                "velocity": np.array([fluid.getVelocity(i) for i in range(n)]),
+                "density": np.array([fluid.getDensity(i) for i in range(n)])}
+
+    def _after_step(self) -> None:
+        if self.remaining > 0:
+            self.done += 1
+            self.remaining -= 1
+            if self.done % self.every == 0:
+                self.records.append({"time": np.asarray(self.done * self.scene.sph.dt),
+                                     **self._state()})
+            if self.remaining > 0:
+                return
+            elapsed = time.perf_counter() - self.started
+            self.metrics = self._measure()
+            self.channel.reply(ms={"step": elapsed * 1e3 / max(1, self.done)})
+        while True:
+            command = self.channel.read()
+            if command == "run":
+                # the first callback came after one step, before the parent asked
+                self.initial = self.initial or self._state()
+                self.done = 1
+                self.remaining = self.samples * self.every - 1
+                self.records = []
+                self.started = time.perf_counter()
+                return
+            if command == "close":
+                self.channel.reply(ok=True)
+                shutil.rmtree(self.folder, ignore_errors=True)
+                os._exit(0)
+            handle(self, command, channel=self.channel)
+
+    def info(self) -> dict[str, Any]:
+        base = super().info()
+        return {"N": base["N"], "dt": self.scene.sph.dt, "renderer": base["renderer"],
+                "config": f"boundary_particles={base['boundary_particles']} "
+                          f"kernel={base['kernel']}", **self.metrics}
+
+    def _measure(self) -> dict[str, Any]:
+        from fluidbench import accuracy
+
+        scene, sph = self.scene, self.scene.sph
+        if self.kind == "front":
+            times = np.array([0.0] + [float(r["time"]) for r in self.records])
+            radius = scene.spacing / 2.0
+            lo = float(scene.domain.lo[0])
+            fronts = [float(self.initial["position"][:, 0].max()) - lo + radius] + [
+                float(r["position"][:, 0].max()) - lo + radius for r in self.records]
+            front = accuracy.surge_front(scene, times, np.array(fronts))
+            return {"bound_ratio": round(front.shallow_water_ratio, 4), "fronts": ";".join(
+                f"{a:g} {t:g} {e:.4f}" for a, t, e in accuracy.front_errors(front)),
+                    "curve": ";".join(f"{t:.5g} {z:.5g}" for t, z in zip(front.T, front.Z,
+                                                                           strict=True))}
+        up = -np.asarray(sph.gravity) / float(np.linalg.norm(sph.gravity))
+        surface = float((self.initial["position"] @ up).max())
+        rise = max(float((r["position"] @ up).max()) for r in self.records) - surface
+        held = self.records[-self.held:]
+        # SPlisHSPlasH reorders its particles (z-sort), so the held states are pooled, not
+        # averaged particle by particle: one fit over every (position, pressure) they hold
+        position = np.concatenate([r["position"] for r in held])
+        pressure = np.concatenate([kernels.tait_pressure(
+            np.maximum(r["density"], sph.rest_density), sph.rest_density, sph.speed_of_sound)
+            for r in held])
+        speed = np.linalg.norm(held[-1]["velocity"], axis=1)
+        peak = max(float(np.linalg.norm(r["velocity"], axis=1).max()) for r in held)
+        fit = accuracy.hydrostatic_error(scene, position, pressure)
+        regions = accuracy.hydrostatic_regions(scene, position, pressure)
+        depth, head = accuracy.pressure_profile(scene, position, pressure)
+        return {"slope_ratio": round(fit.slope_ratio, 4), "hydro_error": round(fit.error, 4),
+                "speed": round(float(speed.mean()), 5), "max_speed": round(peak, 5),
+                "rise": round(rise / scene.spacing, 4),
+                "regions": ";".join(f"{name} {r.slope_ratio:.4f} {r.error:.4f}"
+                                    for name, r in regions.items()),
+                "curve": ";".join(f"{d:.5g} {h:.5g}" for d, h in zip(depth, head, strict=True))}
+
+
 PEERS = {
     "splishsplash-wcsph": lambda params: SPlisHSPlasHStep(params, "wcsph"),
     "splishsplash-dfsph": lambda params: SPlisHSPlasHStep(params, "dfsph"),
+    "splishsplash-run": SPlisHSPlasHRun,
 }

@@ -11,7 +11,7 @@ PROFILE ?= default
 
 CHROMIUM ?= /usr/bin/chromium
 
-.PHONY: setup chromium test bench reproduce-figures quick-figures peers device-pack gpu-targets lint clean
+.PHONY: setup chromium test soak bench reproduce-figures quick-figures peers device-pack gpu-targets lint clean
 
 setup: $(STAMP) glslang
 
@@ -40,6 +40,10 @@ chromium:
 
 test: setup chromium
 	$(BIN)/python -m pytest -q
+
+# The long runs of the shipped scenes at full size, beyond make test's ten minutes.
+soak: setup
+	$(BIN)/python -m pytest -q -m soak
 
 bench: setup
 	$(BIN)/python -m pytest tests/benchmarks --benchmark-only --benchmark-json=reports/data/benchmarks.json

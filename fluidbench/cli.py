@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+import re
 import signal
 import sys
 import warnings
@@ -18,14 +20,21 @@ from pathlib import Path
 import numpy as np
 
 from fluidbench import outputs
-from fluidbench.errors import FluidbenchError, InputError, Interrupted, one_line
+from fluidbench.errors import DivergedError, FluidbenchError, InputError, Interrupted, one_line
 from fluidbench.limits import FLOAT32_SAFE, MAX_FRAME
 from fluidbench.outputs import output_file, output_folder
 from fluidbench.registry import PROFILES
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse, but a usage error is one line and exit 2 (argparse prints usage first)."""
+    """argparse, but a usage error is one line and exit 2 (argparse prints usage first), and
+    a negative number in scientific notation (``--eye -1e3 0 0``) is a value, not an option
+    (argparse's own test knows ``-5`` and ``-.5`` only)."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self._negative_number_matcher = re.compile(
+            r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$", re.IGNORECASE)
 
     def error(self, message: str) -> None:  # type: ignore[override]
         sys.stderr.write(f"fluidbench: {one_line(message)}\n")
@@ -56,8 +65,9 @@ def number(name: str, limit: float = FLOAT32_SAFE) -> Callable[[str], float]:
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
         if not math.isfinite(value) or abs(value) > limit:
+            bound = f" within +-{limit:g}" if math.isfinite(limit) else ""
             raise argparse.ArgumentTypeError(f"{name} = {text} is out of range: must be a "
-                                             f"finite number within +-{limit:g}")
+                                             f"finite number{bound}")
         return value
 
     return parse
@@ -72,11 +82,13 @@ def device_label(text: str) -> str:
 
 
 def progress(total: int, desc: str):  # type: ignore[no-untyped-def]
-    """A progress bar on stderr, only when stderr is a terminal or the run is long."""
+    """A progress bar on stderr, only when stderr is a terminal: a log or a pipe gets the
+    command's one-line result and, on failure, its one-line message, and no carriage-return
+    redraws between them."""
     from tqdm import tqdm
 
     return tqdm(total=total, desc=desc, unit="step", leave=False,
-                disable=total < 50 and not sys.stderr.isatty(), file=sys.stderr)
+                disable=not sys.stderr.isatty(), file=sys.stderr)
 
 
 def _print_timings(timings: dict[str, float], renderer: str, clock: str) -> None:
@@ -199,8 +211,8 @@ def _args_run(p: argparse.ArgumentParser) -> None:
                    help="skip points this device already measured completely with this "
                         "profile")
     p.add_argument("--replace", action="store_true",
-                   help="drop this device's earlier rows of the points to measure first "
-                        "(without it a run adds a new run beside the old ones)")
+                   help="drop this device's earlier rows of each point as it is measured "
+                        "again (without it a run adds a new run beside the old ones)")
     p.add_argument("--shard", default="0/1", metavar="K/M",
                    help="run every M-th sweep point starting at K (0 <= K < M)")
     p.add_argument("--out", default="reports", help="output folder (default reports/)")
@@ -480,20 +492,23 @@ def _cmd_render(args: argparse.Namespace) -> int:
                 raise InputError(f"--video: the frame size {width}x{height} must be even in "
                                  "both (H.264's 4:2:0 colour); give --size with even numbers")
             video = video_writer(out_video)
-        frames = []
+        frames: list[Path] = []
         try:
             with progress(args.steps, sim.scene.name) as bar:
-                while True:
-                    sim.prepare()
-                    image = sim.image()
-                    path = folder / f"frame_{sim.steps:06d}.png"
-                    save_png(image, path)
-                    frames.append(path)
-                    if video is not None:
-                        video.append(image)
-                    if sim.steps + args.every > args.steps:
-                        break
-                    _advance(sim, args.every, bar)
+                try:
+                    while True:
+                        sim.prepare()
+                        image = sim.image()
+                        path = folder / f"frame_{sim.steps:06d}.png"
+                        save_png(image, path)
+                        frames.append(path)
+                        if video is not None:
+                            video.append(image)
+                        if sim.steps + args.every > args.steps:
+                            break
+                        _advance(sim, args.every, bar)
+                except DivergedError as exc:
+                    raise DivergedError(f"{exc}; {_frames_kept(frames)}") from exc
             if video is not None:
                 video.finish()
         finally:
@@ -501,6 +516,18 @@ def _cmd_render(args: argparse.Namespace) -> int:
                 video.abort()
     print(f"wrote {len(frames)} frames to {folder}" + (f" and {out_video}" if video else ""))
     return 0
+
+
+def _frames_kept(frames: list[Path]) -> str:
+    """What a render that diverged leaves: the frames of the steps before the bound broke
+    (each drawn from a state checked against it), and no video."""
+    if not frames:
+        return "no frame was written"
+    if len(frames) == 1:
+        return (f"kept the one frame drawn before it (of a state within the bound): "
+                f"{frames[0]}")
+    return (f"kept the {len(frames)} frames drawn before it (each of a state within the "
+            f"bound): {frames[0].name} .. {frames[-1].name} in {frames[0].parent}")
 
 
 # --------------------------------------------------------------------------- serve
@@ -599,8 +626,16 @@ COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
 }
 
 
+DESCRIPTION = ("The report \"Fluid Simulation on Mobile GPU\" (Das & Jangley 2016) as a "
+               "benchmark suite: simulate a scene on the GPU, extract and render its surface, "
+               "run the report's experiments and their figures, measure a phone's browser.")
+EPILOG = ("fluidbench COMMAND --help says more.  Exit codes: 0 done, 2 bad input or an output "
+          "that cannot be written (one line on stderr), 130 interrupted, 143 terminated; what "
+          "was written whole before then is kept.")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="fluidbench", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="fluidbench", description=DESCRIPTION, epilog=EPILOG)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name, (help_text, add_arguments, _) in COMMANDS.items():
         add_arguments(sub.add_parser(name, help=help_text, description=help_text))
@@ -615,25 +650,35 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # a usage error (one line, see _Parser) or --help
         return exc.code if isinstance(exc.code, int) else 2
     warnings.simplefilter("once")
+    shown = warnings.showwarning
     warnings.showwarning = _one_line_warning
     previous = signal.signal(signal.SIGTERM, _terminate)
     outputs.written.clear()
+    _pending.clear()
+    _said.clear()
     try:
-        return COMMANDS[args.command][2](args)
+        code = COMMANDS[args.command][2](args)
+        _flush_warnings()
+        return code
     except FluidbenchError as exc:
-        sys.stderr.write(f"fluidbench: {one_line(str(exc))}\n")
+        _error(one_line(str(exc)))
         return 2
+    except BrokenPipeError:  # ``fluidbench list | head``: the reader has what it wanted
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # so the exit's own flush fails no more
+        return 141  # 128 + SIGPIPE, as a shell reports a command its pipe stopped
     except OSError as exc:  # an output the checks could not foresee (a disk filling up)
         where = f" {exc.filename}" if exc.filename else ""
-        sys.stderr.write(one_line(f"fluidbench: cannot write{where}: {exc.strerror or exc}")
-                         + "\n")
+        _error(one_line(f"cannot write{where}: {exc.strerror or exc}"))
         return 2
     except (KeyboardInterrupt, Interrupted) as exc:
         code = 143 if isinstance(exc, Interrupted) else 130
+        _flush_warnings()
         sys.stderr.write(f"fluidbench: interrupted; {one_line(_kept())}\n")
         return code
     finally:
         signal.signal(signal.SIGTERM, previous)
+        warnings.showwarning = shown
 
 
 def _terminate(signum: int, frame: object) -> None:
@@ -649,9 +694,35 @@ def _kept() -> str:
     return f"kept what was written whole: {shown}"
 
 
+#: Warnings not yet shown: until a command has written a result, they wait, so that input it
+#: then refuses is one line (the error's) and not the warnings that led up to it.
+_pending: list[str] = []
+_said: set[str] = set()
+
+
 def _one_line_warning(message, category, filename, lineno, file=None, line=None):  # type: ignore
-    text = str(message) or category.__name__
-    sys.stderr.write(f"fluidbench: warning: {one_line(text)}\n")
+    line = f"fluidbench: warning: {one_line(str(message) or category.__name__)}\n"
+    if line in _said:  # the same warning from a second place (a report and its figures)
+        return
+    _said.add(line)
+    _pending.append(line)
+    if outputs.written:  # work is under way (a sweep's points): say it as it happens
+        _flush_warnings()
+
+
+def _flush_warnings() -> None:
+    for text in _pending:
+        sys.stderr.write(text)
+    _pending.clear()
+
+
+def _error(message: str) -> None:
+    """The one line of a command that stops with exit 2; the warnings before it are shown
+    only when the command had already written results (they may explain those)."""
+    if outputs.written:
+        _flush_warnings()
+    _pending.clear()
+    sys.stderr.write(f"fluidbench: {message}\n")
 
 
 if __name__ == "__main__":

@@ -14,3 +14,6 @@ MAX_PARTICLES = 1 << 25
 #: shaders keep it finite and normal, with room for the products a pass forms (float32 spans
 #: 1.2e-38 .. 3.4e38).
 FLOAT32_SAFE = 1e30
+#: Sweep points one experiment run may have (each is at least one GPU setup; a sweep this
+#: large is a typo in --set, or a job for shards).
+MAX_POINTS = 20_000

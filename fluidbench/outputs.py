@@ -38,17 +38,25 @@ def output_file(path: str | Path, option: str = "--out", suffix: str | None = No
     writable, it is not a folder, and it is none of the command's ``inputs``.  ``suffix`` is
     appended to a name that has none (``state`` -> ``state.npz``, as NumPy would)."""
     out = _path(path, option)
-    if out.name in ("", ".", ".."):
-        raise InputError(f"{option} {path}: expected a file name")
+    text = str(path)
+    if out.name in ("", ".", "..") or text.endswith(("/", "/.", "/..")) or text in (".", ".."):
+        raise InputError(f"{option} {path}: expected a file name, not a folder")
+    if out.exists() and not out.is_file() and not out.is_dir():
+        # /dev/null, a pipe: a file is renamed over a path, never written into one
+        raise InputError(f"{option} {path}: {out} is not a regular file")
     if suffix is not None and out.suffix == "":
         out = out.with_name(out.name + suffix)
     folder = out.parent
     _make_folder(folder, option, path)
     if out.is_dir():
         raise InputError(f"{option} {path}: {out} is a folder, expected a file")
+    if out.exists() and not out.is_file():
+        # /dev/null, a pipe: the file would be renamed over, not written into
+        raise InputError(f"{option} {path}: {out} is not a regular file")
     target = out if out.exists() else folder
     if not os.access(target, os.W_OK):
         raise InputError(f"{option} {path}: {target} is not writable")
+    _probe(folder, option, path)
     for source in inputs:
         if _same(out, Path(source)):
             raise InputError(f"{option} {path}: is the input {source}; it would be overwritten")
@@ -63,7 +71,21 @@ def output_folder(path: str | Path, option: str = "--out") -> Path:
     _make_folder(out, option, path)
     if not os.access(out, os.W_OK):
         raise InputError(f"{option} {path}: the folder is not writable")
+    _probe(out, option, path)
     return out
+
+
+def _probe(folder: Path, option: str, path: str | Path) -> None:
+    """Make and remove a file in ``folder``: what :func:`atomic` will do, tried before the
+    work (permissions alone do not say it: /proc, a read-only mount, root)."""
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".fluidbench-probe.", dir=folder)
+    except OSError as exc:
+        raise InputError(f"{option} {path}: cannot create files in {folder} "
+                         f"({exc.strerror or exc})") from exc
+    os.close(fd)
+    with contextlib.suppress(OSError):
+        os.unlink(tmp)
 
 
 def _path(path: str | Path, option: str) -> Path:

@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from fluidbench import kernels, registry
-from fluidbench.errors import DeviceError, SceneError
+from fluidbench.errors import DeviceError, DivergedError, SceneError
 from fluidbench.gl import GpuArray, PingPong, StageTimer, max_elements
 from fluidbench.grid import GridSpec
 from fluidbench.scene import Scene
@@ -236,18 +236,27 @@ class Simulation:
         pos = g.position.front.read()[order, :3].astype(np.float64) + self.scene.domain.lo
         vel = g.velocity.front.read()[order, :3]
         dens = g.density.read()[order]
-        return {"position": pos, "velocity": vel.astype(np.float32),
-                "density": dens[:, 0].astype(np.float32), "pressure": dens[:, 1].astype(np.float32)}
+        out = {"position": pos, "velocity": vel.astype(np.float32),
+               "density": dens[:, 0].astype(np.float32),
+               "pressure": dens[:, 1].astype(np.float32)}
+        for name, values in out.items():
+            _require_finite(f"the particles' {name}", values, "particle")
+        return out
 
     def field(self) -> np.ndarray:
         """The last surface evaluation's phi, float32 (S, S, S) indexed [i, j, k]."""
         self.check()
-        return self._surface().values(self.gpu)
+        values = self._surface().values(self.gpu)
+        _require_finite("the scalar field", values, "sample")
+        return values
 
     def mesh(self) -> Mesh:
         """The iso surface of the last field, as an indexed mesh."""
         self.check()
-        return self._surface().capture(self.gpu)
+        mesh = self._surface().capture(self.gpu)
+        _require_finite("the mesh's vertices", mesh.vertices, "vertex")
+        _require_finite("the mesh's normals", mesh.normals, "vertex")
+        return mesh
 
     def image(self) -> np.ndarray:
         """The last frame drawn, (height, width, 3) uint8."""
@@ -289,3 +298,16 @@ class Simulation:
         if self.surface is not None:
             self.surface.release()
         self.gpu.release()
+
+
+def _require_finite(what: str, values: np.ndarray, item: str) -> None:
+    """Raise :class:`DivergedError` naming the first non-finite value of a read-back: a
+    pressure that overflowed float32 (the Tait law's ratio^7 of particles piled on each other)
+    is not a result, whatever step it came from."""
+    bad = ~np.isfinite(values)
+    if bad.any():
+        first = np.unravel_index(int(np.argmax(bad)), values.shape)
+        index = first[0] if values.ndim <= 2 else first
+        raise DivergedError(f"{what}: {int(bad.sum())} values are not finite, the first at "
+                            f"{item} {index} ({values[first]}); lower sph.dt or "
+                            "sph.speed_of_sound, or start the particles further apart")

@@ -27,6 +27,11 @@ def write_ply(path: str | Path, vertices: np.ndarray, normals: np.ndarray, faces
                          f"{np.shape(normals)}")
     if faces.ndim != 2 or faces.shape[1] != 3:
         raise ValueError(f"faces must be (F, 3), got {faces.shape}")
+    for what, values in (("vertices", vertices), ("normals", normals)):
+        # float32 on disk: a value beyond it, or a NaN, would be written as inf or NaN
+        big = np.asarray(values, dtype=np.float64)
+        if not np.all(np.isfinite(big)) or np.any(np.abs(big) > np.finfo(np.float32).max):
+            raise ValueError(f"the mesh's {what} are not all finite in float32; not written")
     vert = np.empty(len(vertices), _VERTEX)
     for k, name in enumerate(("x", "y", "z")):
         vert[name] = vertices[:, k]

@@ -132,6 +132,30 @@ SURFACE_NORMALS = _table(
     Choice("differences", "phi alone (a quarter of the memory), normals by differences",
            webgl2=True),
 )
+KERNELS = _table(
+    Choice("mueller", "Mueller et al. 2003: poly6 density, spiky pressure gradient (the "
+           "report's)", webgl2=True),
+    Choice("wendland", "Wendland C2 (Dehnen & Aly 2012) for the density and, as its own "
+           "gradient, the pressure force: stable against pairing under pressure", webgl2=True),
+)
+NORMALIZATIONS = _table(
+    Choice("continuum", "each kernel integrates to 1 over its support, as published",
+           webgl2=True),
+    Choice("lattice", "rescaled so the scene's own lattice sums to rest density and its "
+           "pressure gradient's first moment is the identity", webgl2=True),
+)
+WALL_MODELS = _table(
+    Choice("continuum", "a half-space of fluid at rest density beyond each wall, integrated "
+           "analytically", webgl2=True),
+    Choice("mirror", "the fluid's own mirror images across each wall (two or three at edges "
+           "and corners)", webgl2=True),
+)
+WALL_CONDITIONS = _table(
+    Choice("free-slip", "a mirror image moves as its particle, its normal velocity reversed",
+           webgl2=True),
+    Choice("no-slip", "a mirror image moves against its particle: viscosity sees a wall at rest",
+           webgl2=True),
+)
 WALL_TERMS = _table(
     Choice("touched", "the walls the fluid cannot reach before the next check compiled out"),
     Choice("all", "every wall's terms evaluated", webgl2=True),

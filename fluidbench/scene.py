@@ -81,6 +81,14 @@ class SPH:
     # "touched": the walls the fluid cannot reach before the next check are compiled out;
     # "all": every wall's terms are always evaluated (what scene_cost compares against)
     walls: str = "touched"
+    #: the solid walls: a continuum of fluid beyond them, or the fluid's own mirror images
+    wall_model: str = "continuum"
+    #: mirror walls: free slip, or no slip (the image moves against its particle)
+    wall_condition: str = "free-slip"
+    #: kernels normalised over the continuum, or over the scene's own lattice
+    normalization: str = "continuum"
+    #: Mueller's poly6 and spiky kernels, or Wendland C2 for the density and its gradient
+    kernel: str = "mueller"
 
 
 @dataclass(frozen=True)
@@ -97,6 +105,9 @@ class FluidBox:
     max: tuple[float, float, float]
     spacing: float
     velocity: tuple[float, float, float]
+    #: the lattice compressed along gravity to the Tait density of each depth below the box's
+    #: top: water at rest in hydrostatic equilibrium, instead of weightless water let go
+    hydrostatic: bool = False
 
     def counts(self) -> np.ndarray:
         """Lattice points per axis (float: a count too large for an integer stays a count)."""
@@ -245,8 +256,11 @@ def shipped_scenes() -> list[str]:
 def _parse(raw: dict[str, Any], source: str) -> Scene:
     top = _Table(raw, "", source)
     name = top.get("name", Path(source).stem)
-    if not isinstance(name, str) or not name:
-        raise top.fail("name", f"must be a non-empty string, got {name!r}")
+    if (not isinstance(name, str) or not name.strip() or len(name) > 100
+            or not name.isprintable()):
+        # it names progress, figures' lines and messages: one line of printable text
+        raise top.fail("name", f"must be 1..100 printable characters on one line, got "
+                       f"{_short(name)}")
     backend = top.choice("backend", names(registry.BACKENDS), "vertex")
 
     d = top.table("domain")
@@ -277,7 +291,17 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
         cfl=s.number("cfl", kernels.CFL_NUMBER, gt=0.0, le=1.0),
         adaptive_dt=dt_raw == "cfl",
         walls=s.choice("walls", names(registry.WALL_TERMS), "touched"),
+        wall_model=s.choice("wall_model", names(registry.WALL_MODELS), "continuum"),
+        wall_condition=s.choice("wall_condition", names(registry.WALL_CONDITIONS), "free-slip"),
+        normalization=s.choice("normalization", names(registry.NORMALIZATIONS), "continuum"),
+        kernel=s.choice("kernel", names(registry.KERNELS), "mueller"),
     )
+    if sph.wall_condition == "no-slip" and sph.wall_model != "mirror":
+        raise s.fail("wall_condition", '= "no-slip" needs wall_model = "mirror" (the continuum '
+                     "beyond a wall has no velocity)")
+    if sph.kernel == "wendland" and sph.wall_model != "mirror":
+        raise s.fail("kernel", '= "wendland" needs wall_model = "mirror" (the continuum walls '
+                     "are integrals of the poly6 and spiky kernels)")
     if sph.smoothing_length > float(np.min(domain.extent)):
         raise s.fail("smoothing_length", f"= {sph.smoothing_length:g} is out of range: must be "
                      f"<= the smallest domain extent {float(np.min(domain.extent)):g}")
@@ -308,7 +332,10 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
     for index, item in enumerate(fluid_raw):
         f = _Table(item, f"fluid[{index}]", source)
         box = FluidBox(f.vec3("min"), f.vec3("max"), f.number("spacing", gt=0.0),
-                       f.vec3("velocity", [0.0, 0.0, 0.0]))
+                       f.vec3("velocity", [0.0, 0.0, 0.0]), f.boolean("hydrostatic", False))
+        if box.hydrostatic and np.count_nonzero(sph.gravity) != 1:
+            raise f.fail("hydrostatic", f"= true needs gravity along one axis, got sph.gravity "
+                         f"= {list(sph.gravity)}")
         f.finish()
         lo, hi = np.asarray(box.min), np.asarray(box.max)
         if np.any(lo < domain.lo) or np.any(hi > domain.lo + domain.extent):
@@ -327,6 +354,8 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
                              "fluid boxes must not overlap (their lattices would put particles "
                              "on top of each other)")
         points = box.lattice()
+        if box.hydrostatic and len(points):
+            points = hydrostatic_lattice(points, box, sph)
         if len(points) == 0:
             raise f.fail("max", f"box {list(box.min)}..{list(box.max)} holds no particle at "
                          f"spacing {box.spacing:g}: each extent must be >= spacing")
@@ -374,6 +403,10 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
         raise spacings[0][0].fail("spacing", f"= {spacing:g} is out of range: must be >= "
                                   f"{low:.3g} (the particle mass rest_density * spacing^3 "
                                   "within float32)")
+    if sph.normalization == "lattice" and sph.smoothing_length <= spacing * (1 + 1e-9):
+        raise s.fail("normalization", f'= "lattice" needs smoothing_length '
+                     f"{sph.smoothing_length:g} > the spacing {spacing:g} (a lattice with no "
+                     "neighbour within h has no gradient to normalise)")
 
     surface = None
     if top.has("surface"):
@@ -416,8 +449,53 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
                   positions=pos_all, velocities=vel_all,
                   particle_mass=sph.rest_density * spacing**3, spacing=spacing,
                   surface=surface, camera=camera, backend=backend, raw=raw, source=source)
+    _check_shader_constants(s, spacings[0][0], scene)
     _warn_coverage(scene)
     return scene
+
+
+#: The scene keys each float shader constant comes from, to name them when one leaves float32.
+_CONSTANT_KEYS = {
+    "H": "smoothing_length", "POLY6_COEF": "smoothing_length", "SPIKY_COEF": "smoothing_length",
+    "WENDLAND_COEF": "smoothing_length", "WENDLAND_GRAD_COEF": "smoothing_length",
+    "VISC_COEF": "smoothing_length", "EOS_B": "speed_of_sound", "VISCOSITY": "viscosity",
+    "DENSITY_NORM": "normalization", "GRADIENT_NORM": "normalization", "RHO0": "rest_density",
+    "SOUND_SPEED": "speed_of_sound", "ARTIFICIAL_VISCOSITY": "artificial_viscosity",
+    "RESTITUTION": "wall_restitution", "CFL": "cfl", "DT_MAX": "dt",
+}
+#: The constants derived from the scene that the density and its divisions need: one float32
+#: flushed to zero would make every density zero.  (A stiffness, a viscosity or any value the
+#: user gave may be as small as they like: float32's zero is then the term they asked for.)
+_DERIVED = ("POLY6_COEF", "SPIKY_COEF", "WENDLAND_COEF", "WENDLAND_GRAD_COEF", "VISC_COEF",
+            "MASS", "DENSITY_NORM", "GRADIENT_NORM")
+
+
+def _check_shader_constants(s: Table, particles: Table, scene: Scene) -> None:
+    """Every float constant the shaders are compiled with, and the products of the particle
+    mass with the kernel constants that the passes form first, lie within float32's safe
+    range (each key is bounded by itself above; these are their combinations)."""
+    defines = kernels.shader_defines(scene)
+    mass = defines["MASS"]
+    values = {k: v for k, v in defines.items() if isinstance(v, float)}
+    for name in ("POLY6_COEF", "SPIKY_COEF", "WENDLAND_COEF", "WENDLAND_GRAD_COEF", "VISC_COEF"):
+        values[f"MASS * {name}"] = mass * defines[name]
+    for name, value in values.items():
+        where = name.split(" * ")[-1]
+        low = 1.0 / FLOAT32_SAFE if where in _DERIVED else 0.0
+        if value != 0.0 and not low <= abs(value) <= FLOAT32_SAFE:
+            what = (f"the shader constant {name} = {value:.3g} is out of range: must lie "
+                    f"within {low or 1.0 / FLOAT32_SAFE:g} .. {FLOAT32_SAFE:g} in magnitude "
+                    "(float32)")
+            if name == "MASS" or name.startswith("MASS *"):
+                raise particles.fail("spacing", f"= {scene.spacing:g} with sph.rest_density = "
+                                     f"{scene.sph.rest_density:g}: {what}")
+            key = _CONSTANT_KEYS[where]
+            raise s.fail(key, f"= {_sph_value(scene.sph, key)}: {what}")
+
+
+def _sph_value(sph: SPH, key: str) -> str:
+    value = getattr(sph, key)
+    return repr(value) if isinstance(value, str) else f"{value:g}"
 
 
 def _check_float32_sph(s: Table, sph: SPH, domain: Domain) -> None:
@@ -437,6 +515,14 @@ def _check_float32_sph(s: Table, sph: SPH, domain: Domain) -> None:
                      "(kernel constants such as 45 / (pi h^5) within float32, and h at least "
                      f"{1 / H_RESOLUTION:g}th of the domain's largest extent, which float32 "
                      "positions resolve)")
+    # the scene's own coordinates are float64: far from the origin they step coarsely, and
+    # a lattice there is only as regular as that step allows (1 % of h at the least)
+    far = max(abs(v) for v in (*domain.min, *domain.max))
+    step = float(np.spacing(far))
+    if h < 100.0 * step:
+        raise s.fail("smoothing_length", f"= {h:g} is out of range: float64 coordinates near "
+                     f"the domain's corner {far:g} step by {step:.3g}, which must be at most "
+                     "1 % of h; move the domain nearer the origin")
     c_max = math.sqrt(kernels.GAMMA * FLOAT32_SAFE / rho0)
     if sph.speed_of_sound > c_max:
         raise s.fail("speed_of_sound", f"= {sph.speed_of_sound:g} is out of range: must be <= "
@@ -519,22 +605,63 @@ def _check_camera(c: Table, camera: Camera) -> None:
         raise c.fail("up", f"= {up.tolist()} must not be parallel to the viewing direction")
 
 
+def hydrostatic_lattice(points: np.ndarray, box: FluidBox, sph: SPH) -> np.ndarray:
+    """The box's lattice compressed along gravity so that each layer's spacing is the
+    spacing over rho(d) / rho0, rho(d) the Tait density that carries rho0 g d at depth d
+    below the box's top; the bottom layer keeps its place.
+
+    With the uncompressed depth s and the compressed depth d, mass conservation
+    ds = (rho(d) / rho0) dd, rho(d) = rho0 (1 + k d)^(1/gamma), k = rho0 g / B, integrates to
+    d(s) = ((1 + k (1 + 1/gamma) s)^(gamma / (gamma + 1)) - 1) / k.
+    """
+    axis = int(np.flatnonzero(sph.gravity)[0])
+    g = abs(sph.gravity[axis])
+    down = 1.0 if sph.gravity[axis] > 0 else -1.0
+    lo, hi = box.min[axis], box.max[axis]
+    top, bottom = (hi, lo) if down < 0 else (lo, hi)
+    gamma = kernels.GAMMA
+    k = sph.rest_density * g / kernels.tait_b(sph.rest_density, sph.speed_of_sound)
+
+    def depth(s: np.ndarray) -> np.ndarray:
+        return ((1.0 + k * (1.0 + 1.0 / gamma) * s) ** (gamma / (gamma + 1.0)) - 1.0) / k
+
+    column = depth(np.asarray(hi - lo))
+    out = np.array(points, dtype=np.float64, copy=True)
+    s = np.abs(top - out[:, axis])
+    out[:, axis] = bottom - down * (column - depth(s))
+    return out
+
+
 def _point_list(table: Table, key: str, default: np.ndarray | None) -> np.ndarray:
     value = table.get(key, None)
     if value is None:
         if default is None:
             raise table.fail(key, "is required: a list of [x, y, z] points")
         return default
+    if not isinstance(value, list | tuple | np.ndarray):
+        raise table.fail(key, f"must be a list of [x, y, z] points, got {type(value).__name__}")
+    if not isinstance(value, np.ndarray):
+        for k, point in enumerate(value):
+            if (not isinstance(point, list | tuple) or len(point) != 3
+                    or any(isinstance(x, bool) or not isinstance(x, int | float)
+                           for x in point)):
+                raise table.fail(f"{key}[{k}]", f"must be [x, y, z], three numbers, got "
+                                 f"{_short(point)}")
     try:
         arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise table.fail(key, "must be a list of [x, y, z] points") from exc
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise table.fail(key, "must be a list of [x, y, z] points of finite numbers") from exc
     if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] == 0:
         raise table.fail(key, f"must be a non-empty list of [x, y, z] points, got shape "
                          f"{arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise table.fail(key, "must be finite")
     return arr
+
+
+def _short(value: object, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 def coverage_limit(query: str) -> float:

@@ -19,11 +19,21 @@ from fluidbench.errors import FluidbenchError
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]*$")
 
 
+#: The largest TOML file read (a scene of a million explicit particles is ~60 MB of text).
+MAX_TOML = 128 << 20
+
+
 def read_toml(path: Path, error: type[FluidbenchError], what: str) -> dict[str, Any]:
     """A TOML file as a dict; any way it can fail (unreadable, not UTF-8, not TOML, nested
     beyond what the parser can follow) is one ``error`` line."""
     try:
-        text = path.read_bytes().decode("utf-8")
+        with open(path, "rb") as handle:  # a device such as /dev/zero never ends: read a cap
+            data = handle.read(MAX_TOML + 1)
+        if len(data) > MAX_TOML:
+            raise error(f"{path}: not a {what}: larger than {MAX_TOML >> 20} MiB")
+        text = data.decode("utf-8")
+    except IsADirectoryError as exc:
+        raise error(f"{path}: cannot read {what} (it is a folder)") from exc
     except OSError as exc:
         raise error(f"{path}: cannot read {what} ({exc.strerror})") from exc
     except UnicodeDecodeError as exc:

@@ -5,6 +5,7 @@ import secrets
 import numpy as np
 import pytest
 
+from fluidbench import kernels
 from fluidbench.pipeline import Simulation
 from fluidbench.registry import MESH_METHODS, sort_class
 from fluidbench.scene import Scene
@@ -55,6 +56,16 @@ def scene_dict(**overrides):
         else:
             node[key] = value
     return raw
+
+
+def particles_scene(points, velocities=None, spacing=0.05, **overrides):
+    """A scene of the given particles (a [[particles]] table) in scene_dict's box."""
+    raw = scene_dict(**{"fluid": None, **overrides})
+    table = {"position": np.asarray(points).tolist(), "spacing": spacing}
+    if velocities is not None:
+        table["velocity"] = np.asarray(velocities).tolist()
+    raw["particles"] = [table]
+    return Scene.from_dict(raw)
 
 
 def write_toml(path, raw):
@@ -127,8 +138,21 @@ def density_checked(scene):
         got = sim.state()
         rho, p = density_reference(scene, scene.positions - scene.domain.lo)
         np.testing.assert_allclose(got["density"], rho, rtol=1e-4, atol=1e-4 * rho.max())
-        np.testing.assert_allclose(got["pressure"], p, rtol=1e-3,
-                                   atol=1e-4 * max(p.max(), 1.0))
+        # Tait's B (ratio^7 - 1) cancels near rest density, where a float32 rounding of the
+        # density moves the pressure by 7 B ratio^6 d ratio: the pressure is checked against
+        # the float64 law of the GPU's own density within a few roundings, and against the
+        # reference within what the density's measured difference from it moves it
+        sph = scene.sph
+        gpu_rho = got["density"].astype(np.float64)
+        ratio = max(1.0, float(gpu_rho.max()) / sph.rest_density)
+        slope = kernels.GAMMA * kernels.tait_b(sph.rest_density, sph.speed_of_sound) \
+            * ratio ** 6 / sph.rest_density
+        rounding = slope * sph.rest_density * 8 * np.finfo(np.float32).eps
+        np.testing.assert_allclose(got["pressure"], kernels.tait_pressure(
+            gpu_rho, sph.rest_density, sph.speed_of_sound), rtol=1e-5, atol=rounding)
+        moved = slope * np.abs(gpu_rho - rho) + rounding
+        np.testing.assert_array_less(np.abs(got["pressure"] - p),
+                                     np.maximum(1e-3 * p, moved) + 1e-4 * max(p.max(), 1.0))
         yield sim
 
 

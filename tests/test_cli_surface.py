@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from conftest import scene_dict
+from conftest import scene_dict, write_toml
 
 from fluidbench.cli import main
 from fluidbench.ply import read_ply
@@ -152,3 +152,20 @@ def test_render_video_without_ffmpeg_is_one_line(small_scene, tmp_path, capsys, 
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "fluidbench[video]" in err, err
     assert not (tmp_path / "f").exists() or not any((tmp_path / "f").iterdir())
+
+
+def test_a_render_that_diverges_says_which_frames_it_kept(ctx, tmp_path, capsys):
+    """Frames drawn before the bound broke are of checked states and stay; the message names
+    them, and nothing after the break is drawn."""
+    scene = tmp_path / "heavy.toml"
+    write_toml(scene, scene_dict(**{"surface.samples": 16, "camera.size": [32, 24],
+                                    "sph.gravity": [0.0, -2e5, 0.0]}))
+    out = tmp_path / "frames"
+    assert main(["render", str(scene), "--steps", "40", "--every", "20", "--out",
+                 str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "diverged at step" in err[0]
+    kept = sorted(p.name for p in out.iterdir())
+    assert kept and "frame_000000.png" in kept and "frame_000040.png" not in kept
+    assert (f"kept the one frame drawn before it (of a state within the bound): "
+            f"{out / kept[0]}" if len(kept) == 1 else f"kept the {len(kept)} frames") in err[0]

@@ -42,6 +42,8 @@ def one_line(capsys, code, *words):
     ({"sph.dt": 1e-300}, ["sph.dt", ">="]),
     ({"domain.max": [1e39, 1.0, 1.0]}, ["domain.max", "out of range"]),
     ({"camera.eye": [0.5, 0.5, 0.5], "camera.target": [0.5, 0.5, 0.5]}, ["camera.target"]),
+    ({"name": "two\nlines"}, ["name", "printable characters on one line", "'two\\nlines'"]),
+    ({"name": " "}, ["name", "1..100 printable"]),
     ({"camera.up": [0.0, 0.0, 1.0], "camera.eye": [0.5, 0.5, 3.0],
       "camera.target": [0.5, 0.5, 0.5]}, ["camera.up", "parallel"]),
 ])
@@ -51,6 +53,21 @@ def test_scene_values_beyond_float32_or_the_bound(overrides, words):
     for word in words:
         assert word in str(err.value)
     assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("position, words", [
+    ([[10**400, 0.5, 0.5]], "particles[0].position must be a list of [x, y, z] points of finite"),
+    ([["0.5", 0.5, 0.5]], "particles[0].position[0] must be [x, y, z], three numbers, got ['0.5'"),
+    ([[0.5, 0.5, 0.5], [True, 0.5, 0.5]], "particles[0].position[1] must be [x, y, z], three"),
+    ([[0.5, 0.5]], "particles[0].position[0] must be [x, y, z]"),
+    ("0.5 0.5 0.5", "particles[0].position must be a list of [x, y, z] points, got str"),
+])
+def test_particle_lists_hold_numbers_only(position, words):
+    raw = scene_dict(**{"fluid": None})
+    raw["particles"] = [{"position": position, "spacing": 0.05}]
+    with pytest.raises(SceneError) as err:
+        Scene.from_dict(raw)
+    assert words in str(err.value)
 
 
 def test_particle_count_is_checked_before_the_lattice_is_made(monkeypatch):
@@ -81,6 +98,46 @@ def test_overlapping_boxes_are_refused_and_coincident_points_warned():
     raw["particles"] = [{"position": [[0.225, 0.025, 0.225]]}]  # a site of fluid[0]'s lattice
     with pytest.warns(CoincidentParticlesWarning, match=r"particles\[0\]\.position\[0\] .* "
                                                         r"fluid\[0\]"):
+        Scene.from_dict(raw)
+
+
+def test_warnings_before_a_refusal_leave_one_line(tmp_path, capsys):
+    """A scene that warns (coincident particles, a query that misses neighbours) and is then
+    refused: only the refusal is said."""
+    raw = scene_dict(**{"domain.max": [5e6] * 3, "sph.rest_density": 1e15,
+                        "sph.smoothing_length": 1e6, "sph.gravity": [0.0, 0.0, 0.0],
+                        "sph.dt": "cfl", "grid.cells": 4,
+                        "fluid": [{"min": [0.0] * 3, "max": [2e6] * 3, "spacing": 5e5}]})
+    raw["particles"] = [{"position": [[2.5e5, 2.5e5, 2.5e5]]}]  # on fluid[0]'s first site
+    path = tmp_path / "warns.toml"
+    write_toml(path, raw)
+    with pytest.warns(CoincidentParticlesWarning):  # what the one line leaves out
+        with pytest.raises(SceneError, match="shader constant MASS"):
+            Scene.from_dict(raw)
+    one_line(capsys, main(["simulate", str(path), "--out", str(tmp_path / "s.npz")]),
+             "fluid[0].spacing", "MASS")
+    raw = scene_dict(**{"grid.query": "corner8", "sph.smoothing_length": 0.2})
+    raw["particles"] = [{"position": [[0.225, 0.025, 0.225]]}]
+    write_toml(path, raw)
+    assert main(["simulate", str(path), "--steps", "1", "--out", str(tmp_path / "s.npz")]) == 0
+    err = capsys.readouterr().err
+    assert "warning" in err and "coincide" in err  # a command that runs shows them
+
+
+def test_a_scene_file_that_never_ends_is_refused(tmp_path, capsys):
+    one_line(capsys, main(["simulate", "/dev/zero", "--out", str(tmp_path / "s.npz")]),
+             "/dev/zero: not a scene file: larger than 128 MiB")
+
+
+def test_a_domain_far_from_the_origin_needs_h_its_coordinates_resolve():
+    far = 1e12
+    raw = scene_dict(**{"domain.min": [far] * 3, "domain.max": [far + 1.0] * 3,
+                        "fluid": [{"min": [far + 0.2] * 3, "max": [far + 0.6] * 3,
+                                   "spacing": 0.05}]})
+    assert Scene.from_dict(raw).n > 0  # h = 0.1: 800 steps of 1.2e-4
+    raw["sph"]["smoothing_length"] = 0.01
+    with pytest.raises(SceneError, match=r"sph\.smoothing_length = 0\.01 is out of range: "
+                                         r"float64 coordinates near the domain's corner 1e\+12"):
         Scene.from_dict(raw)
 
 
@@ -136,6 +193,9 @@ def edited(**changes):
     ({"name": "../../evil"}, ["name = '../../evil' must be a plain name"]),
     ({"checks": [{"rule": "cheap", "stage": "sort"}]}, ["checks[0].than is required"]),
     ({"checks": [{"rule": "grows", "y": "warp"}]}, ["'warp' is not among the stages"]),
+    ({"name": "sorting"}, ["name = 'sorting' is a shipped experiment's", "a name of its own"]),
+    ({"profiles.quick.sweep": {"N": list(range(16, 16 + 30_000))}},
+     ["the sweep has 30000 points", "at most 20000"]),
 ])
 def test_bad_experiment_files(tmp_path, capsys, changes, words):
     path = write_toml(tmp_path / "exp.toml", edited(**changes))
@@ -173,6 +233,40 @@ def test_results_csv_is_a_folder(tmp_path, capsys):
 
 def test_out_under_proc(capsys):
     one_line(capsys, main(["run", "sorting", "--quick", "--out", "/proc/x"]), "--out /proc/x")
+
+
+@pytest.mark.parametrize("setup, words", [
+    (lambda out: (out / "data").write_text("x"), ["data", "is a file, expected a folder"]),
+    (lambda out: (out / "data" / "sorting.csv").mkdir(parents=True), ["sorting.csv", "folder"]),
+    (lambda out: (out / "data").mkdir() or (out / "data" / "sorting.csv").write_text(
+        "a,b,c\n1,2,3\n"), ["sorting.csv", "columns differ from this version's schema"]),
+])
+def test_a_results_target_is_checked_before_any_point_is_measured(tmp_path, capsys,
+                                                                  monkeypatch, setup, words):
+    from fluidbench.bench import harness
+
+    def measured(*args, **kwargs):
+        raise AssertionError("a point was measured before the CSV was checked")
+
+    monkeypatch.setattr(harness, "measure_point", measured)
+    setup(tmp_path)
+    one_line(capsys, main(["run", "sorting", "--quick", "--set", "N=16", "--variants",
+                           "bitonic", "--out", str(tmp_path)]), *words)
+
+
+@pytest.mark.parametrize("target, words", [
+    ("/dev/null", ["/dev/null is not a regular file"]),
+    ("/proc/x.npz", ["--out /proc/x.npz"]),
+    ("{tmp}/folder/", ["expected a file name, not a folder"]),
+    ("{tmp}/folder/.", ["expected a file name, not a folder"]),
+])
+def test_simulate_targets_that_cannot_take_the_file(tmp_path, capsys, monkeypatch, target,
+                                                    words):
+    from fluidbench import pipeline
+
+    monkeypatch.setattr(pipeline, "Simulation", None)  # no simulation may start
+    one_line(capsys, main(["simulate", "column", "--steps", "1", "--out",
+                           target.format(tmp=tmp_path)]), *words)
 
 
 def test_simulate_out_names_the_file_it_writes(tmp_path, capsys):
@@ -389,3 +483,58 @@ def test_interrupted_simulate_says_nothing_was_written(tmp_path):
     assert err.strip().splitlines()[-1] == "fluidbench: interrupted; nothing was written"
     assert not (tmp_path / "s.npz").exists()
     assert not [p for p in os.listdir(tmp_path) if p.endswith(".part")]
+
+
+class _StopWhileImporting:
+    """A finder that stops the process (SIGINT's KeyboardInterrupt, or a real SIGTERM) as
+    the CLI module is imported, which is where a command spends its first half second."""
+
+    def __init__(self, signum):
+        self.signum = signum
+
+    def find_spec(self, name, path=None, target=None):
+        if name == "fluidbench.cli":
+            if self.signum == signal.SIGINT:
+                raise KeyboardInterrupt
+            os.kill(os.getpid(), self.signum)
+        return None
+
+
+@pytest.mark.parametrize("signum, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_command_stopped_while_it_starts_says_one_line(monkeypatch, capsys, signum, code):
+    from fluidbench import entry
+
+    monkeypatch.delitem(sys.modules, "fluidbench.cli")
+    monkeypatch.setattr(sys, "meta_path", [_StopWhileImporting(signum), *sys.meta_path])
+    monkeypatch.setattr(sys, "argv", ["fluidbench", "list"])
+    previous = signal.getsignal(signal.SIGTERM)
+    assert entry.run() == code
+    assert capsys.readouterr().err == "fluidbench: interrupted; nothing was written\n"
+    assert signal.getsignal(signal.SIGTERM) is previous
+
+
+def test_negative_numbers_in_scientific_notation_are_values():
+    from fluidbench.cli import build_parser
+
+    args = build_parser().parse_args(["render", "drop", "--out", "x", "--eye", "-1e1",
+                                      "-2.5E-1", "3", "--target", "-.5", "-5", "-1e+0"])
+    assert args.eye == [-10.0, -0.25, 3.0] and args.target == [-0.5, -5.0, -1.0]
+
+
+def test_a_device_label_with_a_bar_stays_one_markdown_cell():
+    from fluidbench.bench.report import markdown_table
+
+    table = markdown_table(["device", "ms"], [["phone | A", 1.5]])
+    assert table.splitlines()[2] == "| phone \\| A | 1.5 |"
+
+
+def test_a_mesh_beyond_float32_is_not_written(tmp_path):
+    from fluidbench.ply import write_ply
+
+    faces = np.array([[0, 1, 2]])
+    normals = np.tile([0.0, 0.0, 1.0], (3, 1))
+    for vertices in (np.array([[0.0, 0, 0], [1e39, 0, 0], [0, 1, 0]]),
+                     np.array([[0.0, 0, 0], [np.nan, 0, 0], [0, 1, 0]])):
+        with pytest.raises(ValueError, match="not all finite in float32; not written"):
+            write_ply(tmp_path / "m.ply", vertices, normals, faces)
+    assert not (tmp_path / "m.ply").exists()

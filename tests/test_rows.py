@@ -11,6 +11,7 @@ import pytest
 
 from fluidbench.bench import experiment, harness, report, results, verdicts, workloads
 from fluidbench.cli import main
+from fluidbench.errors import InputError
 
 
 class Constant:
@@ -112,10 +113,8 @@ def test_resume_matches_the_profile_and_needs_a_time(constant, tmp_path, ctx):
     assert third.measured == ["variant=fixed N=16 C=8"] and len(third.skipped) == 1
 
 
-def test_an_interrupted_rerun_keeps_every_earlier_row(constant, tmp_path, ctx, monkeypatch):
-    exp, _ = constant
-    path = harness.run(exp, "quick", tmp_path, device="d").path
-    before = path.read_bytes()
+def interrupt_the_second_point(monkeypatch):
+    """Ctrl-C as the harness starts measuring a sweep's second point."""
     calls = itertools.count()
     measure = harness.measure_point
 
@@ -125,6 +124,13 @@ def test_an_interrupted_rerun_keeps_every_earlier_row(constant, tmp_path, ctx, m
         return measure(*args, **kwargs)
 
     monkeypatch.setattr(harness, "measure_point", interrupted)
+
+
+def test_an_interrupted_rerun_keeps_every_earlier_row(constant, tmp_path, ctx, monkeypatch):
+    exp, _ = constant
+    path = harness.run(exp, "quick", tmp_path, device="d").path
+    before = path.read_bytes()
+    interrupt_the_second_point(monkeypatch)
     with pytest.raises(KeyboardInterrupt):
         harness.run(exp, "quick", tmp_path, device="d")
     after = path.read_bytes()
@@ -154,6 +160,60 @@ def test_replace_drops_only_this_devices_points(constant, tmp_path, ctx):
     assert (rows["device"] == "b").sum() == 6
     a = rows[rows["device"] == "a"]
     assert len(a) == 6 and a.loc[a["N"] == 16, "run"].nunique() == 1
+
+
+def test_an_interrupted_replace_keeps_the_points_it_had_not_measured_again(constant, tmp_path,
+                                                                           ctx, monkeypatch):
+    exp, times = constant
+    path = harness.run(exp, "quick", tmp_path, device="d").path
+    interrupt_the_second_point(monkeypatch)
+    times["ms"] = 5.0
+    with pytest.raises(KeyboardInterrupt):
+        harness.run(exp, "quick", tmp_path, device="d", replace=True)
+    rows = results.read([path])
+    # the first point measured again replaced its rows; the second kept its old ones
+    assert medians(rows) == {16: 5.0, 32: 1.0} and len(rows) == 6
+
+
+ROW = {"experiment": "sorting", "variant": "bitonic", "device": "d", "stage": "sort",
+       "repeat": "0", "ms": "2.5", "point": "p"}
+
+
+def csv_text(*rows, header=results.COLUMNS):
+    return "".join(",".join(r) + "\n" for r in [header, *rows])
+
+
+def row_cells(**changes):
+    return [str({**ROW, **changes}.get(c, "")) for c in results.COLUMNS]
+
+
+@pytest.mark.parametrize("text, words", [
+    # a note with a newline in it, and a blank line, before the bad cell: its true line
+    (csv_text(row_cells(note='"two\nlines"'), [], row_cells(ms="-1")),
+     "line 5, column ms: '-1' is not a time in ms > 0"),
+    (csv_text(row_cells(N=str(2**60))), f"line 2, column N: '{2**60}' is not an integer 0 .. "),
+    (csv_text(row_cells() + ["extra"]), "line 2: not a results CSV (52 fields, the header"),
+    (csv_text(row_cells())[:-1] + "x" * 200_000, "line 2, column fronts: 'xxxx"),
+])
+def test_bad_files_name_the_line(tmp_path, text, words):
+    path = tmp_path / "x.csv"
+    path.write_text(text.replace("52 fields", f"{len(results.COLUMNS) + 1} fields"))
+    words = words.replace("52 fields", f"{len(results.COLUMNS) + 1} fields")
+    with pytest.raises(InputError) as err:
+        results.read([path])
+    assert words in str(err.value)
+    if "extra" in text:  # nor does an append guess: the file is left as it was
+        with pytest.raises(InputError, match="line 2: .* fields, the header has"):
+            results.append(path, [ROW])
+        assert path.read_text() == text
+
+
+def test_a_complete_last_row_without_its_newline_is_kept_by_readers_and_appenders(tmp_path):
+    path = tmp_path / "x.csv"
+    path.write_text("\ufeff" + csv_text(row_cells())[:-1])  # a BOM, and no final newline
+    assert results.read([path])["ms"].tolist() == [2.5]
+    results.append(path, [{**ROW, "ms": 3.5}])
+    assert results.read([path])["ms"].tolist() == [2.5, 3.5]
 
 
 def test_an_older_files_rows_are_brought_to_the_new_columns(tmp_path):

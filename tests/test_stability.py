@@ -7,7 +7,7 @@ import os
 
 import numpy as np
 import pytest
-from conftest import scene_dict
+from conftest import particles_scene, scene_dict
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -20,15 +20,6 @@ from fluidbench.scene import Scene
 from fluidbench.stages import step_control
 from fluidbench.stages.density import density_reference
 from fluidbench.stages.force import step_reference
-
-
-def particles_scene(points, velocities=None, spacing=0.05, **overrides):
-    raw = scene_dict(**{"fluid": None, **overrides})
-    table = {"position": np.asarray(points).tolist(), "spacing": spacing}
-    if velocities is not None:
-        table["velocity"] = np.asarray(velocities).tolist()
-    raw["particles"] = [table]
-    return Scene.from_dict(raw)
 
 
 def run(scene, steps):
@@ -286,7 +277,7 @@ def test_long_run_small_column():
     check_long_run(small_column(), 10_000)
 
 
-@pytest.mark.slow
+@pytest.mark.soak
 def test_long_run_column():
     check_long_run(Scene.load("column"), 10_000)
 

@@ -1,13 +1,16 @@
 """The CFL check wherever results leave the GPU: no state, field, mesh, frame or benchmark
 time of a run that broke the bound, and no wall that hides a jump."""
 
+import re
+
+import numpy as np
 import pytest
 from conftest import scene_dict, write_toml
 
-from fluidbench import kernels
+from fluidbench import accuracy, kernels
 from fluidbench.bench import experiment, harness, results, workloads
 from fluidbench.cli import main
-from fluidbench.errors import DivergedError, SceneError
+from fluidbench.errors import DivergedError, PointError, SceneError
 from fluidbench.pipeline import Simulation
 from fluidbench.scene import Scene
 
@@ -107,3 +110,44 @@ def test_a_sweep_point_whose_step_can_never_meet_the_bound(tmp_path, capsys, ctx
     assert "sph.dt" in bad["note"].iloc[0] and "never meet it" in bad["note"].iloc[0]
     good = rows[rows["point"].str.contains("dt_scale=1.0 ")]
     assert len(good) == 3 and (good["ms"] > 0).all()
+
+
+def test_a_warm_state_too_fast_for_the_points_step_is_a_point_without_a_time():
+    """A warm-up state's speeds, not the user's scene, break the CFL bound of a scaled dt:
+    the point is refused (its rows say why), not the sweep."""
+    scene = Scene.load("column")
+    fast = np.zeros_like(scene.positions)
+    fast[0, 0] = 1e4
+    with pytest.raises(PointError, match="the state column reached cannot start a run: "
+                                         r"particles\[0\]\.velocity"):
+        accuracy.scene_at(scene, scene.positions, fast)
+
+
+def test_a_pressure_that_overflows_float32_is_not_read_back(ctx):
+    """A hundred particles on one spot at the stiffest speed of sound: the Tait law's ratio^7
+    overflows float32 before any step, and no state (the --steps 0 path) hands it out."""
+    raw = scene_dict(**{"fluid": None, "sph.speed_of_sound": 8e13, "sph.dt": "cfl"})
+    raw["particles"] = [{"position": [[0.5, 0.5, 0.5]] * 100, "spacing": 0.05}]
+    with pytest.warns(UserWarning, match="coincide"):
+        scene = Scene.from_dict(raw)
+    with Simulation(scene) as sim:
+        sim.prepare()
+        with pytest.raises(DivergedError, match=r"the particles' pressure: 100 values are not "
+                                                r"finite, the first at particle 0 \(inf\)"):
+            sim.state()
+
+
+@pytest.mark.parametrize("key, changes", [
+    ("fluid[0].spacing", {"domain.max": [5e6] * 3, "sph.rest_density": 1e15,
+                          "sph.smoothing_length": 1e6, "sph.gravity": [0.0, 0.0, 0.0],
+                          "sph.dt": "cfl", "grid.cells": 4,
+                          "fluid": [{"min": [0.0] * 3, "max": [2e6] * 3, "spacing": 5e5}]}),
+    ("sph.smoothing_length", {"domain.max": [1e9] * 3, "sph.smoothing_length": 1e8,
+                              "sph.gravity": [0.0, 0.0, 0.0], "sph.dt": "cfl",
+                              "grid.cells": 4,
+                              "fluid": [{"min": [0.0] * 3, "max": [5e8] * 3, "spacing": 5e7}]}),
+])
+def test_shader_constants_beyond_float32_are_refused_naming_the_key(key, changes):
+    with pytest.raises(SceneError, match=re.escape(key) + r" = .*: the shader constant .* is "
+                                         r"out of range: must lie within 1e-30 \.\. 1e\+30"):
+        Scene.from_dict(scene_dict(**changes))

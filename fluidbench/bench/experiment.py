@@ -9,6 +9,7 @@ knows the file format; :mod:`fluidbench.bench.workloads` knows what the paramete
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,6 +18,7 @@ from typing import Any
 from fluidbench.bench import workloads
 from fluidbench.bench.results import COLUMNS, STAGES
 from fluidbench.errors import InputError
+from fluidbench.limits import MAX_POINTS
 from fluidbench.registry import PROFILES
 from fluidbench.tables import Table, read_toml
 
@@ -106,12 +108,11 @@ class Experiment:
                 raise InputError(f"--set {key}: not a parameter of experiment {self.name} "
                                  f"(its parameters: {', '.join(self.family.params)})")
         settings = self.profiles[profile]
-        points: list[Point] = []
+        points: dict[Point, None] = {}  # ordered, and a point met twice counts once
         for sweep in (settings.sweep, *({**settings.sweep, **extra} for extra in settings.also)):
             for point in self._product(sweep, overrides or {}, chosen):
-                if point not in points:
-                    points.append(point)
-        return points
+                points.setdefault(point)
+        return list(points)
 
     def _product(self, sweep: Mapping[str, list[Any]], overrides: Mapping[str, Any],
                  variants: Sequence[str]) -> list[Point]:
@@ -122,6 +123,12 @@ class Experiment:
         for key, options in values.items():
             values[key] = [self.family.params[key].parse(v, self.name) for v in options]
         order = [k for k in self.family.params if k in values]
+        size = math.prod(len(values[k]) for k in order) * len(variants)
+        if size > MAX_POINTS:
+            axes = " x ".join(f"{k} {len(values[k])}" for k in order if len(values[k]) > 1)
+            raise InputError(f"experiment {self.name}: the sweep has {size} points ({axes} x "
+                             f"{len(variants)} variants): at most {MAX_POINTS}; sweep fewer "
+                             "values or shard it over several --set runs")
         points = []
         for combo in itertools.product(*(values[k] for k in order)):
             params = tuple(zip(order, combo, strict=True))
@@ -156,7 +163,13 @@ def load(name: str) -> Experiment:
     if path is None or not path.is_file():
         raise InputError(f"unknown experiment {name!r} (known: {', '.join(files)}, or a "
                          ".toml file)")
-    return parse(read_toml(path, InputError, "experiment file"), str(path))
+    exp = parse(read_toml(path, InputError, "experiment file"), str(path))
+    shipped = files.get(exp.name)
+    if shipped is not None and shipped.resolve() != path.resolve():
+        # its rows would go to the shipped experiment's CSV and be read as that experiment's
+        raise InputError(f"{path}: name = {exp.name!r} is a shipped experiment's "
+                         f"({shipped}); give your experiment a name of its own")
+    return exp
 
 
 def load_all() -> list[Experiment]:

@@ -96,18 +96,16 @@ def run(experiment: Experiment, profile: str = "default", out: Path = Path("repo
     """Measure every point of the experiment's sweep (or of one shard) and append the rows,
     all under one new ``run`` id: earlier runs' rows stay (readers take the newest run of each
     point).  ``resume`` skips the points this device already measured completely with this
-    profile; ``replace`` first drops this device's earlier rows of the points to measure."""
+    profile; ``replace`` drops this device's earlier rows of each point as its new rows are
+    appended."""
     points = experiment.points(profile, overrides, variants)
     mine = points[shard[0]::shard[1]]
     device = device or default_device()
     path = results.csv_path(out, experiment.name)
+    results.check_target(path)
     run_id = run_id or results.new_run_id()
     result = SweepResult(path)
     settings = experiment.profiles[profile]
-    if replace:
-        keys = {p.key for p in mine}
-        results.drop_rows(path, lambda f: (f["device"] == device) & f["point"].isin(keys)
-                          & (f["experiment"] == experiment.name))
     if resume:
         done = results.measured_points(path, device, profile, settings.repeats,
                                        experiment.stages)
@@ -128,10 +126,18 @@ def run(experiment: Experiment, profile: str = "default", out: Path = Path("repo
                 result.failed.append(point.key)
             else:
                 result.measured.append(point.key)
-            results.append(path, rows)
+            results.append(path, rows, _earlier_rows(experiment.name, device, point.key)
+                           if replace else None)
             advance(family.cost(point.values), point.key)
     result.seconds = time.perf_counter() - start
     return result
+
+
+def _earlier_rows(name: str, device: str, key: str) -> Callable[[Mapping[str, str]], bool]:
+    """``--replace``: this device's earlier rows of one point, dropped in the same rewrite
+    that appends its new rows (a run stopped half-way keeps the old rows of the rest)."""
+    return lambda row: (row["device"] == device and row["point"] == key
+                        and row["experiment"] == name)
 
 
 def _base(experiment: Experiment, point: Point, profile: str, device: str,

@@ -88,9 +88,15 @@ def _ms(value: float) -> str:
 
 
 def markdown_table(header: Sequence[str], body: Sequence[Sequence[object]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(_num(v) if not isinstance(v, str) else v for v in row) + " |"
-              for row in body]
+    """A Markdown table; a cell's own ``|`` (a device called "A|B") is escaped, so it stays
+    one cell, and a line break in it becomes a space."""
+
+    def cell(v: object) -> str:
+        text = _num(v) if not isinstance(v, str) else v
+        return text.replace("\\", "\\\\").replace("|", "\\|").replace("\n", " ")
+
+    lines = ["| " + " | ".join(cell(h) for h in header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in body]
     return "\n".join(lines)
 
 

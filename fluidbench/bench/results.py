@@ -52,6 +52,9 @@ COLUMNS = (
     # validation: the dam-break front against Martin & Moyce and the shallow-water bound, the
     # settled column against rho0 g depth, its mean speed, and the measured curve ("x y;...")
     "front_error", "bound_ratio", "slope_ratio", "hydro_error", "speed", "curve",
+    # validation's resting column (fastest speed, rise above its surface, per-region fits
+    # "region slope error;...") and its fronts' relative errors ("a_in T error;...")
+    "max_speed", "rise", "regions", "fronts",
 )
 
 #: The columns every results CSV has, whatever version wrote it.
@@ -67,11 +70,17 @@ INTEGERS = ("N", "C", "S", "repeat", "triangles", "passes", "threads", "memory",
 #: Columns that hold measured numbers: empty, or a finite number.
 NUMBERS = ("ms", "coverage", "h", "neighbours", "area", "dt", "recall", "density_error",
            "force_error", "dt_error", "surface_error", "eps", "dphi", "mesh_distance",
-           "front_error", "bound_ratio", "slope_ratio", "hydro_error", "speed")
+           "front_error", "bound_ratio", "slope_ratio", "hydro_error", "speed", "max_speed",
+           "rise")
 #: Columns a row must fill.
 FILLED = ("experiment", "variant", "device", "stage", "repeat", "point")
 #: Longest text a cell may hold (a measured curve is the longest, a few KB).
 MAX_TEXT = 1 << 16
+#: Longest field the CSV reader takes at all, so that an over-long cell is an error naming
+#: its line rather than the csv module's own.
+MAX_FIELD = 1 << 24
+#: The largest count a cell may hold: every integer up to it is exact in float64.
+MAX_INTEGER = 1 << 53
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
@@ -157,8 +166,35 @@ def locked(path: Path) -> Iterator[None]:
         os.close(fd)  # closing releases the lock
 
 
+def _records(path: Path, data: bytes) -> tuple[list[list[str]], list[int]]:
+    """The CSV records of ``data`` and the line each starts on (1-based), blank lines left out
+    as pandas leaves them out; a field may hold newlines, so a record's line is counted, not
+    assumed.  A torn last line is left out first (:func:`_whole_lines`)."""
+    data = _whole_lines(path, data)
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not a results CSV ({exc})") from exc
+    reader = csv.reader(io.StringIO(text))
+    records, lines, start = [], [], 1
+    previous = csv.field_size_limit(MAX_FIELD)
+    try:
+        for record in reader:
+            if record:
+                records.append(record)
+                lines.append(start)
+            start = reader.line_num + 1
+    except csv.Error as exc:
+        raise InputError(f"{path}: line {reader.line_num}: not a results CSV ({exc})") from exc
+    finally:
+        csv.field_size_limit(previous)
+    return records, lines
+
+
 def _existing(path: Path) -> tuple[list[str], list[list[str]]]:
-    """Header and rows already in ``path`` (the tail of a torn last line dropped)."""
+    """Header and rows already in ``path`` (a torn last line dropped, short rows filled out
+    with empty cells as readers fill them); a row with more fields than the header is an
+    error naming its line, not a row to guess about."""
     if path.is_dir():
         raise OutputError(f"cannot write {path}: it is a folder")
     if not path.exists() or path.stat().st_size == 0:
@@ -167,15 +203,16 @@ def _existing(path: Path) -> tuple[list[str], list[list[str]]]:
         data = path.read_bytes()
     except OSError as exc:
         raise OutputError(f"cannot read {path}: {exc.strerror}") from exc
-    if not data.endswith(b"\n"):
-        data = data[: data.rfind(b"\n") + 1]  # a run killed mid-write by an older version
-    try:
-        table = list(csv.reader(io.StringIO(data.decode())))
-    except (UnicodeDecodeError, csv.Error) as exc:
-        raise InputError(f"{path}: not a results CSV ({exc}); write to another --out") from exc
-    if not table:
+    records, lines = _records(path, data)
+    if not records:
         return [], []
-    return table[0], table[1:]
+    header, body = records[0], records[1:]
+    width = len(header)
+    for row, line in zip(body, lines[1:], strict=True):
+        if len(row) > width:
+            raise InputError(f"{path}: line {line}: {len(row)} fields, the header has "
+                             f"{width}; write to another --out folder")
+    return header, [row + [""] * (width - len(row)) for row in body]
 
 
 def _migrate(path: Path, header: list[str], body: list[list[str]]) -> list[list[str]]:
@@ -199,18 +236,37 @@ def _rewrite(path: Path, body: Iterable[Sequence[object]]) -> None:
     outputs.write_text(path, text.getvalue())
 
 
-def append(path: Path, rows: Sequence[Mapping[str, object]]) -> None:
+def check_target(path: Path) -> None:
+    """Before a sweep's first point: ``path`` can take rows (its folder is one, it is no
+    folder, and a file there is a results CSV of a schema this version reads)."""
+    outputs.output_folder(path.parent, "--out")
+    header, body = _existing(path)
+    if header:
+        _migrate(path, header, body[:0])
+
+
+def append(path: Path, rows: Sequence[Mapping[str, object]],
+           replace: Callable[[Mapping[str, str]], bool] | None = None) -> int:
     """Append rows (one finished sweep point, or one post) to ``path``: the old rows and the
     new ones go to a temporary file that replaces ``path``, so the file is whole at every
-    moment; a file written by an older version is brought to this version's columns."""
+    moment; a file written by an older version is brought to this version's columns.
+
+    ``replace`` marks old rows (a dict of column to cell text) that the new ones take the
+    place of (``--replace``): they go in the same rewrite, so an interrupted replacing run
+    loses none of the rows it has not yet measured again.  Returns how many were dropped."""
     if not rows:
-        return
+        return 0
     cleaned = [clean_row(row) for row in rows]
     new = [[_cell(row.get(c, "")) for c in COLUMNS] for row in cleaned]
     with locked(path):
         header, body = _existing(path)
         old = _migrate(path, header, body) if header else []
+        dropped = 0
+        if replace is not None:
+            kept = [row for row in old if not replace(dict(zip(COLUMNS, row, strict=True)))]
+            dropped, old = len(old) - len(kept), kept
         _rewrite(path, [*old, *new])
+    return dropped
 
 
 def _cell(value: object) -> str:
@@ -221,36 +277,24 @@ def _cell(value: object) -> str:
     return str(value)
 
 
-def drop_rows(path: Path, stale: Callable[[pd.DataFrame], pd.Series]) -> int:
-    """Remove the rows ``stale`` marks (``--replace``), atomically; returns how many."""
-    if not path.exists() or path.stat().st_size == 0:
-        return 0
-    with locked(path):
-        header, body = _existing(path)
-        body = _migrate(path, header, body) if header else []
-        frame = pd.DataFrame(body, columns=list(COLUMNS), dtype=str)
-        drop = stale(frame).to_numpy(dtype=bool)
-        if drop.any():
-            _rewrite(path, [row for row, gone in zip(body, drop, strict=True) if not gone])
-        return int(drop.sum())
-
-
 # --------------------------------------------------------------------------- reading
 
 
-def _bad(path: Path, index: int, column: str, value: str, expected: str) -> InputError:
-    # header on line 1, no field holds a newline: row k is on line k + 2
-    return InputError(f"{path}: line {index + 2}, column {column}: {value[:40]!r} is not "
-                      f"{expected}")
+def _validate(path: Path, frame: pd.DataFrame, lines: Sequence[int] | None = None
+              ) -> pd.DataFrame:
+    """Every cell checked, the numbers converted: a bad cell is an error naming its line
+    (``lines``: the line each row starts on; row k on line k + 2 when not given)."""
 
+    def _bad(index: int, column: str, value: str, expected: str) -> InputError:
+        line = lines[index] if lines is not None else index + 2
+        return InputError(f"{path}: line {line}, column {column}: {value[:40]!r} is not "
+                          f"{expected}")
 
-def _validate(path: Path, frame: pd.DataFrame) -> pd.DataFrame:
-    """Every cell checked, the numbers converted: a bad cell is an error naming its line."""
     out = frame.copy()
     for column in FILLED:
         empty = frame[column] == ""
         if empty.any():
-            raise _bad(path, int(np.argmax(empty.to_numpy())), column, "", "filled in")
+            raise _bad(int(np.argmax(empty.to_numpy())), column, "", "filled in")
     for column in frame.columns:
         if column in INTEGERS or column in NUMBERS:
             # older versions wrote "nan" where a tool took no time: read as empty
@@ -261,8 +305,9 @@ def _validate(path: Path, frame: pd.DataFrame) -> pd.DataFrame:
             if column in INTEGERS:
                 v = value.to_numpy(dtype=float, na_value=np.nan)
                 with np.errstate(invalid="ignore"):
-                    bad |= given & ((v < 0) | (v != np.floor(v)))
-                expected = "an integer >= 0" + ("" if column in FILLED else ", or empty")
+                    bad |= given & ((v < 0) | (v != np.floor(v)) | (v > MAX_INTEGER))
+                expected = (f"an integer 0 .. {MAX_INTEGER}"
+                            + ("" if column in FILLED else ", or empty"))
             elif column == "ms":
                 with np.errstate(invalid="ignore"):
                     bad |= given & ~(value.to_numpy(dtype=float, na_value=np.nan) > 0)
@@ -271,7 +316,7 @@ def _validate(path: Path, frame: pd.DataFrame) -> pd.DataFrame:
                 expected = "a finite number, or empty"
             if bad.any():
                 k = int(np.argmax(bad))
-                raise _bad(path, k, column, str(text.iloc[k]), expected)
+                raise _bad(k, column, str(text.iloc[k]), expected)
             if column in INTEGERS and value.notna().all():
                 value = value.astype(np.int64)
             out[column] = value
@@ -280,7 +325,7 @@ def _validate(path: Path, frame: pd.DataFrame) -> pd.DataFrame:
             long = (text.str.len() > MAX_TEXT).to_numpy()
             if long.any():
                 k = int(np.argmax(long))
-                raise _bad(path, k, column, str(text.iloc[k]), f"at most {MAX_TEXT} characters")
+                raise _bad(k, column, str(text.iloc[k]), f"at most {MAX_TEXT} characters")
             # an empty optional text is missing; any other text, "NA" and "None" included, is
             # itself (a device may be called that)
             out[column] = text.where(text != "", None)
@@ -288,11 +333,11 @@ def _validate(path: Path, frame: pd.DataFrame) -> pd.DataFrame:
     unknown = ~stage.isin(STAGES).to_numpy()
     if unknown.any():
         k = int(np.argmax(unknown))
-        raise _bad(path, k, "stage", str(stage.iloc[k]), f"one of {', '.join(STAGES)}")
+        raise _bad(k, "stage", str(stage.iloc[k]), f"one of {', '.join(STAGES)}")
     names = ~frame["experiment"].map(safe_name).to_numpy(dtype=bool)
     if names.any():
         k = int(np.argmax(names))
-        raise _bad(path, k, "experiment", str(frame["experiment"].iloc[k]), "a plain name")
+        raise _bad(k, "experiment", str(frame["experiment"].iloc[k]), "a plain name")
     return out
 
 
@@ -303,8 +348,15 @@ def _whole_lines(path: Path, data: bytes) -> bytes:
     if not data or data.endswith(b"\n"):
         return data
     head, _, last = data.rpartition(b"\n")
-    header = next(csv.reader(io.StringIO(data[: data.find(b"\n")].decode(errors="replace"))), [])
-    fields = next(csv.reader(io.StringIO(last.decode(errors="replace"))), [])
+    previous = csv.field_size_limit(MAX_FIELD)
+    try:
+        header = next(csv.reader(io.StringIO(
+            data[: data.find(b"\n")].decode("utf-8-sig", errors="replace"))), [])
+        fields = next(csv.reader(io.StringIO(last.decode(errors="replace"))), [])
+    except csv.Error:  # a quote left open, a field past any cell's length: not a whole row
+        fields, header = [], [""]
+    finally:
+        csv.field_size_limit(previous)
     if head and len(fields) < len(header):
         warnings.warn(f"{path}: its last line is cut short (a write that was killed); left "
                       "out", stacklevel=3)
@@ -319,18 +371,27 @@ def read_one(path: Path | str) -> pd.DataFrame:
         raise InputError(f"{one_line(str(path))}: no such results CSV")
     try:
         data = path.read_bytes()
-        frame = pd.read_csv(io.BytesIO(_whole_lines(path, data)), dtype=str,
-                            keep_default_na=False, na_filter=False)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError,
-            OSError) as exc:
-        raise InputError(f"{path}: not a results CSV ({exc})") from exc
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read it ({exc.strerror})") from exc
+    records, lines = _records(path, data)
+    if not records:
+        raise InputError(f"{path}: not a results CSV (it is empty)")
+    header, body = records[0], records[1:]
+    for row, line in zip(body, lines[1:], strict=True):
+        if len(row) > len(header):
+            raise InputError(f"{path}: line {line}: not a results CSV ({len(row)} fields, "
+                             f"the header has {len(header)})")
+    if len(set(header)) != len(header):
+        raise InputError(f"{path}: not a results CSV (a column named twice in its header)")
+    frame = pd.DataFrame([row + [""] * (len(header) - len(row)) for row in body],
+                         columns=header, dtype=str)
     missing = [c for c in REQUIRED if c not in frame.columns]
     if missing:
         raise InputError(f"{path}: not a results CSV (missing columns {', '.join(missing)})")
     # a CSV from an older version lacks later optional columns: they read as empty
     frame = frame.reindex(columns=[*COLUMNS, *(c for c in frame.columns if c not in COLUMNS)],
                           fill_value="")
-    return _validate(path, frame)
+    return _validate(path, frame, lines[1:])
 
 
 def read(paths: Iterable[Path | str]) -> pd.DataFrame:

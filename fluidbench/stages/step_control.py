@@ -129,7 +129,10 @@ def diverged_message(scene: Scene, step: int, speed: float) -> str:
                 f"lower sph.dt (now {sph.dt:g} s) or use dt = \"cfl\"")
     limit = kernels.cfl_speed_limit(sph.smoothing_length, sph.speed_of_sound, sph.dt, sph.cfl)
     bound = kernels.cfl_dt(sph.smoothing_length, sph.speed_of_sound, speed, sph.cfl)
-    return (f"diverged at step {step}: max speed {speed:.4g} m/s exceeds the CFL limit "
-            f"lambda h / dt - c = {limit:.4g} m/s (lambda = {sph.cfl:g}, h = "
+    digits = 4  # enough digits that the speed and the limit it broke read differently
+    while digits < 9 and f"{speed:.{digits}g}" == f"{limit:.{digits}g}":
+        digits += 1
+    return (f"diverged at step {step}: max speed {speed:.{digits}g} m/s exceeds the CFL "
+            f"limit lambda h / dt - c = {limit:.{digits}g} m/s (lambda = {sph.cfl:g}, h = "
             f"{sph.smoothing_length:g}, c = {sph.speed_of_sound:g}); sph.dt = {sph.dt:g} s "
             f"must be <= lambda h / (c + max |v|) = {bound:.3g} s, or use dt = \"cfl\"")

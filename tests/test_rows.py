@@ -85,6 +85,36 @@ def test_report_of_two_runs_shows_the_newest_or_pools(constant, tmp_path, ctx, m
     assert "| 1.858 |" in pooled and "| 6 |" in pooled
 
 
+def test_devices_are_compared_where_both_measured_a_point(constant, tmp_path, ctx,
+                                                          monkeypatch):
+    """A phone's rows (3x slower here) beside the native ones: each stage's time on each,
+    the ratio to the device with the most rows, per point and per stage; a point only one
+    device measured is not compared."""
+    exp, times = constant
+    monkeypatch.setattr(report.experiments, "load_all", lambda: [exp])
+    path = harness.run(exp, "quick", tmp_path, device="llvmpipe").path
+    harness.run(exp, "quick", tmp_path, device="llvmpipe", overrides={"N": [64]})
+    times["ms"] = 3.0
+    harness.run(exp, "quick", tmp_path, device="Mali-G710")
+    report.build([path], tmp_path / "r")
+    text = (tmp_path / "r" / "REPORT.md").read_text()
+    assert "## The same stages on several devices" in text
+    assert "| constant | fixed | sort | x3 (x3 .. x3, 2 points) |" in text
+    table = (tmp_path / "r" / "tables" / "devices.md").read_text()
+    assert "| experiment | variant | stage | N | C | llvmpipe ms | Mali-G710 ms | " \
+           "Mali-G710 / llvmpipe |" in table
+    assert "| constant | fixed | sort | 16 | 8 | 1 | 3 | x3 |" in table
+    assert "| 64 |" not in table
+
+
+def test_one_device_has_no_comparison(constant, tmp_path, ctx, monkeypatch):
+    exp, _ = constant
+    monkeypatch.setattr(report.experiments, "load_all", lambda: [exp])
+    path = harness.run(exp, "quick", tmp_path, device="llvmpipe").path
+    report.build([path], tmp_path / "r")
+    assert "several devices" not in (tmp_path / "r" / "REPORT.md").read_text()
+
+
 @pytest.mark.parametrize("label", ["NA", "None", "null", "nan", "N/A", "#N/A", "NULL", "n/a",
                                    "-nan", ""])
 def test_device_labels_round_trip(constant, tmp_path, ctx, label):

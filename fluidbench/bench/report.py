@@ -176,6 +176,77 @@ def devices_section(ctx: Context) -> str:
         ["device", "renderer", "clock", "commit", "profile", "rows"], body)
 
 
+def device_comparison(rows: pd.DataFrame) -> pd.DataFrame:
+    """Every (experiment, variant, stage, sweep point) measured on two or more devices: the
+    median ms on each device (one column each), wide, with the sizes kept."""
+    rows = rows[rows["ms"].notna()]
+    parts = []
+    for (name, stage), part in rows.groupby(["experiment", "stage"]):
+        table = summary(part, str(stage), ["N", "C", "S"])
+        parts.append(table.assign(experiment=name, stage=stage))
+    if not parts:
+        return pd.DataFrame()
+    table = pd.concat(parts, ignore_index=True)
+    keys = ["experiment", "variant", "stage", "point"]
+    wide = table.pivot_table(index=keys, columns="device", values="median", aggfunc="first")
+    wide = wide[wide.notna().sum(axis=1) >= 2]
+    if wide.empty:
+        return pd.DataFrame()
+    sizes = table.groupby(keys)[["N", "C", "S"]].first()
+    return wide.join(sizes).reset_index()
+
+
+def _reference_device(rows: pd.DataFrame, devices: Sequence[str]) -> str:
+    """The device the others are compared with: the one with the most rows (the native
+    reference run, where the browser's rows come from a cap of the same sweeps)."""
+    counts = rows["device"].astype(str).value_counts()
+    return max(devices, key=lambda d: (int(counts.get(d, 0)), d))
+
+
+@section("devices_compared")
+def devices_compared_section(ctx: Context) -> str | None:
+    """Each stage measured on more than one device: time on each, and the ratio to the
+    reference device, per experiment, variant and stage (every point in tables/devices.md)."""
+    rows = ctx.rows[ctx.rows["experiment"].isin([*ctx.experiments, *OTHER_EXPERIMENTS])]
+    wide = device_comparison(rows)
+    if wide.empty:
+        return None
+    devices = [c for c in wide.columns if c not in
+               ("experiment", "variant", "stage", "point", "N", "C", "S")]
+    ref = _reference_device(rows, devices)
+    others = [d for d in devices if d != ref]
+    sizes = [c for c in ("N", "C", "S") if wide[c].notna().any()]
+    full = [[r["experiment"], r["variant"], r["stage"], *(r[c] for c in sizes),
+             *(_ms(r[d]) for d in [ref, *others]),
+             *(f"x{r[d] / r[ref]:.3g}" if pd.notna(r[d]) and pd.notna(r[ref]) else ""
+               for d in others)] for _, r in wide.iterrows()]
+    header = ["experiment", "variant", "stage", *sizes, *(f"{d} ms" for d in [ref, *others]),
+              *(f"{d} / {ref}" for d in others)]
+    path = ctx.out / "tables" / "devices.md"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    outputs.write_text(path, "\n".join([
+        "# The same stages on several devices", "",
+        f"Median ms of every stage and sweep point measured on two or more devices, and each "
+        f"device's time over {ref}'s (the reference: the device with the most rows).", "",
+        markdown_table(header, full), ""]))
+    body = []
+    for (name, variant, stage), part in wide.groupby(["experiment", "variant", "stage"]):
+        cells = []
+        for d in others:
+            ratio = (part[d] / part[ref]).dropna()
+            cells.append("" if ratio.empty else
+                         f"x{ratio.median():.3g} (x{ratio.min():.3g} .. x{ratio.max():.3g}, "
+                         f"{len(ratio)} points)")
+        body.append([name, variant, stage, *cells])
+    return "\n".join([
+        "## The same stages on several devices", "",
+        f"Each stage measured on more than one device, as that device's time over {ref}'s: the "
+        "median ratio over the sweep points both measured, and its range (below 1: faster than "
+        f"{ref}). Every point, with its times: [tables/devices.md](tables/devices.md).", "",
+        markdown_table(["experiment", "variant", "stage", *(f"{d} / {ref}" for d in others)],
+                       body)])
+
+
 @section("summary")
 def summary_section(ctx: Context) -> str:
     body = [[f"[{exp.title}](#{exp.name})", exp.section, v.device, f"**{v.verdict}**"]

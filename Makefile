@@ -60,7 +60,7 @@ peers: setup
 	$(BIN)/fluidbench run peers --profile $(PROFILE)
 	$(BIN)/fluidbench report
 
-# Issue 5's GPU targets in one short run on an NVIDIA machine that has Python, numpy, pandas
+# The GPU performance targets in one short run on an NVIDIA machine that has Python, numpy, pandas
 # and matplotlib but no package registry (a lent device).  Here, `make device-pack` puts what
 # it lacks beside the checkout: the moderngl and glcontext wheels in .whl/, the GL loaders'
 # debs in .gl/ (both ignored by git; carry them; the debs are unpacked into / only where no

@@ -223,7 +223,7 @@ def test_also_sweeps_add_points_the_product_lacks():
             experiment.parse(bad, "<test>")
 
 
-def test_incremental_sort_default_profile_has_issue_5s_point():
+def test_incremental_sort_default_profile_has_the_targets_point():
     exp = experiment.load("incremental_sort")
     points = exp.points("default")
     target = [p for p in points if p.values["N"] == 256000]
@@ -366,7 +366,7 @@ def test_faster_against_a_baseline_that_does_not_take_the_swept_parameter(synthe
     assert "N=64" in check.detail
 
 
-# --------------------------------------------------------------------------- issue 5's targets
+# --------------------------------------------------------------------------- performance targets
 
 
 def _timed_rows(experiment_name, stage, samples):

@@ -342,7 +342,7 @@ def could_have_had(ctx: Context) -> str | None:
 
 @section("targets")
 def targets(ctx: Context) -> str | None:
-    """Issue 5's performance targets, judged from the run's rows."""
+    """The performance targets of the variants beyond the report, judged from the run's rows."""
     from fluidbench.bench import targets as judged
 
     return judged.section(ctx)

@@ -1,5 +1,6 @@
-"""Issue 5's performance targets, each judged from the rows of one reference run: the two
-sides of a target come from the same CSVs, measured side by side on the same device.
+"""The performance targets of the variants beyond the report, each judged from the rows of one
+reference run: the two sides of a target come from the same CSVs, measured side by side on the
+same device, and each target says why it is the bar.
 
 Every target names the experiment and the point it reads; where the run lacks that point
 (a profile that does not reach it, a device that was not there) the table says so rather
@@ -126,39 +127,54 @@ def gpu_million(rows: pd.DataFrame) -> list[Outcome]:
 
 _NO_ROWS = "no rows for it in this run"
 
-#: (target as issue 5 words it, experiment whose rows it reads, the judge, what a run without
+#: (target, why it is the bar, experiment whose rows it reads, the judge, what a run without
 #: the rows lacks)
-TARGETS: list[tuple[str, str, Callable[[pd.DataFrame], list[Outcome]], str]] = [
+TARGETS: list[tuple[str, str, str, Callable[[pd.DataFrame], list[Outcome]], str]] = [
     ("incremental sort >= 3x faster than full bitonic, coherent dam-break step, N = 256K",
-     "incremental_sort", incremental, _NO_ROWS),
-    ("counting sort >= 5x faster than bitonic at N = 256K", "sorting", counting, _NO_ROWS),
+     "the report's own proposal for its bottleneck stage: a step moves few keys between cells, "
+     "so a sort that exploits it must cost a third of the full network or it is not worth "
+     "keeping the previous order", "incremental_sort", incremental, _NO_ROWS),
+    ("counting sort >= 5x faster than bitonic at N = 256K",
+     "bitonic sorting needs log2 N (log2 N + 1) / 2 = 171 passes over the keys at 256K, a "
+     "counting sort three: a fifth of the time is the least the modern method should buy",
+     "sorting", counting, _NO_ROWS),
     ("field reuse >= 2x faster than the full field, max abs(dphi) < 1 % of iso",
+     "the report's second proposal: reuse must at least halve the field's cost to pay for its "
+     "bookkeeping, and an error of 1 % of iso moves the surface well under a sample spacing",
      "field_reuse", field_reuse, _NO_ROWS),
-    ("whole 64K dam-break frame, best variants >= 3x faster than the report's", "frame",
-     frame, _NO_ROWS),
-    ("best 64K step no slower than SPlisHSPlasH WCSPH, same machine", "peers_step",
+    ("whole 64K dam-break frame, best variants >= 3x faster than the report's",
+     "what an engineer gains by taking the variants over the report's pipeline: x3 turns the "
+     "report's 10 frames a second into 30", "frame", frame, _NO_ROWS),
+    ("best 64K step no slower than SPlisHSPlasH WCSPH, same machine",
+     "SPlisHSPlasH is the reference SPH library (multi-threaded C++ on the CPU): a GPU pipeline "
+     "slower than it on the same machine gives no reason to use it", "peers_step",
      step_against_splishsplash, _NO_ROWS + " (the peers extra runs it)"),
-    ("compact marching cubes at 256^3 within 2x of VTK Flying Edges", "peers_mesh",
+    ("compact marching cubes at 256^3 within 2x of VTK Flying Edges",
+     "Flying Edges is the fastest widely used surface extractor; within 2x of it on the same "
+     "machine, the GPU's extraction is not what holds a frame back", "peers_mesh",
      compact_against_flying_edges, _NO_ROWS + " (the peers extra runs it)"),
-    ("1M particles under 3 ms a step on an NVIDIA GPU", "peers_step", gpu_million,
+    ("1M particles under 3 ms a step on an NVIDIA GPU",
+     "the scale of real-time fluids on a desktop GPU: a million particles in a fifth of a "
+     "60 Hz frame, leaving the rest for drawing", "peers_step", gpu_million,
      "no NVIDIA GPU among this run's devices (peers, full profile, on one)"),
 ]
 
 
 def section(ctx: Any) -> str | None:
-    """REPORT.md's "Issue 5's targets" table."""
+    """REPORT.md's "Performance targets" table."""
     from fluidbench.bench import report
 
     body = []
-    for target, experiment, judge, missing in TARGETS:
+    for target, why, experiment, judge, missing in TARGETS:
         outcomes = judge(ctx.of(experiment))
         if not outcomes:
-            body.append([target, "-", missing, UNMEASURED])
+            body.append([target, why, "-", missing, UNMEASURED])
         for o in outcomes:
-            body.append([target, o.device, o.measured, o.status])
+            body.append([target, why, o.device, o.measured, o.status])
     if all(row[-1] == UNMEASURED for row in body):
         return None
-    return "## Issue 5's targets\n\n" + (
+    return "## Performance targets\n\n" + (
         "Each target judged from this run's CSVs, both sides measured in the same run on the "
-        "same device (medians; `fluidbench/bench/targets.py`).\n\n") + report.markdown_table(
-        ["target", "device", "measured", "status"], body)
+        "same device (medians; `fluidbench/bench/targets.py`), with the reason it is the "
+        "bar.\n\n") + report.markdown_table(
+        ["target", "why this bar", "device", "measured", "status"], body)

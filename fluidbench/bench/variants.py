@@ -1,4 +1,4 @@
-"""The variants beyond the report (issue 5) in the harness, and their two experiments' workloads.
+"""The variants beyond the report in the harness, and their two experiments' workloads.
 
 Registered under the CSV's variant names: sorts ``bitonic`` (the report's), ``counting``,
 ``incremental`` with a ``-compute`` suffix for the compute-shader backend; marching cubes

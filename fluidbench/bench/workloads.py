@@ -404,7 +404,7 @@ def wall_ms(fn: Callable[[], None]) -> float:
     return (time.perf_counter() - start) * 1e3
 
 
-# experiments defined beside their analysis, and the variants beyond the report (issue 5),
+# experiments defined beside their analysis, and the variants beyond the report,
 # register their families and variants here
 from fluidbench.bench import scene_cost, speed_accuracy, validation  # noqa: E402, F401
 from fluidbench.bench import variants as _variants  # noqa: E402, F401

@@ -2,7 +2,9 @@
 one line on stderr and exit code 2 (never a traceback).
 
 Each subcommand is a pair: ``_args_<name>(parser)`` declares its arguments and ``_cmd_<name>(args)``
-runs it; :data:`COMMANDS` lists them in the order ``--help`` shows.
+runs it; :data:`COMMANDS` lists them in the order ``--help`` shows.  A command imports the
+library inside its own function, so ``--help`` or a bad argument answers without loading GL,
+pandas or matplotlib (the CLI is the top of the package: nothing imports it).
 """
 
 from __future__ import annotations
@@ -169,7 +171,7 @@ def _args_list(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
-    from fluidbench.bench import experiment, workloads
+    from fluidbench.bench import catalog, experiment
     from fluidbench.scene import shipped_scenes
 
     print("experiments (fluidbench run NAME):")
@@ -188,7 +190,7 @@ def _cmd_list(args: argparse.Namespace) -> int:
               f"{len(exp.points(args.profile)) if settings else 0} points")
     print("parameters (--set KEY=VALUE, a comma-separated VALUE replaces a sweep axis):")
     seen: set[tuple[str, str]] = set()
-    for family in workloads.FAMILIES.values():
+    for family in catalog.FAMILIES.values():
         for param in family.params.values():
             if (param.name, param.help) not in seen:
                 seen.add((param.name, param.help))

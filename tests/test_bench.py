@@ -9,7 +9,16 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fluidbench.bench import experiment, harness, report, results, verdicts, workloads
+from fluidbench.bench import (
+    catalog,
+    experiment,
+    harness,
+    report,
+    results,
+    stats,
+    verdicts,
+    workloads,
+)
 from fluidbench.cli import main
 from fluidbench.errors import InputError
 
@@ -47,7 +56,7 @@ def synthetic(monkeypatch, rng):
     family.variants["fake"] = lambda p: Synthetic(p, (values[next(counter) % len(values)]
                                                       for _ in itertools.count()))
     family.variants["other"] = family.variants["fake"]
-    monkeypatch.setitem(workloads.FAMILIES, "synthetic", family)
+    monkeypatch.setitem(catalog.FAMILIES, "synthetic", family)
     raw = {"name": "synthetic", "title": "t", "claim": "c", "workload": "synthetic",
            "stages": ["sort", "index"], "parameters": {"C": 8},
            "profiles": {"quick": {"sweep": {"N": [16, 32, 64, 128, 256, 512]}, "warmup": 1,
@@ -68,14 +77,14 @@ def keys_of(path):
 
 def test_summarize_matches_order_statistics(rng):
     samples = rng.uniform(0.1, 50.0, int(rng.integers(1, 40)))
-    stats = harness.summarize(samples)
-    assert stats.median == pytest.approx(np.median(samples))
-    assert stats.q1 == pytest.approx(np.percentile(samples, 25))
-    assert stats.iqr == pytest.approx(np.percentile(samples, 75) - np.percentile(samples, 25))
-    assert stats.n == len(samples)
-    assert harness.summarize([3.0, 1.0, 2.0, 100.0]).median == 2.5
+    got = stats.summarize(samples)
+    assert got.median == pytest.approx(np.median(samples))
+    assert got.q1 == pytest.approx(np.percentile(samples, 25))
+    assert got.iqr == pytest.approx(np.percentile(samples, 75) - np.percentile(samples, 25))
+    assert got.n == len(samples)
+    assert stats.summarize([3.0, 1.0, 2.0, 100.0]).median == 2.5
     with pytest.raises(ValueError):
-        harness.summarize([])
+        stats.summarize([])
 
 
 def test_measure_discards_warmups_and_sets_up_every_run(rng):
@@ -209,7 +218,7 @@ def test_also_sweeps_add_points_the_product_lacks():
                               ("sort",), lambda p: p["N"], "fake")
     family.variants["fake"] = lambda p: None
     with pytest.MonkeyPatch.context() as mp:
-        mp.setitem(workloads.FAMILIES, "synthetic", family)
+        mp.setitem(catalog.FAMILIES, "synthetic", family)
         exp = experiment.parse(raw, "<test>")
         got = [(p.values["N"], p.values["C"]) for p in exp.points("quick")]
         assert got == [(16, 4), (16, 8), (32, 4), (32, 8), (1024, 8)]

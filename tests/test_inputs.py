@@ -179,7 +179,7 @@ def edited(**changes):
 @pytest.mark.parametrize("changes, words", [
     ({"profiles": [{"quick": 1}]}, ["profiles must be a table"]),
     ({"profiles.quick.warmup": "abc"}, ["profiles.quick.warmup must be an integer"]),
-    ({"order": "first"}, ["order must be an integer"]),
+    ({"order": 1}, ["order is not a known key"]),
     ({"parameters": [1]}, ["parameters must be a table"]),
     ({"stages": 5}, ["stages must be a non-empty list"]),
     ({"stages": "sort"}, ["stages must be a non-empty list"]),

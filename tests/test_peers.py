@@ -17,6 +17,7 @@ import pytest
 from fluidbench.bench import results
 from fluidbench.bench.peers import TOOLS, PeerCrashed, PeerFailed, PeerMissing, PeerProcess, start
 from fluidbench.bench.peers import experiment as peers_experiment
+from fluidbench.bench.peers import families as peers_families
 from fluidbench.bench.peers import report as peers_report
 from fluidbench.bench.peers.splishsplash import scene_json
 from fluidbench.bench.peers.work import (
@@ -190,8 +191,8 @@ def test_a_tool_whose_package_is_absent_never_starts(monkeypatch):
 
 
 def test_workload_turns_a_crash_into_nan_rows_with_a_note(monkeypatch):
-    monkeypatch.setattr(peers_experiment, "start", lambda *a, **k: fixture("crash"))
-    workload = peers_experiment.PeerWorkload("numpy-argsort", {"N": 1})
+    monkeypatch.setattr(peers_families, "start", lambda *a, **k: fixture("crash"))
+    workload = peers_families.PeerWorkload("numpy-argsort", {"N": 1})
     workload.setup()
     assert workload.run() == {"grid": 1.0}
     assert np.isnan(workload.run()["grid"])  # the crash

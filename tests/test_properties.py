@@ -155,7 +155,7 @@ EXPERIMENT_KEYS = ["name", "title", "claim", "workload", "variants", "stages", "
                    "profiles.quick.sweep", "profiles.quick.sweep.N", "profiles.quick.warmup",
                    "profiles.quick.repeats", "profiles.quick.also", "profiles.full", "figure",
                    "figure.x", "figure.y", "figure.series", "figure.logx", "checks",
-                   "order", "section", "unknown"]
+                   "section", "unknown"]
 
 
 @st.composite

@@ -56,12 +56,12 @@ def test_memory_report_counts_the_allocation(ctx):
 
 
 def test_scene_cost_variants(ctx):
-    from fluidbench.bench import scene_cost, workloads
+    from fluidbench.bench import catalog, scene_cost
 
     params = {"scene": "dam-break", "N": 600, "C": 0, "query": "corner8", "S": 12}
     measured = {}
     for variant in scene_cost.VARIANTS:
-        workload = workloads.make("scene_cost", variant, params)
+        workload = catalog.make("scene_cost", variant, params)
         try:
             assert workload.run()["frame"] > 0
             measured[variant] = (workload.info()["memory"], workload.sim)

@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fluidbench.bench import experiment, harness, report, results, verdicts, workloads
+from fluidbench.bench import catalog, experiment, harness, report, results, verdicts, workloads
 from fluidbench.cli import main
 from fluidbench.errors import InputError
 
@@ -40,7 +40,7 @@ def constant(monkeypatch):
     family = workloads.Family("constant", "test", {"N": workloads._N, "C": workloads._C},
                               ("sort",), lambda p: p["N"], "fixed")
     family.variants["fixed"] = lambda p: Constant(p, times["ms"])
-    monkeypatch.setitem(workloads.FAMILIES, "constant", family)
+    monkeypatch.setitem(catalog.FAMILIES, "constant", family)
     raw = {"name": "constant", "title": "t", "claim": "c", "workload": "constant",
            "stages": ["sort"], "parameters": {"C": 8},
            "profiles": {p: {"sweep": {"N": [16, 32]}, "warmup": 0, "repeats": 3}

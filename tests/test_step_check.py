@@ -8,7 +8,7 @@ import pytest
 from conftest import scene_dict, write_toml
 
 from fluidbench import accuracy, kernels
-from fluidbench.bench import experiment, harness, results, workloads
+from fluidbench.bench import catalog, experiment, harness, results, workloads
 from fluidbench.cli import main
 from fluidbench.errors import DivergedError, PointError, SceneError
 from fluidbench.pipeline import Simulation
@@ -78,7 +78,7 @@ def test_a_starting_speed_the_step_cannot_resolve_is_refused():
 def test_a_benchmark_point_past_the_bound_writes_a_row_without_a_time(tmp_path, monkeypatch,
                                                                        ctx):
     """Fewer steps than the simulation checks by itself (16): the harness checks anyway."""
-    family = workloads.FAMILIES["update"]
+    family = catalog.FAMILIES["update"]
     monkeypatch.setitem(family.variants, "heavy", lambda params: workloads.SimulationWorkload(
         params, {"sph.gravity": [0.0, -1e6, 0.0]}))
     raw = {"name": "heavy", "title": "t", "claim": "c", "workload": "update",

@@ -134,14 +134,14 @@ def test_coherent_sort_workload_starts_from_a_fluid_in_motion(ctx, monkeypatch):
     """incremental_sort's points start from the scene run warm_time simulated seconds (once a
     process, shared by every variant and dt): a dam-break at rest moves no key between cells,
     the falling one does, and the measured steps start from the warm state's particles."""
-    from fluidbench.bench import variants, workloads
+    from fluidbench.bench import catalog, variants
 
     monkeypatch.setattr(variants, "_WARM", {})
     params = {"scene": "dam-break", "N": 2000, "C": 0, "query": "corner8", "dt_scale": 2.0,
               "warm_steps": 2}
     moved = {}
     for warm_time in (0.0, 0.04):
-        workload = workloads.make("coherent_sort", "incremental",
+        workload = catalog.make("coherent_sort", "incremental",
                                   {**params, "warm_time": warm_time})
         try:
             for _ in range(3):
@@ -153,7 +153,7 @@ def test_coherent_sort_workload_starts_from_a_fluid_in_motion(ctx, monkeypatch):
     (key,) = variants._WARM
     state = variants._WARM[key]
     assert np.abs(state["velocity"]).max() > 0.1  # falling after 0.04 s
-    workload = workloads.make("coherent_sort", "bitonic", {**params, "warm_time": 0.04,
+    workload = catalog.make("coherent_sort", "bitonic", {**params, "warm_time": 0.04,
                                                            "warm_steps": 0})
     try:
         assert len(variants._WARM) == 1  # the same warm state, not simulated again

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fluidbench.bench import workloads
+from fluidbench.bench import catalog, workloads
 from fluidbench.bench.results import COLUMNS, STAGES
 from fluidbench.errors import InputError
 from fluidbench.limits import MAX_POINTS
@@ -83,12 +83,11 @@ class Experiment:
     profiles: dict[str, Profile]
     figure: Figure
     checks: tuple[dict[str, Any], ...] = field(default=())
-    order: int = 100
     source: str = ""
 
     @property
     def family(self) -> workloads.Family:
-        return workloads.FAMILIES[self.workload]
+        return catalog.FAMILIES[self.workload]
 
     def axes(self, profile: str) -> list[str]:
         return list(self.profiles[profile].sweep)
@@ -172,10 +171,15 @@ def load(name: str) -> Experiment:
     return exp
 
 
+def _rank(name: str) -> int:
+    order = list(catalog.EXPERIMENTS)
+    return order.index(name) if name in order else len(order)
+
+
 def load_all() -> list[Experiment]:
-    """Every experiment, in the report's order (its ``order`` key, then name)."""
+    """Every shipped experiment, in the report's order (:data:`catalog.EXPERIMENTS`)."""
     return sorted((load(name) for name in experiment_files()),
-                  key=lambda e: (e.order, e.name))
+                  key=lambda e: (_rank(e.name), e.name))
 
 
 #: What each verdict rule of a ``[[checks]]`` table takes (fluidbench/bench/verdicts.py
@@ -208,8 +212,7 @@ def parse(raw: Mapping[str, Any], source: str) -> Experiment:
     title = top.string("title")
     section = top.string("section", "")
     claim = top.string("claim")
-    order = top.integer("order", 100, ge=0, le=10_000)
-    family = workloads.FAMILIES.get(top.choice("workload", tuple(workloads.FAMILIES)))
+    family = catalog.FAMILIES.get(top.choice("workload", tuple(catalog.FAMILIES)))
     assert family is not None
     stages = top.choices("stages", tuple(s for s in STAGES if s in family.stages))
     variants = top.choices("variants", tuple(family.variants), [family.default_variant])
@@ -238,7 +241,7 @@ def parse(raw: Mapping[str, Any], source: str) -> Experiment:
     return Experiment(name=name, title=title, section=section, claim=claim,
                       workload=family.name, variants=variants, stages=stages,
                       parameters=parameters, profiles=profiles, figure=figure, checks=checks,
-                      order=order, source=source)
+                      source=source)
 
 
 def _parameter(table: Table, family: workloads.Family, key: str, value: Any) -> Any:

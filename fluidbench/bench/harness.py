@@ -18,33 +18,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from fluidbench import gl
-from fluidbench.bench import results, workloads
+from fluidbench.bench import catalog, results, workloads
 from fluidbench.bench.experiment import Experiment, Point
 from fluidbench.errors import DeviceError, DivergedError, InputError, PointError
-
-
-@dataclass(frozen=True)
-class Stats:
-    median: float
-    q1: float
-    q3: float
-    n: int
-
-    @property
-    def iqr(self) -> float:
-        return self.q3 - self.q1
-
-
-def summarize(samples: Sequence[float]) -> Stats:
-    """Median and quartiles (linear interpolation between order statistics)."""
-    values = np.asarray(samples, dtype=np.float64)
-    if values.size == 0:
-        raise ValueError("no samples to summarize")
-    q1, median, q3 = np.percentile(values, [25.0, 50.0, 75.0])
-    return Stats(float(median), float(q1), float(q3), int(values.size))
 
 
 def measure(workload: workloads.Workload, warmup: int, repeats: int) -> list[dict[str, float]]:
@@ -154,7 +131,7 @@ def measure_point(experiment: Experiment, point: Point, profile: str, warmup: in
     """The rows of one sweep point: one per repetition and recorded stage.  A workload's
     ``info`` comes after its repetitions and raises :class:`DivergedError` when any of them
     broke the CFL bound, so no time of a diverged run is written."""
-    workload = workloads.make(experiment.workload, point.variant, point.values)
+    workload = catalog.make(experiment.workload, point.variant, point.values)
     try:
         samples = measure(workload, warmup, repeats)
         info = workload.info()

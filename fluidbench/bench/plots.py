@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -14,9 +15,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from fluidbench import outputs  # noqa: E402
-from fluidbench.bench.experiment import Experiment  # noqa: E402
 from fluidbench.bench.results import STAGES  # noqa: E402
-from fluidbench.bench.verdicts import summary  # noqa: E402
+from fluidbench.bench.stats import summary  # noqa: E402
+
+if TYPE_CHECKING:
+    from fluidbench.bench.experiment import Experiment
 
 FORMATS = ("png", "svg")
 PIPELINE = tuple(s for s in STAGES if s != "frame")

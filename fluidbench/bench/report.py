@@ -1,14 +1,10 @@
 """Tables and ``REPORT.md``, regenerated from the results CSVs (any number of devices).
 
-REPORT.md is a list of sections (:data:`SECTIONS`), each a function of the loaded results that
-returns Markdown, or ``None`` when it has nothing to say.  Later work adds or replaces a section
-with :func:`section`::
-
-    @report.section("speed_accuracy")
-    def speed_accuracy(ctx: report.Context) -> str | None: ...
-
-The slots ``could_have_had`` (variants against the report's methods), ``speed_accuracy`` and
-``against_tools`` are kept in the report's order.
+REPORT.md is a list of sections (:data:`SECTIONS`, in the order they appear), each a function of
+the loaded results that returns Markdown, or ``None`` when it has nothing to say.  The sections
+of the experiments that bring their own analysis (speed against accuracy, the physics, the
+performance targets, the peers) are those modules' own ``section`` functions; this module is
+the only one that imports them.
 """
 
 from __future__ import annotations
@@ -23,9 +19,13 @@ import pandas as pd
 
 from fluidbench import outputs
 from fluidbench.bench import experiment as experiments
-from fluidbench.bench import plots, results, verdicts
+from fluidbench.bench import plots, results, speed_accuracy, targets, validation, verdicts
 from fluidbench.bench.experiment import Experiment
-from fluidbench.bench.verdicts import Verdict, summary
+from fluidbench.bench.markdown import markdown_table
+from fluidbench.bench.markdown import ms as _ms
+from fluidbench.bench.peers import report as peers_report
+from fluidbench.bench.stats import summary
+from fluidbench.bench.verdicts import Verdict
 
 #: The report's own methods, per workload family; the first is the reference every other
 #: variant is compared with.
@@ -56,48 +56,10 @@ class Context:
 
 
 Section = Callable[[Context], "str | None"]
-SECTIONS: dict[str, Section] = {}
-
-
-def section(name: str) -> Callable[[Section], Section]:
-    """Register (or replace) the REPORT.md section called ``name``."""
-
-    def decorate(fn: Section) -> Section:
-        SECTIONS[name] = fn
-        return fn
-
-    return decorate
 
 
 def default_csvs(out: Path) -> list[Path]:
     return sorted((Path(out) / "data").glob("*.csv"))
-
-
-def _num(value: object) -> str:
-    if isinstance(value, float):
-        if pd.isna(value):
-            return ""
-        if value.is_integer():
-            return str(int(value))
-        return f"{value:.4g}"
-    return str(value)
-
-
-def _ms(value: float) -> str:
-    return "" if pd.isna(value) else f"{value:.4g}"
-
-
-def markdown_table(header: Sequence[str], body: Sequence[Sequence[object]]) -> str:
-    """A Markdown table; a cell's own ``|`` (a device called "A|B") is escaped, so it stays
-    one cell, and a line break in it becomes a space."""
-
-    def cell(v: object) -> str:
-        text = _num(v) if not isinstance(v, str) else v
-        return text.replace("\\", "\\\\").replace("|", "\\|").replace("\n", " ")
-
-    lines = ["| " + " | ".join(cell(h) for h in header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in body]
-    return "\n".join(lines)
 
 
 # --------------------------------------------------------------------------- tables
@@ -164,7 +126,6 @@ def write_table(exp: Experiment, rows: pd.DataFrame, out: Path) -> Path:
 # --------------------------------------------------------------------------- sections
 
 
-@section("devices")
 def devices_section(ctx: Context) -> str:
     rows = ctx.rows[ctx.rows["experiment"].isin(list(ctx.experiments))]
     body = []
@@ -203,7 +164,6 @@ def _reference_device(rows: pd.DataFrame, devices: Sequence[str]) -> str:
     return max(devices, key=lambda d: (int(counts.get(d, 0)), d))
 
 
-@section("devices_compared")
 def devices_compared_section(ctx: Context) -> str | None:
     """Each stage measured on more than one device: time on each, and the ratio to the
     reference device, per experiment, variant and stage (every point in tables/devices.md)."""
@@ -247,7 +207,6 @@ def devices_compared_section(ctx: Context) -> str | None:
                        body)])
 
 
-@section("summary")
 def summary_section(ctx: Context) -> str:
     body = [[f"[{exp.title}](#{exp.name})", exp.section, v.device, f"**{v.verdict}**"]
             for name, exp in ctx.experiments.items() for v in ctx.verdicts.get(name, [])]
@@ -280,14 +239,12 @@ def figure_section(ctx: Context, exp: Experiment) -> str:
     return "\n".join(lines)
 
 
-@section("figures")
 def figures_section(ctx: Context) -> str | None:
     parts = [figure_section(ctx, exp) for name, exp in ctx.experiments.items()
              if name != "frame" and not ctx.of(name).empty]
     return "\n".join(parts) if parts else None
 
 
-@section("frame")
 def frame_section(ctx: Context) -> str | None:
     rows = ctx.of("frame")
     if rows.empty:
@@ -308,7 +265,6 @@ def frame_section(ctx: Context) -> str | None:
                         "sum ms", "frame ms"], body)])
 
 
-@section("could_have_had")
 def could_have_had(ctx: Context) -> str | None:
     """Speed-up of every variant over the report's method of the same stage, per device, at
     each sweep point both measured."""
@@ -340,36 +296,17 @@ def could_have_had(ctx: Context) -> str | None:
          "median speed-up", "max speed-up"], body)
 
 
-@section("targets")
-def targets(ctx: Context) -> str | None:
-    """The performance targets of the variants beyond the report, judged from the run's rows."""
-    from fluidbench.bench import targets as judged
-
-    return judged.section(ctx)
-
-
-@section("speed_accuracy")
-def speed_accuracy(ctx: Context) -> str | None:
-    """Speed against accuracy: the ``speed_accuracy`` experiment (figure, fronts, advice)."""
-    from fluidbench.bench import speed_accuracy as measured
-
-    return measured.section(ctx)
-
-
-@section("validation")
-def validation(ctx: Context) -> str | None:
-    """Physics against known answers: the ``validation`` experiment (figure and table)."""
-    from fluidbench.bench import validation as measured
-
-    return measured.section(ctx)
-
-
-@section("against_tools")
 def against_tools(ctx: Context) -> str | None:
     """Against the tools you know: the ``peers`` experiment (figure, table and the text)."""
-    from fluidbench.bench.peers import report as peers_report
-
     return peers_report.section(ctx.rows, ctx.out)
+
+
+#: REPORT.md's sections in order.
+SECTIONS: tuple[Section, ...] = (
+    devices_section, devices_compared_section, summary_section, figures_section,
+    frame_section, could_have_had, targets.section, speed_accuracy.section,
+    validation.section, against_tools,
+)
 
 
 # --------------------------------------------------------------------------- build
@@ -423,7 +360,7 @@ def build(paths: Sequence[Path], out: Path, pool: bool = False) -> Path:
         "`fluidbench report` or `make reproduce-figures`."])
     if not exps:
         head += "\n\nNo rows of a known experiment: nothing to report yet."
-    parts = [head] + [text for fn in SECTIONS.values() if (text := fn(ctx))]
+    parts = [head] + [text for fn in SECTIONS if (text := fn(ctx))]
     path = Path(out) / "REPORT.md"
     outputs.write_text(path, "\n\n".join(parts) + "\n")
     return path

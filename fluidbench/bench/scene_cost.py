@@ -33,6 +33,7 @@ from typing import Any
 
 from fluidbench import kernels
 from fluidbench.bench import workloads
+from fluidbench.pipeline import Simulation
 
 NAME = "scene_cost"
 _ALL = {"sph.viscosity": 1e-30, "sph.walls": "all", "surface.bounds": "domain",
@@ -53,7 +54,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "still-water": {**_WALLS, "surface": None, **kernels.STILL_WATER},
 }
 
-workloads.FAMILIES[NAME] = workloads.Family(
+FAMILY = workloads.Family(
     NAME, "memory and per-step time of a scaled scene with and without the reductions",
     {**workloads._SIM, "S": workloads._S}, ("frame",),
     lambda p: 2 * workloads._sort_cost(p["N"]) + 100 * p["S"] ** 3, "everything")
@@ -63,8 +64,6 @@ class SceneCostWorkload(workloads.SimulationWorkload):
     """E steps a repetition (E = the surface period), timed as the mean per step."""
 
     def __init__(self, params: Mapping[str, Any], values: Mapping[str, Any]) -> None:
-        from fluidbench.pipeline import Simulation
-
         values = dict(values)
         physics_only = "surface" in values and values.pop("surface") is None
         self.period = int(values.get("surface.every", 1))
@@ -87,9 +86,6 @@ class SceneCostWorkload(workloads.SimulationWorkload):
                 "memory": sum(self.sim.memory().values())}
 
 
-def _factory(values: dict[str, Any]) -> workloads.Factory:
+def variant(values: Mapping[str, Any]) -> workloads.Factory:
+    """The scene with :data:`VARIANTS`' settings of one variant."""
     return lambda params: SceneCostWorkload(params, values)
-
-
-for _variant, _values in VARIANTS.items():
-    workloads.register(NAME, _variant)(_factory(_values))

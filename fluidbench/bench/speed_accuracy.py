@@ -29,8 +29,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from fluidbench import accuracy, kernels
-from fluidbench.bench import workloads
+from fluidbench import accuracy
+from fluidbench.bench import plots, workloads
+from fluidbench.bench.markdown import markdown_table
+from fluidbench.bench.stats import summary
 from fluidbench.scene import Scene
 
 NAME = "speed_accuracy"
@@ -51,7 +53,7 @@ DT_STEPS, REFINE = 25, 8
 
 _DT = workloads.Param("dt_scale", int, "time step as a multiple of the (scaled) scene's dt",
                       1, 64)
-workloads.FAMILIES["accuracy"] = workloads.Family(
+FAMILY = workloads.Family(
     "accuracy", "whole frames of a scaled scene and the accuracy of that setting",
     {**workloads._SIM, "S": workloads._S, "dt_scale": _DT},
     ("sort", "index", "density", "force", "field", "mesh", "render", "frame"),
@@ -109,13 +111,9 @@ def errors(scene: Scene, state: Mapping[str, np.ndarray]) -> dict[str, float]:
     return {k: float(f"{v:.6g}") for k, v in out.items()}
 
 
-workloads.register("accuracy", "report")(lambda params: AccuracyWorkload(params, None))
-workloads.register("accuracy", "geometry")(
-    lambda params: AccuracyWorkload(params, {"surface.method": "geometry"}))
-#: the physics that holds still water still (mirror no-slip walls, Wendland C2, the lattice
-#: normalisation: the column scene's), on the report's pipeline
-workloads.register("accuracy", "still-water")(
-    lambda params: AccuracyWorkload(params, kernels.STILL_WATER))
+def setting(values: Mapping[str, Any] | None) -> workloads.Factory:
+    """Frames of the scaled scene with ``values`` changed, and their errors."""
+    return lambda params: AccuracyWorkload(params, values)
 
 
 # --------------------------------------------------------------------------- analysis
@@ -123,7 +121,6 @@ workloads.register("accuracy", "still-water")(
 
 def points(rows: pd.DataFrame) -> pd.DataFrame:
     """One line per device, variant and point: frame median and the metrics."""
-    from fluidbench.bench.verdicts import summary
 
     keep = ["N", "C", "S", "query", "dt", *METRICS]
     table = summary(rows, "frame", [c for c in keep if c in rows.columns])
@@ -160,8 +157,6 @@ def fastest_within(table: pd.DataFrame, budget: Mapping[str, float]) -> pd.Serie
 
 
 def plot(table: pd.DataFrame, out: Path) -> list[Path]:
-    from fluidbench.bench import plots
-
     metrics = [m for m in METRICS if m in table.columns and table[m].notna().any()]
     fig, axes = plots.plt.subplots(1, len(metrics), figsize=(3.6 * len(metrics), 3.6),
                                    squeeze=False)
@@ -187,8 +182,6 @@ def _setting(row: pd.Series) -> str:
 
 def section(ctx: Any) -> str | None:
     """The REPORT.md section (``ctx`` a :class:`fluidbench.bench.report.Context`)."""
-    from fluidbench.bench import report
-
     rows = ctx.of(NAME)
     if rows.empty:
         return None
@@ -207,7 +200,7 @@ def section(ctx: Any) -> str | None:
         front = pareto(table, metric).sort_values("cost")
         body = [[r.device, _setting(r), f"{r.frame_ms:.2f}", f"{r.cost:.3g}", f"{r[metric]:.4g}"]
                 for _, r in front.iterrows()]
-        parts.append(f"**Pareto front, {METRICS[metric][0]}**\n\n" + report.markdown_table(
+        parts.append(f"**Pareto front, {METRICS[metric][0]}**\n\n" + markdown_table(
             ["device", "setting", "frame ms", "s per simulated s", metric], body))
     advice = []
     for device, mine in table.groupby("device"):

@@ -15,7 +15,9 @@ from typing import Any
 
 import pandas as pd
 
-from fluidbench.bench.verdicts import summary
+from fluidbench.bench.markdown import markdown_table
+from fluidbench.bench.stats import summary
+from fluidbench.scene import Scene
 
 MET, NOT_MET, UNMEASURED = "met", "**not met**", "not measured"
 
@@ -76,8 +78,6 @@ def counting(rows: pd.DataFrame) -> list[Outcome]:
 def field_reuse(rows: pd.DataFrame) -> list[Outcome]:
     """The fastest reuse whose max abs(delta phi) stays below 1 % of iso, against the full
     field."""
-    from fluidbench.scene import Scene
-
     out = []
     table = _medians(rows, "field", lambda r: r["N"].notna())
     for device, mine in table.groupby("device"):
@@ -161,9 +161,7 @@ TARGETS: list[tuple[str, str, str, Callable[[pd.DataFrame], list[Outcome]], str]
 
 
 def section(ctx: Any) -> str | None:
-    """REPORT.md's "Performance targets" table."""
-    from fluidbench.bench import report
-
+    """REPORT.md's "Performance targets" table (``ctx``: the report's context)."""
     body = []
     for target, why, experiment, judge, missing in TARGETS:
         outcomes = judge(ctx.of(experiment))
@@ -176,5 +174,5 @@ def section(ctx: Any) -> str | None:
     return "## Performance targets\n\n" + (
         "Each target judged from this run's CSVs, both sides measured in the same run on the "
         "same device (medians; `fluidbench/bench/targets.py`), with the reason it is the "
-        "bar.\n\n") + report.markdown_table(
+        "bar.\n\n") + markdown_table(
         ["target", "why this bar", "device", "measured", "status"], body)

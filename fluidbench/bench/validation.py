@@ -29,6 +29,7 @@ column as "x y" pairs separated by ";", so the figure is drawn from the CSV alon
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Mapping
 from typing import Any
@@ -37,7 +38,9 @@ import numpy as np
 import pandas as pd
 
 from fluidbench import accuracy, kernels
-from fluidbench.bench import results, workloads
+from fluidbench.bench import plots, results, workloads
+from fluidbench.bench.markdown import markdown_table
+from fluidbench.bench.peers import TOOLS, PeerProcess, PeerUnavailable
 from fluidbench.scene import Scene
 
 NAME = "validation"
@@ -50,7 +53,7 @@ POOL = {"domain.max": [0.6, 0.6, 0.2], "grid.cells": [15, 15, 5],
         "fluid": [{"min": [0.0, 0.0, 0.0], "max": [0.6, 0.4, 0.2], "spacing": 0.02,
                    "hydrostatic": True}]}
 
-workloads.FAMILIES[NAME] = workloads.Family(
+FAMILY = workloads.Family(
     NAME, "the simulator against known answers: resting columns and a dam-break front",
     {"N": workloads._N, "query": workloads._QUERY}, ("step",),
     lambda p: 4000 * workloads._sort_cost(p["N"]) / max(p["N"], 1), "surge-front")
@@ -215,10 +218,6 @@ class SPlisHSPlasHWorkload:
     peers experiment's rows do."""
 
     def __init__(self, scene: Scene, kind: str, duration: float) -> None:
-        import os
-
-        from fluidbench.bench.peers import TOOLS, PeerProcess, PeerUnavailable
-
         self.scene, self.kind, self.note = scene, kind, ""
         self.peer: Any = None
         self.last: dict[str, Any] = {}
@@ -273,20 +272,28 @@ class SPlisHSPlasHWorkload:
             self.peer.close()
 
 
-def _splishsplash_front(params: Mapping[str, Any]) -> SPlisHSPlasHWorkload:
-    front = SurgeFrontWorkload(params)
-    return SPlisHSPlasHWorkload(front.scene, "front", front.t_end)
+def column(values: Mapping[str, Any] | None = None, cfl_dt: bool = False) -> workloads.Factory:
+    """A resting column (the column scene, with ``values`` changed)."""
+    return lambda params: RestingColumnWorkload(params, values, cfl_dt=cfl_dt)
 
 
-workloads.register(NAME, "column")(lambda params: RestingColumnWorkload(params))
-workloads.register(NAME, "column-cfl")(lambda params: RestingColumnWorkload(params, cfl_dt=True))
-workloads.register(NAME, "pool")(lambda params: RestingColumnWorkload(params, POOL))
-workloads.register(NAME, "column-relaxed")(RelaxedColumnWorkload)
-workloads.register(NAME, "surge-front")(lambda params: SurgeFrontWorkload(params))
-workloads.register(NAME, "surge-front-small")(lambda params: SurgeFrontWorkload(params, 0.5))
-workloads.register(NAME, "splishsplash-column")(
-    lambda params: SPlisHSPlasHWorkload(_scene("column", params), "column", REST_TIME))
-workloads.register(NAME, "splishsplash-surge-front")(_splishsplash_front)
+def surge_front(size: float = 1.0) -> workloads.Factory:
+    """The Martin & Moyce dam-break, its column ``size`` times the shipped one's."""
+    return lambda params: SurgeFrontWorkload(params, size)
+
+
+def splishsplash(kind: str) -> workloads.Factory:
+    """SPlisHSPlasH on the resting column (``column``) or the surge front (``front``)."""
+    if kind == "column":
+        return lambda params: SPlisHSPlasHWorkload(_scene("column", params), "column",
+                                                   REST_TIME)
+
+    def front(params: Mapping[str, Any]) -> SPlisHSPlasHWorkload:
+        run = SurgeFrontWorkload(params)
+        return SPlisHSPlasHWorkload(run.scene, "front", run.t_end)
+
+    return front
+
 
 COLUMNS = ("column", "column-cfl", "pool", "column-relaxed", "splishsplash-column")
 FRONTS = ("surge-front", "surge-front-small", "splishsplash-surge-front")
@@ -316,8 +323,6 @@ def convergence(runs: pd.DataFrame, variant: str, metric: str) -> tuple[float, f
 
 
 def plot(runs: pd.DataFrame, out: Any) -> list[Any]:
-    from fluidbench.bench import plots
-
     fig, (front_ax, column_ax, conv_ax) = plots.plt.subplots(1, 3, figsize=(15, 4.2))
     mm = accuracy.martin_moyce()
     for a_in, marker in zip(sorted(set(mm["a_in"])), ("o", "s"), strict=False):
@@ -399,8 +404,6 @@ def _column_words(run: pd.Series) -> str:
 
 def section(ctx: Any) -> str | None:
     """The REPORT.md section "Physics against known answers"."""
-    from fluidbench.bench import report
-
     rows = ctx.of(NAME)
     if rows.empty:
         return None
@@ -441,4 +444,4 @@ def section(ctx: Any) -> str | None:
         "n^2 = 2), with no time shift; the largest error is against the same column size "
         "(fluidbench/bench/validation.py). No parameter was tuned toward the data.",
         "\n".join(rates) if rates else "(fewer than two resolutions: no convergence rate)",
-        report.markdown_table(["device", "test", "N", "query", "dt (s)", "result"], body)])
+        markdown_table(["device", "test", "N", "query", "dt (s)", "result"], body)])

@@ -1,9 +1,10 @@
-"""The variants beyond the report in the harness, and their two experiments' workloads.
+"""The variants beyond the report, and their two experiments' workloads.
 
-Registered under the CSV's variant names: sorts ``bitonic`` (the report's), ``counting``,
-``incremental`` with a ``-compute`` suffix for the compute-shader backend; marching cubes
-``compact``; field ``full`` and ``reuse``; whole frames ``best`` (compute backend, counting
-sort, compacted marching cubes) and ``best-reuse`` (the same with field reuse).
+Under the CSV's variant names (:mod:`fluidbench.bench.catalog` lists them): sorts ``bitonic``
+(the report's), ``counting``, ``incremental`` with a ``-compute`` suffix for the compute-shader
+backend; marching cubes ``compact``; field ``full`` and ``reuse``; whole frames ``best``
+(compute backend, counting sort, compacted marching cubes) and ``best-reuse`` (the same with
+field reuse).
 
 Two workload families are new: ``coherent_sort`` (the sort stage of the steps of a running
 simulation as the per-step displacement grows with dt: what an incremental sort exploits) and
@@ -19,35 +20,31 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from fluidbench import kernels, registry
+from fluidbench import accuracy, kernels, registry
 from fluidbench.bench.workloads import (
     _S,
     _SIM,
-    FAMILIES,
+    Factory,
     Family,
     FrameWorkload,
     Param,
     SimulationWorkload,
-    SortWorkload,
     SurfaceWorkload,
-    Workload,
     _sort_cost,
-    register,
     scaled_scene,
-    scene_variant,
 )
 from fluidbench.gl import GpuArray
-from fluidbench.pipeline import variant_name
+from fluidbench.pipeline import Simulation
 from fluidbench.stages.field import FieldCompute, FieldReuse
 
 #: Field reuse's tolerance in the frame and field families, as a fraction of h (the scaled
 #: scenes' h shrinks with N); the ``field_reuse`` experiment sweeps it.
 REUSE_EPS_PER_H = 0.01
 
-_SORT_VARIANTS = [("bitonic", "compute"), ("counting", "vertex"), ("counting", "compute"),
-                  ("incremental", "vertex"), ("incremental", "compute")]
+#: The whole frame's fastest implementations of each stage (on the hosts measured so far).
+BEST = {"backend": "compute", "grid.sort": "counting", "surface.method": "compact"}
 
-FAMILIES["coherent_sort"] = Family(
+COHERENT_SORT = Family(
     "coherent_sort", "the sort stage (keys, sort, reorder) of the steps of a running simulation",
     {**_SIM, "dt_scale": Param("dt_scale", float, "time step as a multiple of the scene's dt",
                                0, 1000),
@@ -59,7 +56,7 @@ FAMILIES["coherent_sort"] = Family(
     ("sort",), lambda p: _sort_cost(p["N"]) * (1 + p["warm_steps"] + p.get("warm_time", 0) / 1e-4),
     "bitonic")
 
-FAMILIES["field_reuse"] = Family(
+FIELD_REUSE = Family(
     "field_reuse", "the field with reuse at tolerance eps, and its error against the full field",
     {**_SIM, "S": _S, "eps_h": Param("eps_h", float, "reuse tolerance as a fraction of h",
                                      0, 1)},
@@ -67,13 +64,6 @@ FAMILIES["field_reuse"] = Family(
 
 
 # --------------------------------------------------------------------------- sorts
-
-
-def _random_sort(sort: str, backend: str) -> None:
-    def factory(params: Mapping[str, Any]) -> Workload:
-        return SortWorkload(params, sort, backend)
-
-    register("sort", variant_name(sort, backend))(factory)
 
 
 #: States of scaled scenes run to a simulated time, by (scene, N, C, query, time): every
@@ -85,8 +75,6 @@ def warm_state(params: Mapping[str, Any], time: float) -> dict[str, np.ndarray]:
     """The scaled scene's particles after ``time`` simulated seconds at its own dt, run by the
     fastest pipeline (counting sort, compute backend: the same physics to float32 rounding)
     without a surface; domain coordinates."""
-    from fluidbench.pipeline import Simulation
-
     key = (params["scene"], int(params["N"]), int(params["C"]), params["query"], float(time))
     if key not in _WARM:
         scene = scaled_scene(params, {"grid.sort": "counting", "backend": "compute"})
@@ -108,8 +96,6 @@ class CoherentSortWorkload(SimulationWorkload):
     ``moved`` is the median of the keys the repetitions' sorts found changed."""
 
     def __init__(self, params: Mapping[str, Any], sort: str, backend: str) -> None:
-        from fluidbench import accuracy
-
         dt = scaled_scene(params).sph.dt * float(params["dt_scale"])
         scene = scaled_scene(params, {"grid.sort": sort, "backend": backend, "sph.dt": dt})
         warm_time = float(params.get("warm_time", 0.0))
@@ -133,11 +119,8 @@ class CoherentSortWorkload(SimulationWorkload):
                 "moved": int(np.median(self.moved)) if self.moved else ""}
 
 
-def _coherent_sort(sort: str, backend: str) -> None:
-    def factory(params: Mapping[str, Any]) -> Workload:
-        return CoherentSortWorkload(params, sort, backend)
-
-    register("coherent_sort", variant_name(sort, backend))(factory)
+def coherent_sort(sort: str, backend: str = "vertex") -> Factory:
+    return lambda params: CoherentSortWorkload(params, sort, backend)
 
 
 # --------------------------------------------------------------------------- field reuse
@@ -200,22 +183,16 @@ def _reuse_values(params: Mapping[str, Any]) -> dict[str, Any]:
     return {"surface.reuse": REUSE_EPS_PER_H * h}
 
 
-# --------------------------------------------------------------------------- registration
+def reused_field() -> Factory:
+    """The field family's ``reuse``: the field with reuse at REUSE_EPS_PER_H * h."""
+    return lambda params: SurfaceWorkload(params, _reuse_values(params), "field")
 
-for _sort, _backend in [("bitonic", "vertex"), *_SORT_VARIANTS]:
-    _coherent_sort(_sort, _backend)
-# random keys every repetition leave an incremental sort nothing to reuse: not registered
-for _sort, _backend in [("bitonic", "compute"), ("counting", "vertex"), ("counting", "compute")]:
-    _random_sort(_sort, _backend)
-for _sort, _backend in _SORT_VARIANTS:
-    scene_variant("update", variant_name(_sort, _backend),
-                  {"grid.sort": _sort, "backend": _backend})
-scene_variant("field", "full-compute", {"backend": "compute"})
-register("field", "reuse")(lambda params: SurfaceWorkload(params, _reuse_values(params), "field"))
-scene_variant("mesh", "compact", {"surface.method": "compact"})
-_BEST = {"backend": "compute", "grid.sort": "counting", "surface.method": "compact"}
-scene_variant("frame", "best", _BEST)
-register("frame", "best-reuse")(lambda params: FrameWorkload(params, {**_BEST,
-                                                                      **_reuse_values(params)}))
-register("field_reuse", "full")(lambda params: FieldReuseWorkload(params, reuse=False))
-register("field_reuse", "reuse")(lambda params: FieldReuseWorkload(params, reuse=True))
+
+def best_frame(reuse: bool = False) -> Factory:
+    """Whole frames of :data:`BEST`, with field reuse when ``reuse``."""
+    return lambda params: FrameWorkload(params, {**BEST, **(_reuse_values(params) if reuse
+                                                            else {})})
+
+
+def field_reuse(reuse: bool) -> Factory:
+    return lambda params: FieldReuseWorkload(params, reuse=reuse)

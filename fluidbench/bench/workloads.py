@@ -1,15 +1,12 @@
-"""How each stage is timed from the library, and the variants by name.
+"""How each stage is timed from the library: the workload protocol, the sweep parameters, the
+report's six workload families and the workloads they time.
 
 A workload family (``sort``, ``index``, ``update``, ``field``, ``mesh``, ``frame``) declares its
 parameters and the stages it times; each of its variants is a factory from a sweep point's
-parameters to a :class:`Workload`.  A new implementation of a stage joins an experiment by
-registering a factory under a new variant name::
-
-    @register("sort", "counting")
-    def _counting(params):
-        return SortWorkload(params, "counting")
-
-and is then chosen with ``fluidbench run sorting --variants bitonic,counting``.
+parameters to a :class:`Workload`.  Which variants a family has is declared in one place,
+:mod:`fluidbench.bench.catalog`; a new implementation of a stage joins an experiment by a line
+there (a factory under a new variant name) and is then chosen with ``fluidbench run sorting
+--variants bitonic,counting``.
 
 GPU objects are built once per point; a repetition's :meth:`Workload.setup` makes fresh inputs
 (untimed) where reusing them would flatter a method, and :meth:`Workload.run` times only the
@@ -32,6 +29,7 @@ from fluidbench.errors import InputError, PointError, SceneError
 from fluidbench.gl import GpuArray, PingPong, StageTimer
 from fluidbench.grid import GridSpec, query_pairs
 from fluidbench.limits import MAX_CELLS, MAX_SAMPLES
+from fluidbench.pipeline import Simulation
 from fluidbench.scene import QueryCoverageWarning, Scene, shipped_scenes
 from fluidbench.stages import State
 from fluidbench.stages.index import CellStart
@@ -117,52 +115,30 @@ _C_SIM = Param("C", int, "space cells per axis (C^3 cells); 0 keeps the scene's 
                "scaled with N", 0, MAX_CELLS)
 _SIM = {"scene": _SCENE, "N": _N, "C": _C_SIM, "query": _QUERY}
 
-FAMILIES: dict[str, Family] = {
-    "sort": Family("sort", "the sort network alone on N (cell key, slot) pairs, keys drawn at "
-                   "random from C^3 cells anew every repetition", {"N": _N, "C": _C},
-                   ("sort",), lambda p: _sort_cost(p["N"]), "bitonic"),
-    "index": Family("index", "the sort, then the cell-start index (C^3 binary searches), of N "
-                    "random cell keys drawn anew every repetition",
-                    {"N": _N, "C": _C}, ("sort", "index"),
-                    lambda p: _sort_cost(p["N"]) + p["C"] ** 3 * math.log2(p["N"]),
-                    "binary-search"),
-    "update": Family("update", "simulation steps of a shipped scene scaled to N particles "
-                     "(h, spacing and dt shrink together), each repetition the next step",
-                     dict(_SIM),
-                     ("sort", "index", "density", "force"),
-                     lambda p: _sort_cost(p["N"]) + 50 * p["N"], "vertex"),
-    "field": Family("field", "the S^3-sample scalar field of a scaled scene, "
-                    "recomputed after a step every repetition",
-                    {**_SIM, "S": _S}, ("field",),
-                    lambda p: _sort_cost(p["N"]) + 30 * p["S"] ** 3, "full"),
-    "mesh": Family("mesh", "marching cubes, drawn through the rasteriser, "
-                   "of the field of a scaled scene, a new field every repetition",
-                   {**_SIM, "S": _S}, ("mesh",),
-                   lambda p: _sort_cost(p["N"]) + 40 * p["S"] ** 3, "classic"),
-    "frame": Family("frame", "whole frames of a scaled scene: step, field, "
-                    "mesh and render, each stage and the whole frame timed",
-                    {**_SIM, "S": _S}, ("sort", "index", "density", "force", "field", "mesh",
-                                        "render", "frame"),
-                    lambda p: 2 * _sort_cost(p["N"]) + 100 * p["S"] ** 3, "report"),
-}
-
-
-def register(family: str, variant: str) -> Callable[[Factory], Factory]:
-    """Make ``variant`` of ``family`` available to experiments (``--variants``)."""
-
-    def decorate(factory: Factory) -> Factory:
-        FAMILIES[family].variants[variant] = factory
-        return factory
-
-    return decorate
-
-
-def make(family: str, variant: str, params: Mapping[str, Any]) -> Workload:
-    factories = FAMILIES[family].variants
-    if variant not in factories:
-        raise InputError(f"variant {variant!r} is not one of {', '.join(factories)} "
-                         f"for workload {family}")
-    return factories[variant](params)
+SORT = Family("sort", "the sort network alone on N (cell key, slot) pairs, keys drawn at "
+              "random from C^3 cells anew every repetition", {"N": _N, "C": _C},
+              ("sort",), lambda p: _sort_cost(p["N"]), "bitonic")
+INDEX = Family("index", "the sort, then the cell-start index (C^3 binary searches), of N "
+               "random cell keys drawn anew every repetition",
+               {"N": _N, "C": _C}, ("sort", "index"),
+               lambda p: _sort_cost(p["N"]) + p["C"] ** 3 * math.log2(p["N"]), "binary-search")
+UPDATE = Family("update", "simulation steps of a shipped scene scaled to N particles "
+                "(h, spacing and dt shrink together), each repetition the next step",
+                dict(_SIM), ("sort", "index", "density", "force"),
+                lambda p: _sort_cost(p["N"]) + 50 * p["N"], "vertex")
+FIELD = Family("field", "the S^3-sample scalar field of a scaled scene, "
+               "recomputed after a step every repetition",
+               {**_SIM, "S": _S}, ("field",),
+               lambda p: _sort_cost(p["N"]) + 30 * p["S"] ** 3, "full")
+MESH = Family("mesh", "marching cubes, drawn through the rasteriser, "
+              "of the field of a scaled scene, a new field every repetition",
+              {**_SIM, "S": _S}, ("mesh",),
+              lambda p: _sort_cost(p["N"]) + 40 * p["S"] ** 3, "classic")
+FRAME = Family("frame", "whole frames of a scaled scene: step, field, "
+               "mesh and render, each stage and the whole frame timed",
+               {**_SIM, "S": _S}, ("sort", "index", "density", "force", "field", "mesh",
+                                   "render", "frame"),
+               lambda p: 2 * _sort_cost(p["N"]) + 100 * p["S"] ** 3, "report")
 
 
 def _timer() -> StageTimer:
@@ -230,14 +206,14 @@ class IndexWorkload(SortWorkload):
         return timer.ms
 
 
-@register("sort", "bitonic")
-def _bitonic(params: Mapping[str, Any]) -> Workload:
-    return SortWorkload(params)
+def random_sort(method: str = "bitonic", backend: str = "vertex") -> Factory:
+    """A sort of random keys every repetition, by ``method`` on ``backend``."""
+    return lambda params: SortWorkload(params, method, backend)
 
 
-@register("index", "binary-search")
-def _binary_search(params: Mapping[str, Any]) -> Workload:
-    return IndexWorkload(params)
+def binary_search_index() -> Factory:
+    """The report's index: the bitonic sort, then the cell-start binary searches."""
+    return IndexWorkload
 
 
 # --------------------------------------------------------------------------- simulation
@@ -292,8 +268,6 @@ class SimulationWorkload:
     def __init__(self, params: Mapping[str, Any], values: Mapping[str, Any] | None = None,
                  scene: Scene | None = None) -> None:
         """``scene``, when given, replaces the scaled scene of ``params`` and ``values``."""
-        from fluidbench.pipeline import Simulation
-
         self.params = dict(params)
         self.scene = scene if scene is not None else scaled_scene(params, values)
         self.sim = Simulation(self.scene)
@@ -375,8 +349,8 @@ class FrameWorkload(SimulationWorkload):
                 "triangles": self.sim.mesh().n_triangles if self.sim.surface else ""}
 
 
-def scene_variant(family: str, variant: str, values: Mapping[str, Any] | None = None) -> None:
-    """Register a variant of a simulation family that is the same scene with some keys changed
+def scene_with(family: str, values: Mapping[str, Any] | None = None) -> Factory:
+    """A variant of a simulation family that is the same scene with some keys changed
     (``{"backend": "compute"}``, ``{"grid.sort": "counting"}``, ``{"surface.method": ...}``)."""
     factories: dict[str, Factory] = {
         "update": lambda params: SimulationWorkload(params, values),
@@ -384,14 +358,7 @@ def scene_variant(family: str, variant: str, values: Mapping[str, Any] | None = 
         "mesh": lambda params: SurfaceWorkload(params, values, "mesh"),
         "frame": lambda params: FrameWorkload(params, values),
     }
-    register(family, variant)(factories[family])
-
-
-scene_variant("update", "vertex")
-scene_variant("field", "full")
-scene_variant("mesh", "classic", {"surface.method": "classic"})
-scene_variant("mesh", "geometry", {"surface.method": "geometry"})
-scene_variant("frame", "report")
+    return factories[family]
 
 
 def wall_ms(fn: Callable[[], None]) -> float:
@@ -403,8 +370,3 @@ def wall_ms(fn: Callable[[], None]) -> float:
     ctx.finish()
     return (time.perf_counter() - start) * 1e3
 
-
-# experiments defined beside their analysis, and the variants beyond the report,
-# register their families and variants here
-from fluidbench.bench import scene_cost, speed_accuracy, validation  # noqa: E402, F401
-from fluidbench.bench import variants as _variants  # noqa: E402, F401

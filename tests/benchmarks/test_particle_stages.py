@@ -4,13 +4,13 @@ experiments (``pytest tests/benchmarks --benchmark-only``; compare runs with
 
 import pytest
 
-from fluidbench.bench import workloads
+from fluidbench.bench import catalog
 
 SIM = {"scene": "drop", "query": "corner8", "C": 32}
 
 
 def _bench(benchmark, family, variant, params, rounds=5):
-    workload = workloads.make(family, variant, params)
+    workload = catalog.make(family, variant, params)
     try:
         benchmark.extra_info.update({"family": family, "variant": variant, **workload.info()})
         benchmark.pedantic(workload.run, setup=workload.setup, rounds=rounds, warmup_rounds=1)

@@ -14,125 +14,22 @@ rows, with an empty ``ms`` and the reason in ``note``, so the report can say why
 from __future__ import annotations
 
 import importlib.util
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from fluidbench.bench import experiment as experiments
-from fluidbench.bench import harness, results, workloads
-from fluidbench.bench.peers import TOOLS, PeerProcess, PeerUnavailable, start, tools_for
+from fluidbench.bench import harness, results
+from fluidbench.bench.peers import TOOLS, tools_for
+from fluidbench.bench.peers.families import SIZE, STAGE, family_name
 from fluidbench.bench.peers.work import WORKS
 from fluidbench.errors import InputError
-from fluidbench.limits import MAX_SAMPLES
 from fluidbench.tables import read_toml
 
 NAME = "peers"
 DEFINITION = experiments.EXPERIMENT_DIR / "peers" / "peers.toml"
 #: The packages only the ``peers`` extra brings (scipy and scikit-image come with ``dev``).
 EXTRA_PACKAGES = ("pysplishsplash", "taichi", "vtkmodules", "mcubes")
-STAGE = {"grid": "grid", "step": "step", "mesh": "mesh"}
-SIZE = {"grid": "N", "step": "N", "mesh": "S"}
-RUN_TIMEOUT_S = 300.0
-
-
-def family_name(work: str) -> str:
-    return f"peers_{work}"
-
-
-# --------------------------------------------------------------------------- workload
-
-
-class PeerWorkload:
-    """A harness workload whose repetitions run in the tool's own subprocess.
-
-    When the tool cannot run, or its process dies part-way, the remaining repetitions time
-    nothing (``nan``) and :meth:`info` carries the reason as ``note``: a skipped tool is a
-    recorded fact, never a failed sweep.
-    """
-
-    def __init__(self, tool: str, params: Mapping[str, Any]) -> None:
-        self.tool = TOOLS[tool]
-        self.params = dict(params)
-        self.stage = STAGE[self.tool.work]
-        self.note = ""
-        self.last_info: dict[str, Any] = {}
-        self.peer: PeerProcess | None = None
-        try:
-            self.peer = start(tool, self.params, timeout=RUN_TIMEOUT_S)
-        except PeerUnavailable as exc:
-            self.note = str(exc)
-
-    def _lost(self, exc: PeerUnavailable) -> None:
-        self.note = str(exc)
-        if self.peer is not None:
-            self.peer.close()
-        self.peer = None
-
-    def setup(self) -> None:
-        if self.peer is not None:
-            try:
-                self.peer.setup()
-            except PeerUnavailable as exc:
-                self._lost(exc)
-
-    def run(self) -> dict[str, float]:
-        if self.peer is not None:
-            try:
-                return self.peer.run()
-            except PeerUnavailable as exc:
-                self._lost(exc)
-        return {self.stage: math.nan}
-
-    def info(self) -> dict[str, Any]:
-        if self.peer is not None:
-            try:
-                self.last_info = schema_info(self.peer.info())
-            except PeerUnavailable as exc:
-                self._lost(exc)
-        info = dict(self.last_info) or {**self.params, "renderer": f"{self.tool.label} "
-                                                                   "(not run)", "clock": "wall"}
-        if self.note:
-            info["note"] = self.note
-        return {k: v for k, v in info.items() if k in results.COLUMNS}
-
-    def close(self) -> None:
-        if self.peer is not None:
-            self.peer.close()
-
-
-def schema_info(info: Mapping[str, Any]) -> dict[str, Any]:
-    """A peer's info as CSV columns; what has no column of its own joins ``config``."""
-    known = {k: v for k, v in info.items() if k in results.COLUMNS}
-    rest = [f"{k}={v}" for k, v in info.items() if k not in results.COLUMNS]
-    if rest:
-        known["config"] = " ".join(filter(None, [str(known.get("config", "")), *rest]))
-    return known
-
-
-def _register_families() -> None:
-    sizes = {"N": workloads.Param("N", int, "number of particles (grid points, or the dam-break "
-                                           "scaled to about N)", 2, 1 << 26),
-             "S": workloads.Param("S", int, "field samples per axis (S^3 samples)", 2,
-                                   MAX_SAMPLES)}
-    helps = {"grid": "neighbour grid build: fluidbench's sorts against NumPy and scipy",
-             "step": "one SPH step of the dam-break: fluidbench against SPlisHSPlasH and Taichi",
-             "mesh": "marching cubes of one field: fluidbench against scikit-image, VTK, "
-                     "PyMCubes"}
-    for work in WORKS:
-        size = SIZE[work]
-        power = 3 if size == "S" else 1
-        tools = tools_for(work)
-        family = workloads.Family(
-            family_name(work), helps[work], {size: sizes[size]}, (STAGE[work],),
-            lambda p, size=size, power=power: float(p[size]) ** power, tools[0].name)
-        workloads.FAMILIES[family.name] = family
-        for tool in tools:
-            workloads.register(family.name, tool.name)(
-                lambda params, name=tool.name: PeerWorkload(name, params))
-
-
-_register_families()
 
 
 # --------------------------------------------------------------------------- definition

@@ -10,7 +10,7 @@ from fluidbench.pipeline import Simulation
 from fluidbench.registry import MESH_METHODS, sort_class
 from fluidbench.scene import Scene
 from fluidbench.stages import State
-from fluidbench.stages.density import density_reference
+from fluidbench.stages.density import density_reference, neighbour_pairs
 from fluidbench.stages.field import SampleGrid, from_volume
 from fluidbench.stages.force import step_reference
 from fluidbench.stages.mesh import gpu_marching_cubes as gpu_form
@@ -156,17 +156,40 @@ def density_checked(scene):
         yield sim
 
 
+def summed_magnitudes(scene, positions, velocities):
+    """Per particle, dt times the sum of the magnitudes of its fluid pair accelerations (in
+    float64): what the float32 sum of those terms rounds against.  Opposite pressure pushes
+    of close random neighbours cancel to a small net change, while the rounding of their sum
+    stays a few float32 steps of the terms themselves."""
+    from fluidbench.stages.force import _pair_accelerations
+
+    x = np.asarray(positions, dtype=np.float64)
+    v = np.asarray(velocities, dtype=np.float64)
+    rho, p = density_reference(scene, x)
+    i, j = neighbour_pairs(scene, x)
+    per_pair = _pair_accelerations(scene, np.arange(len(i)), x[i] - x[j], v[i], v[j], rho[i],
+                                   rho[j], p[i], p[j], len(i))
+    return scene.sph.dt * np.bincount(i, weights=np.linalg.norm(per_pair, axis=1),
+                                      minlength=len(x))
+
+
 def assert_step_matches_reference(scene):
-    """One GPU step against the float64 step: positions within 1e-5 of the domain size."""
+    """One GPU step against the float64 step: positions within 1e-5 of the domain size;
+    velocities within 1e-5 of the largest, or 16 float32 steps of the summed magnitude of a
+    particle's pair terms where those cancel (:func:`summed_magnitudes`)."""
     with Simulation(scene) as sim:
         sim.step(1)
         got = sim.state()
-    ref = step_reference(scene, scene.positions - scene.domain.lo, scene.velocities)
+    local = scene.positions - scene.domain.lo
+    ref = step_reference(scene, local, scene.velocities)
     size = float(np.max(scene.domain.extent))
     np.testing.assert_allclose(got["position"], ref["position"] + scene.domain.lo, rtol=0,
                                atol=1e-5 * size)
     vscale = max(1.0, float(np.abs(ref["velocity"]).max()))
-    np.testing.assert_allclose(got["velocity"], ref["velocity"], rtol=0, atol=1e-5 * vscale)
+    rounding = 16 * np.finfo(np.float32).eps * summed_magnitudes(scene, local, scene.velocities)
+    error = np.abs(got["velocity"] - ref["velocity"])
+    np.testing.assert_array_less(error, np.broadcast_to(1e-5 * vscale + rounding[:, None],
+                                                        error.shape))
     np.testing.assert_allclose(got["density"], ref["density"], rtol=1e-4)
 
 

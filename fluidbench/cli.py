@@ -302,8 +302,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from fluidbench.bench.peers.experiment import EXTRA_PACKAGES, extra_installed
     from fluidbench.bench.results import new_run_id
 
-    output_folder(args.out)
+    out = output_folder(args.out)
     start = time.perf_counter()
+    _tune_first(args.profile, out)
     run_id = new_run_id()  # one run of the whole suite: every experiment's rows share it
     for name in experiment.names():
         _run_one(name, args, run_id)
@@ -317,6 +318,29 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     path = report.build(report.default_csvs(Path(args.out)), Path(args.out))
     print(f"wrote {path} ({time.perf_counter() - start:.0f} s in all, run {run_id})")
     return 0
+
+
+def _tune_first(profile: str, out: Path) -> None:
+    """Where this device has no tuning yet, ``best`` is measured first, at the frame
+    experiment's largest point of the profile (and the tuning kept beside the rows)."""
+    from fluidbench import tune
+    from fluidbench.bench import experiment
+    from fluidbench.scene import Scene
+    from fluidbench.surface import surface_scene
+
+    if tune.best()[1] == "tuned":
+        print(f"best: as tuned on this device ({tune.cache_path()})")
+        return
+    points = experiment.load("frame").points(profile)
+    n = max(int(p.values["N"]) for p in points)
+    samples = max(int(p.values["S"]) for p in points)
+    name = str(points[-1].values["scene"])
+    print(f"best: tuning it on this device first (fluidbench tune {name} --particles {n} "
+          f"--samples {samples} --steps 3)")
+    tuning = tune.tune(surface_scene(Scene.load(name).scaled(n), samples), steps=3)
+    tune.write(tuning, tune.cache_path())
+    tune.write(tuning, out / "tuned.toml")
+    print(f"best: {tune.describe(tuning.choice)}")
 
 
 # --------------------------------------------------------------------------- field, mesh, render
@@ -604,6 +628,55 @@ def _cmd_serve(args: argparse.Namespace) -> int:
             say(f"stored {app.stored_rows} rows in {app.stored_batches} batches")
 
 
+# --------------------------------------------------------------------------- tune
+
+
+def _args_tune(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scene", nargs="?", default="dam-break",
+                   help="scene TOML file or shipped scene (default dam-break)")
+    p.add_argument("--particles", type=positive_int("--particles", 1), default=None,
+                   help="scale the scene to about N particles (default: as shipped)")
+    p.add_argument("--samples", type=positive_int("--samples", 2), default=None,
+                   help="S field samples per axis (default: the scene's)")
+    p.add_argument("--steps", type=positive_int("--steps", 1), default=5,
+                   help="timed frames per combination, after 2 warm-up frames (default 5)")
+    p.add_argument("--out", default=None,
+                   help="also write the tuning to this TOML file (default: the user cache "
+                        "only)")
+
+
+def _cmd_tune(args: argparse.Namespace) -> int:
+    from fluidbench import gl, tune
+    from fluidbench.scene import Scene
+    from fluidbench.surface import surface_scene
+
+    scene = Scene.load(args.scene)
+    if args.particles is not None:
+        scene = scene.scaled(args.particles)
+    scene = surface_scene(scene, args.samples)
+    out = output_file(args.out, suffix=".toml") if args.out else None
+    cache = tune.cache_path()
+    combos = len(tune.combinations())
+    print(f"timing {combos} pipelines, {args.steps} frames each, of {scene.name} "
+          f"(N = {scene.n}, S = {scene.surface.samples}) on {gl.renderer()}")
+
+    def said(trial: tune.Trial) -> None:
+        text = trial.error or f"{trial.frame:9.2f} ms a frame"
+        print(f"  {tune.describe(trial.config):<58} {text}")
+
+    tuning = tune.tune(scene, steps=args.steps, progress=said)
+    print(f"fastest: {tune.describe(tuning.choice)} "
+          f"({min(t.frame for t in tuning.trials):.2f} ms a frame)")
+    for stage, (config, ms) in tuning.fastest_per_stage().items():
+        print(f"  {stage:<8} fastest {ms:8.3f} ms with {config}")
+    tune.write(tuning, cache)
+    written = [cache]
+    if out is not None:
+        written.append(tune.write(tuning, out))
+    print("wrote " + ", ".join(str(p) for p in written) + " (best variants now use it here)")
+    return 0
+
+
 COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
                           Callable[[argparse.Namespace], int]]] = {
     "simulate": ("run a scene and write its final state", _args_simulate, _cmd_simulate),
@@ -625,6 +698,8 @@ COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
                   _cmd_reproduce),
     "serve": ("serve the page that runs the jobs in a browser (a phone's) and stores its rows",
               _args_serve, _cmd_serve),
+    "tune": ("time every pipeline with the same results on this device and keep the fastest "
+             "as best", _args_tune, _cmd_tune),
 }
 
 

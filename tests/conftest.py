@@ -26,6 +26,12 @@ def ctx():
     return gl.context()
 
 
+@pytest.fixture(autouse=True)
+def _own_cache(tmp_path_factory, monkeypatch):
+    """No test reads or writes the user's cache (a tuning of this machine's ``best``)."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path_factory.mktemp("cache")))
+
+
 @pytest.fixture
 def rng(request):
     """Fresh random inputs every run; the seed is in the test report, to replay a failure

@@ -256,13 +256,19 @@ def frame_section(ctx: Context) -> str | None:
                         on=["device", "variant", "point"], how="left")
     body = [[r["device"], r["variant"], r["N"], r["S"], *(_ms(r[s]) for s in stages),
              _ms(r[stages].sum()), _ms(r["frame"])] for _, r in table.iterrows()]
+    configs = rows[rows["config"].notna()].groupby(rows["device"].astype(str))["config"] \
+        .agg(lambda c: ", ".join(sorted(set(c.astype(str)))))
+    chosen = ["", "What `best` ran on each device (`fluidbench tune` measures it there; "
+              "`default` where no tuning existed):", "",
+              markdown_table(["device", "best"], [[d, c] for d, c in configs.items()])] \
+        if not configs.empty else []
     return "\n".join([
         "## One whole frame, stage by stage", "",
         "Median time of each stage of one frame (step, field, mesh, render) of the `frame` "
         "experiment; `frame` is the wall clock around the whole frame.", "",
         "![frame](figures/frame.png)", "",
         markdown_table(["device", "variant", "N", "S", *(f"{s} ms" for s in stages),
-                        "sum ms", "frame ms"], body)])
+                        "sum ms", "frame ms"], body), *chosen])
 
 
 def could_have_had(ctx: Context) -> str | None:

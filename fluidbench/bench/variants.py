@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from fluidbench import accuracy, kernels, registry
+from fluidbench import accuracy, kernels, registry, tune
 from fluidbench.bench.workloads import (
     _S,
     _SIM,
@@ -41,8 +41,6 @@ from fluidbench.stages.field import FieldCompute, FieldReuse
 #: scenes' h shrinks with N); the ``field_reuse`` experiment sweeps it.
 REUSE_EPS_PER_H = 0.01
 
-#: The whole frame's fastest implementations of each stage (on the hosts measured so far).
-BEST = {"backend": "compute", "grid.sort": "counting", "surface.method": "compact"}
 
 COHERENT_SORT = Family(
     "coherent_sort", "the sort stage (keys, sort, reorder) of the steps of a running simulation",
@@ -188,10 +186,22 @@ def reused_field() -> Factory:
     return lambda params: SurfaceWorkload(params, _reuse_values(params), "field")
 
 
+class BestFrameWorkload(FrameWorkload):
+    """Whole frames of the ``best`` pipeline on this device (:func:`fluidbench.tune.best`:
+    the tuned choice, else the default); ``config`` says which, and where it came from."""
+
+    def __init__(self, params: Mapping[str, Any], reuse: bool) -> None:
+        choice, self.source = tune.best()
+        self.choice = choice
+        super().__init__(params, {**choice, **(_reuse_values(params) if reuse else {})})
+
+    def info(self) -> dict[str, Any]:
+        return {**super().info(), "config": f"{self.source}: {tune.describe(self.choice)}"}
+
+
 def best_frame(reuse: bool = False) -> Factory:
-    """Whole frames of :data:`BEST`, with field reuse when ``reuse``."""
-    return lambda params: FrameWorkload(params, {**BEST, **(_reuse_values(params) if reuse
-                                                            else {})})
+    """Whole frames of the best pipeline on this device, with field reuse when ``reuse``."""
+    return lambda params: BestFrameWorkload(params, reuse)
 
 
 def field_reuse(reuse: bool) -> Factory:

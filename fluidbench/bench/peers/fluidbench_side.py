@@ -90,10 +90,14 @@ class GridBuild:
 
 
 def best_values() -> dict[str, Any]:
-    """The fastest complete configuration: the counting sort (atomics and a scan instead of a
-    comparison network), the compute-shader backend, and the cell27 query (every neighbour
-    within h, as the peers see)."""
-    return {"grid.query": "cell27", "grid.sort": "counting", "backend": "compute"}
+    """The fastest step on this device (:func:`fluidbench.tune.best`: the tuned sort and
+    backend, else the counting sort on the compute-shader backend), and the cell27 query
+    (every neighbour within h, as the peers see)."""
+    from fluidbench import tune
+
+    choice, _ = tune.best()
+    return {"grid.query": "cell27", "grid.sort": choice["grid.sort"],
+            "backend": choice["backend"]}
 
 
 class SimulationStep:

@@ -1,0 +1,198 @@
+"""``best`` by measurement on the device at hand: time every pipeline the scene can run with
+the same physics and the same surface, keep the fastest for this renderer.
+
+Which implementation of a stage is fastest differs between devices: on one llvmpipe host the
+compute-shader field is 1.25-3x faster than the report's vertex-shader field, on another it is
+1.3-4.4x slower, and a phone's browser has no compute shaders at all.  A fixed ``best`` is one
+host's answer.  :func:`tune` times the whole frames of every combination of the knobs below on
+a short run of a scene (each stage timed, medians after warm-up) and keeps the combination of
+the fastest frame.  Every knob is an implementation choice that gives the same result to
+float32 rounding (the same sorted pairs, the same field, the same triangles): the tuner never
+trades accuracy.  Settings that do (the query, field reuse's tolerance, the time step) are the
+user's, in the scene, and stay as given.
+
+The choice is stored per renderer and package version in the user's cache
+(``$XDG_CACHE_HOME/fluidbench/tuned.toml``), or in a file of one's own (``--out``), and read by
+the ``best`` variants of the benchmarks; a file written for another renderer or version is
+ignored, with a one-line note.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import statistics
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+from fluidbench import gl, outputs
+from fluidbench.errors import FluidbenchError, InputError
+from fluidbench.pipeline import Simulation
+from fluidbench.scene import Scene
+from fluidbench.tables import read_toml
+
+#: The knobs the tuner turns, each over implementations that compute the same thing.
+KNOBS: dict[str, tuple[str, ...]] = {
+    "backend": ("vertex", "compute"),
+    "grid.sort": ("bitonic", "counting", "incremental"),
+    "surface.method": ("classic", "geometry", "compact"),
+}
+#: The fixed choice where no tuning exists for this device (the fastest on the first host
+#: measured: compute backend, counting sort, compacted marching cubes).
+DEFAULT = {"backend": "compute", "grid.sort": "counting", "surface.method": "compact"}
+STAGES = ("sort", "index", "density", "force", "field", "mesh", "render")
+
+
+def package_version() -> str:
+    try:
+        return version("fluidbench")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def cache_path() -> Path:
+    root = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(root) / "fluidbench" / "tuned.toml"
+
+
+@dataclass
+class Trial:
+    """One combination's frames: median ms per stage, and of their sum."""
+
+    config: dict[str, str]
+    stages: dict[str, float]
+    error: str = ""
+
+    @property
+    def frame(self) -> float:
+        return sum(self.stages.values()) if self.stages and not self.error else math.inf
+
+
+@dataclass
+class Tuning:
+    renderer: str
+    version: str
+    scene: str
+    n: int
+    samples: int
+    choice: dict[str, str]
+    trials: list[Trial] = field(default_factory=list)
+    measured: str = ""
+
+    def fastest_per_stage(self) -> dict[str, tuple[str, float]]:
+        """For every stage, the trial that ran it fastest (its config, its median ms)."""
+        out = {}
+        for stage in STAGES:
+            timed = [(t.stages[stage], t) for t in self.trials if stage in t.stages
+                     and not t.error]
+            if timed:
+                ms, best = min(timed, key=lambda p: p[0])
+                out[stage] = (describe(best.config), ms)
+        return out
+
+
+def describe(config: Mapping[str, str]) -> str:
+    return " ".join(f"{k}={v}" for k, v in config.items())
+
+
+def combinations(knobs: Mapping[str, Sequence[str]] | None = None) -> list[dict[str, str]]:
+    knobs = KNOBS if knobs is None else knobs
+    return [dict(zip(knobs, values, strict=True)) for values in itertools.product(*knobs.values())]
+
+
+def time_frames(scene: Scene, config: Mapping[str, str], steps: int, warmup: int) -> Trial:
+    """Whole frames (a step with the surface inside it) of ``scene`` under ``config``."""
+    try:
+        tuned = scene.with_values({**config, "surface.every": 1})
+        with Simulation(tuned) as sim:
+            samples: dict[str, list[float]] = {}
+            for k in range(warmup + steps):
+                sim.step(1)
+                if k >= warmup:
+                    for stage, ms in sim.timings.items():
+                        samples.setdefault(stage, []).append(ms)
+            sim.check()
+    except FluidbenchError as exc:  # a device without geometry or compute shaders
+        return Trial(dict(config), {}, str(exc))
+    return Trial(dict(config), {s: statistics.median(v) for s, v in samples.items()})
+
+
+def tune(scene: Scene, steps: int = 5, warmup: int = 2,
+         knobs: Mapping[str, Sequence[str]] | None = None, progress: Any = None) -> Tuning:
+    """Every combination of ``knobs`` on ``scene`` (which needs a [surface]); the choice is the
+    fastest whole frame."""
+    if scene.surface is None:
+        raise InputError(f"{scene.source}: tune times whole frames; the scene has no [surface]")
+    trials = []
+    for config in combinations(knobs):
+        trials.append(time_frames(scene, config, steps, warmup))
+        if progress is not None:
+            progress(trials[-1])
+    ran = [t for t in trials if not t.error]
+    if not ran:
+        raise InputError(f"tune: no combination ran on this device ({trials[0].error})")
+    best = min(ran, key=lambda t: t.frame)
+    return Tuning(gl.renderer(), package_version(), scene.name, scene.n,
+                  scene.surface.samples, best.config, trials,
+                  datetime.now(UTC).isoformat(timespec="seconds"))
+
+
+# --------------------------------------------------------------------------- the file
+
+
+def to_toml(tuning: Tuning) -> str:
+    def q(text: object) -> str:
+        return '"' + str(text).replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+    lines = ["# fluidbench tune: the fastest whole frame's implementations on one device",
+             f"renderer = {q(tuning.renderer)}", f"version = {q(tuning.version)}",
+             f"measured = {q(tuning.measured)}", f"scene = {q(tuning.scene)}",
+             f"particles = {tuning.n}", f"samples = {tuning.samples}", "", "[choice]"]
+    lines += [f"{q(k)} = {q(v)}" for k, v in tuning.choice.items()]
+    for trial in tuning.trials:
+        lines += ["", "[[trial]]", f"config = {q(describe(trial.config))}"]
+        if trial.error:
+            lines.append(f"error = {q(trial.error)}")
+        else:
+            lines.append(f"frame_ms = {trial.frame:.6g}")
+            lines += [f"{stage}_ms = {ms:.6g}" for stage, ms in trial.stages.items()]
+    return "\n".join(lines) + "\n"
+
+
+def write(tuning: Tuning, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    outputs.write_text(path, to_toml(tuning))
+    return path
+
+
+def read_choice(path: Path, renderer: str, package: str) -> dict[str, str] | None:
+    """The choice stored in ``path`` for this renderer and version, or ``None`` (no file, or
+    one for another device or version: said in one line, not used)."""
+    if not path.is_file():
+        return None
+    raw = read_toml(path, InputError, "tuning file")
+    if raw.get("renderer") != renderer or raw.get("version") != package:
+        warnings.warn(f"{path}: tuned for {raw.get('renderer')!r} (fluidbench "
+                      f"{raw.get('version')}), not this {renderer!r} (fluidbench {package}); "
+                      "ignored: run fluidbench tune", stacklevel=2)
+        return None
+    choice = raw.get("choice")
+    if not isinstance(choice, dict) or set(choice) - set(KNOBS) or any(
+            choice[k] not in KNOBS[k] for k in choice):
+        warnings.warn(f"{path}: [choice] is not a choice of {', '.join(KNOBS)}; ignored",
+                      stacklevel=2)
+        return None
+    return {k: str(v) for k, v in choice.items()}
+
+
+def best(path: Path | None = None) -> tuple[dict[str, str], str]:
+    """The ``best`` pipeline on this device: the tuned choice, or :data:`DEFAULT`; with where
+    it comes from (``tuned`` or ``default``)."""
+    choice = read_choice(path or cache_path(), gl.renderer(), package_version())
+    return (choice, "tuned") if choice is not None else (dict(DEFAULT), "default")

@@ -105,7 +105,12 @@ def _print_timings(timings: dict[str, float], renderer: str, clock: str) -> None
 
 def _args_simulate(p: argparse.ArgumentParser) -> None:
     p.add_argument("scene", help="scene TOML file, or the name of a shipped scene")
-    p.add_argument("--steps", type=positive_int("--steps"), default=100)
+    p.add_argument("--steps", type=positive_int("--steps"), default=100,
+                   help="steps to take (default %(default)s; 0: the sort, index and density "
+                        "passes of the initial state only)")
+    p.add_argument("--surface", action="store_true",
+                   help="also run the scene's [surface] (field and marching cubes) in its "
+                        "steps, to time it; the state written is the same without it")
     p.add_argument("--out", required=True, help="STATE.npz to write")
 
 
@@ -115,8 +120,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from fluidbench.scene import Scene
 
     scene = Scene.load(args.scene)
+    if args.surface and scene.surface is None:
+        raise InputError(f"--surface: {scene.source} has no [surface] table")
     out = output_file(args.out, suffix=".npz", inputs=[scene.source])
-    with Simulation(scene) as sim:
+    with Simulation(scene, "render" if args.surface else "force") as sim:
         if args.steps == 0:
             sim.prepare()
         else:
@@ -350,14 +357,16 @@ def _surface_args(p: argparse.ArgumentParser, scene_required: bool = True) -> No
                    help="S samples per axis (default: the scene's [surface] samples)")
 
 
-def _surface_simulation(args: argparse.Namespace, method: str | None = None):  # type: ignore[no-untyped-def]
-    """A Simulation of the scene whose surface runs only when asked (``prepare``)."""
+def _surface_simulation(args: argparse.Namespace, upto: str,  # type: ignore[no-untyped-def]
+                        method: str | None = None):
+    """A Simulation of the scene built up to the stage ``upto``, whose surface runs only when
+    asked (``prepare``)."""
     from fluidbench.pipeline import Simulation
     from fluidbench.scene import Scene
     from fluidbench.surface import surface_scene
 
     scene = surface_scene(Scene.load(args.scene), args.samples, method)
-    sim = Simulation(scene)
+    sim = Simulation(scene, upto)
     assert sim.surface is not None
     sim.surface.every = 0
     return sim
@@ -389,7 +398,7 @@ def _cmd_field(args: argparse.Namespace) -> int:
     from fluidbench import gl
 
     out = output_file(args.out, suffix=".npy", inputs=[_scene_source(args.scene)])
-    with _surface_simulation(args) as sim:
+    with _surface_simulation(args, "field") as sim:
         with progress(args.steps, sim.scene.name) as bar:
             _advance(sim, args.steps, bar)
         sim.prepare()
@@ -439,7 +448,7 @@ def _cmd_mesh(args: argparse.Namespace) -> int:
         if args.bounds is not None:
             raise InputError("--bounds goes with --field (a scene's surface spans its domain)")
         out = output_file(args.out, suffix=".ply", inputs=[_scene_source(args.scene)])
-        with _surface_simulation(args, args.method) as sim:
+        with _surface_simulation(args, "mesh", args.method) as sim:
             if args.iso is not None:
                 sim.surface.iso = check_iso(args.iso)
             with progress(args.steps, sim.scene.name) as bar:
@@ -481,13 +490,12 @@ def _cmd_render(args: argparse.Namespace) -> int:
     video = None
     if args.video:
         out_video = output_file(args.video, "--video", suffix=".mp4")
-    with _surface_simulation(args, args.method) as sim:
-        surface = sim.surface
+    with _surface_simulation(args, "render", args.method) as sim:
         if args.size or args.eye or args.target or args.particles:
-            surface.use_renderer(sim.gpu, Renderer(sim.scene, args.size, args.eye, args.target,
-                                                   True if args.particles else None))
+            sim.use_renderer(Renderer(sim.scene, args.size, args.eye, args.target,
+                                      True if args.particles else None))
         if args.video:
-            width, height = surface.renderer.frame.size
+            width, height = sim.renderer.frame.size
             if width % 2 or height % 2:
                 raise InputError(f"--video: the frame size {width}x{height} must be even in "
                                  "both (H.264's 4:2:0 colour); give --size with even numbers")

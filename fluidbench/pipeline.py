@@ -14,6 +14,10 @@ particles, their index and their densities describe one state), the surface half
     mesh     marching cubes, drawn into the offscreen frame
     render   the particles as points, when the camera asks for them
 
+``Simulation(scene, upto=...)`` builds the stages up to the one named and no further: ``"force"``
+the physics alone (what ``fluidbench simulate`` writes), ``"field"``, ``"mesh"`` (made only
+when captured: nothing is drawn) or ``"render"`` (all, the default).
+
 State stays on the GPU between passes and steps; nothing is read back inside a step.  Particles
 live in the order of the last sort (which is what lets an incremental sort exploit temporal
 coherence); ``ids`` maps slots back to particle ids for :meth:`Simulation.state`.
@@ -31,11 +35,14 @@ from fluidbench.scene import Scene
 from fluidbench.stages import State
 from fluidbench.stages.density import NeighbourList
 from fluidbench.stages.mesh import Mesh
+from fluidbench.stages.render import Renderer
 from fluidbench.stages.sort import next_pow2
 from fluidbench.stages.step_control import CHECK_EVERY, FluidBounds, StepControl
 from fluidbench.surface import Surface
 
 STAGES = ("sort", "index", "density", "force", "field", "mesh", "render")
+#: What ``Simulation(upto=...)`` takes: the physics alone, or the surface up to that stage.
+UPTO = ("force", "field", "mesh", "render")
 
 
 def variant_name(name: str, backend: str) -> str:
@@ -68,16 +75,24 @@ class Simulation:
     """Runs a scene on the GPU.  ``step(k)`` advances k steps; ``state()`` reads back.
 
     A context manager: ``with Simulation(scene) as sim: ...`` releases its GPU memory on
-    exit (a simulation dropped without :meth:`release` frees it when Python collects it)."""
+    exit (a simulation dropped without :meth:`release` frees it when Python collects it).
 
-    def __init__(self, scene: Scene) -> None:
+    ``upto``: the last stage to build (:data:`UPTO`); a scene's ``[surface]`` costs its field
+    and marching cubes inside every ``every``-th step, which ``upto="force"`` leaves out.  The
+    frame (the render stage) is built for a scene with a surface, or whose camera asks for its
+    particles."""
+
+    def __init__(self, scene: Scene, upto: str = "render") -> None:
+        if upto not in UPTO:
+            raise ValueError(f"upto = {upto!r}: must be one of {', '.join(UPTO)}")
         self.scene = scene
+        self.upto = upto
         self.n = scene.n
         self.spec = GridSpec.of(scene)
         check_capacity(self.n, self.spec.n_keys)
         defines = kernels.shader_defines(scene)
         backend = registry.BACKENDS[scene.backend]
-        surface = scene.surface
+        surface = scene.surface if upto != "force" else None
         fluid_bounds = surface is not None and surface.bounds == "fluid" and surface.reuse == 0
         self.walls_touched = scene.sph.walls == "touched"
         # one box of the particles serves both: the walls the fluid can reach, the field's
@@ -96,9 +111,23 @@ class Simulation:
         self._use_walls(self._reachable_walls(local.min(axis=0), local.max(axis=0)))
         self.control = StepControl(scene, defines)
         self.timer = StageTimer()
-        self.surface = (Surface(scene, defines, self.gpu, self.fluid_bounds
-                                if fluid_bounds else None) if surface is not None else None)
+        self.renderer = (Renderer(scene) if upto == "render"
+                         and (surface is not None or scene.camera.particles) else None)
+        if self.renderer is not None:
+            self.gpu.frame, self.gpu.view = self.renderer.frame, self.renderer.view
+        self.surface = (Surface(scene, defines, self.gpu,
+                                self.fluid_bounds if fluid_bounds else None, self.renderer,
+                                mesh=upto != "field") if surface is not None else None)
         self._upload(scene.positions, scene.velocities)
+
+    def use_renderer(self, renderer: Renderer) -> None:
+        """Draw into this frame and camera (a size or camera of the command line's)."""
+        if self.renderer is not None and renderer is not self.renderer:
+            self.renderer.release()
+        self.renderer = renderer
+        self.gpu.frame, self.gpu.view = renderer.frame, renderer.view
+        if self.surface is not None:
+            self.surface.renderer = renderer
 
     def _upload(self, positions: np.ndarray, velocities: np.ndarray) -> None:
         local = np.zeros((self.n, 4), dtype=np.float64)
@@ -198,13 +227,17 @@ class Simulation:
         return memory
 
     def prepare(self) -> None:
-        """Sort, index and density without moving anything (``--steps 0``), and the surface of
-        that state when the scene has one."""
+        """Sort, index and density without moving anything (``--steps 0``), and the surface
+        of that state (or the particles alone, drawn) as far as this simulation builds it."""
         self.timer.enabled, self.timer.ms = True, {}
         self.bin()
         self.update_density()
         if self.surface is not None:
             self.surface.run(self.gpu, self.timer)
+        elif self.renderer is not None:
+            with self.timer.stage("render"):
+                self.renderer.clear()
+                self.renderer.run(self.gpu)
         self.timer.enabled = False
 
     @property
@@ -261,7 +294,11 @@ class Simulation:
     def image(self) -> np.ndarray:
         """The last frame drawn, (height, width, 3) uint8."""
         self.check()
-        return self._surface().image()
+        if self.renderer is None:
+            raise SceneError(f"{self.scene.source}: this simulation draws no frame (upto = "
+                             f"{self.upto!r}, or a scene without [surface] whose camera shows "
+                             "no particles)")
+        return self.renderer.image()
 
     def _surface(self) -> Surface:
         if self.surface is None:
@@ -297,6 +334,8 @@ class Simulation:
             self.fluid_bounds.release()
         if self.surface is not None:
             self.surface.release()
+        if self.renderer is not None:
+            self.renderer.release()
         self.gpu.release()
 
 

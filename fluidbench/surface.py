@@ -35,41 +35,43 @@ from fluidbench.stages.step_control import FluidBounds
 
 
 class Surface:
-    """The field, mesh and render stages of a scene with a ``[surface]`` table, on the
-    simulation's state: ``run`` inside every E-th step (``every``; 0 runs it only when asked,
-    ``Simulation.prepare``).  It adds the field, its sample grid and the frame to the state."""
+    """The field and mesh stages of a scene with a ``[surface]`` table, on the simulation's
+    state: ``run`` inside every E-th step (``every``; 0 runs it only when asked,
+    ``Simulation.prepare``).  It adds the field and its sample grid to the state.
+
+    It builds what its caller needs: the field alone (``mesh=False``: ``fluidbench field``),
+    or the marching-cubes form too; the mesh is drawn each time only with a ``renderer`` (the
+    simulation's, whose frame it clears first), and otherwise made only when captured."""
 
     def __init__(self, scene: Scene, defines: dict[str, object], state: State,
-                 bounds: FluidBounds | None = None, renderer: Renderer | None = None) -> None:
+                 bounds: FluidBounds | None = None, renderer: Renderer | None = None,
+                 mesh: bool = True) -> None:
         """``bounds``: the stage that fills ``state.bounds`` first, for a field that skips the
         samples beyond h of the fluid's box (``[surface] bounds = "fluid"``)."""
         surface = scene.surface
         if surface is None:
             raise SceneError(f"{scene.source}: the scene has no [surface] table")
+        if renderer is not None and not mesh:
+            raise ValueError("a surface drawn into a frame needs its mesh stage")
         self.every = surface.every
         self.field_stage = registry.field_stage(scene, defines)
-        self.mesher = registry.mesh_stage(scene, defines)
-        self.renderer = renderer or Renderer(scene)
+        self.mesher = registry.mesh_stage(scene, defines) if mesh else None
+        self.renderer = renderer
         self.bounds = bounds
+        self._iso = surface.iso
         state.grid = SampleGrid.of_domain(scene.domain, surface.samples)
         # (phi, grad phi), or phi alone with normals = "differences"
         state.field = GpuArray(state.grid.n, field_components(scene))
-        self.use_renderer(state, self.renderer)
-
-    def use_renderer(self, state: State, renderer: Renderer) -> None:
-        """Draw into another frame (a size or camera of the command line's)."""
-        if renderer is not self.renderer:
-            self.renderer.release()
-            self.renderer = renderer
-        state.frame, state.view = renderer.frame, renderer.view
 
     @property
     def iso(self) -> float:
-        return self.mesher.iso
+        return self.mesher.iso if self.mesher is not None else self._iso
 
     @iso.setter
     def iso(self, value: float) -> None:
-        self.mesher.iso = check_iso(value)
+        self._iso = check_iso(value)
+        if self.mesher is not None:
+            self.mesher.iso = self._iso
 
     def due(self, step: int) -> bool:
         return self.every > 0 and step % self.every == 0
@@ -77,6 +79,8 @@ class Surface:
     def run(self, state: State, timer: StageTimer) -> None:
         with timer.stage("field"):
             self.run_field(state)
+        if self.renderer is None:  # nothing to draw into: the mesh waits for capture
+            return
         with timer.stage("mesh"):
             self.run_mesh(state)
         with timer.stage("render"):
@@ -103,15 +107,15 @@ class Surface:
         return as_volume(phi, state.grid.samples).astype(np.float32)
 
     def capture(self, state: State) -> Mesh:
+        if self.mesher is None:
+            raise ValueError("this surface was built without its mesh stage (mesh=False)")
         return self.mesher.capture(state.field, state.grid, self.iso)
 
-    def image(self) -> np.ndarray:
-        return self.renderer.image()
-
     def release(self) -> None:
+        """The field and mesh stages (the renderer is its simulation's)."""
         self.field_stage.release()
-        self.mesher.release()
-        self.renderer.release()
+        if self.mesher is not None:
+            self.mesher.release()
 
 
 # --------------------------------------------------------------------------- standalone use

@@ -77,3 +77,42 @@ def test_device_report(capsys):
     out = capsys.readouterr().out
     assert "renderer" in out and "GLES 3.2 minimums" in out
     assert "GL_MAX_TRANSFORM_FEEDBACK_SEPARATE_ATTRIBS" in out
+
+
+def test_simulate_builds_no_surface_unless_asked(tmp_path, capsys):
+    """The state is the physics alone: the surface (field, marching cubes) is built and timed
+    only with --surface, and the state written is the same either way."""
+    plain, timed = tmp_path / "plain.npz", tmp_path / "timed.npz"
+    assert main(["simulate", "drop", "--steps", "2", "--out", str(plain)]) == 0
+    printed = capsys.readouterr().out
+    assert "force" in printed and "field" not in printed and "mesh" not in printed
+    assert main(["simulate", "drop", "--steps", "2", "--surface", "--out", str(timed)]) == 0
+    printed = capsys.readouterr().out
+    assert "field" in printed and "mesh" in printed
+    a, b = np.load(plain), np.load(timed)
+    for key in ("position", "velocity", "density", "pressure"):
+        np.testing.assert_array_equal(a[key], b[key])
+
+
+def test_surface_option_needs_a_surface(tmp_path, capsys):
+    assert main(["simulate", "column", "--surface", "--out", str(tmp_path / "s.npz")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--surface" in err and "[surface]" in err
+
+
+@pytest.mark.parametrize("command, refused", [
+    ("field", ("mesh_stage", "Renderer")), ("mesh", ("Renderer",)), ("simulate", ("Surface",
+                                                                                  "Renderer"))])
+def test_each_command_builds_only_what_it_writes(tmp_path, monkeypatch, command, refused):
+    """A stage a command does not write is never built: building it here fails the test."""
+    from fluidbench import pipeline, registry
+
+    def refuse(*args, **kwargs):
+        raise AssertionError(f"{command} built a stage it does not need")
+
+    for name in refused:
+        monkeypatch.setattr(registry if name == "mesh_stage" else pipeline, name, refuse)
+    suffix = {"field": ".npy", "mesh": ".ply", "simulate": ".npz"}[command]
+    assert main([command, "drop", "--samples", "8", "--out", str(tmp_path / f"x{suffix}")]
+                if command != "simulate" else
+                [command, "drop", "--steps", "1", "--out", str(tmp_path / "x.npz")]) == 0

@@ -31,7 +31,7 @@ def test_drop_frame_is_not_blank_and_changes(ctx, falling_drop, tmp_path):
     sim = Simulation(falling_drop)
     sim.surface.every = 0
     sim.prepare()
-    first = sim.surface.image()
+    first = sim.image()
     assert first.shape == (240, 320, 3) and first.dtype == np.uint8
     share = background_share(first)
     assert 0.1 < share < 0.95, f"background covers {share:.0%} of the frame"
@@ -39,7 +39,7 @@ def test_drop_frame_is_not_blank_and_changes(ctx, falling_drop, tmp_path):
     assert surface.std(axis=0).max() > 10, "the surface is not shaded"
     sim.step(10)
     sim.prepare()
-    later = sim.surface.image()
+    later = sim.image()
     changed = np.mean(np.any(later != first, axis=2))
     assert changed > 0.002, f"only {changed:.2%} of the pixels changed in 10 steps"
     save_png(later, tmp_path / "frame.png")
@@ -52,9 +52,9 @@ def test_drop_frame_is_not_blank_and_changes(ctx, falling_drop, tmp_path):
 def test_particles_drawn_as_points(ctx, falling_drop):
     sim = Simulation(falling_drop)
     sim.surface.every = 0
-    sim.surface.renderer.particles = True
+    sim.renderer.particles = True
     sim.prepare()
-    image = sim.surface.image().astype(int)
+    image = sim.image().astype(int)
     # the particle colour is red-dominant, the surface blue-dominant
     assert np.mean(image[..., 0] > image[..., 2] + 40) > 0.001
     sim.release()

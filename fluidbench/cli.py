@@ -175,24 +175,36 @@ def _args_list(p: argparse.ArgumentParser) -> None:
                    help="the profile whose sweeps are listed")
 
 
+def _describe(exp, name: str, title: str, profile: str) -> None:  # type: ignore[no-untyped-def]
+    """An experiment's lines in ``fluidbench list``."""
+    settings = exp.profiles.get(profile)
+    sweep = settings.sweep if settings else {}
+    print(f"  {name:<20} {title}")
+    print(f"  {'':<20} variants: {', '.join(exp.variants)} "
+          f"(available: {', '.join(exp.family.variants)}); stages: {', '.join(exp.stages)}")
+    fixed = ", ".join(f"{k}={v}" for k, v in exp.parameters.items())
+    swept = ", ".join(f"{k}={','.join(map(str, v))}" for k, v in sweep.items())
+    for extra in settings.also if settings else ():
+        swept += " + " + ", ".join(f"{k}={','.join(map(str, v))}" for k, v in extra.items())
+    print(f"  {'':<20} {profile} sweep: {swept or '-'}; fixed: {fixed or '-'}; "
+          f"{len(exp.points(profile)) if settings else 0} points")
+
+
 def _cmd_list(args: argparse.Namespace) -> int:
     from fluidbench.bench import experiment, workloads
+    from fluidbench.bench.peers import experiment as peers
     from fluidbench.scene import shipped_scenes
 
     print("experiments (fluidbench run NAME):")
     for exp in experiment.load_all():
-        family = exp.family
-        settings = exp.profiles.get(args.profile)
-        sweep = settings.sweep if settings else {}
-        print(f"  {exp.name:<20} {exp.title} (report section {exp.section})")
-        print(f"  {'':<20} variants: {', '.join(exp.variants)} "
-              f"(available: {', '.join(family.variants)}); stages: {', '.join(exp.stages)}")
-        fixed = ", ".join(f"{k}={v}" for k, v in exp.parameters.items())
-        swept = ", ".join(f"{k}={','.join(map(str, v))}" for k, v in sweep.items())
-        for extra in settings.also if settings else ():
-            swept += " + " + ", ".join(f"{k}={','.join(map(str, v))}" for k, v in extra.items())
-        print(f"  {'':<20} {args.profile} sweep: {swept or '-'}; fixed: {fixed or '-'}; "
-              f"{len(exp.points(args.profile)) if settings else 0} points")
+        _describe(exp, exp.name, f"{exp.title} (report section {exp.section})", args.profile)
+    missing = peers.extra_installed()
+    extra = (f"; the peers extra is not installed ({', '.join(missing)} missing): pip install "
+             "'fluidbench[peers]'" if missing else "")
+    print(f"  {peers.NAME:<20} fluidbench against the tools you know, three works in one run"
+          f"{extra}")
+    for work, exp in peers.load().items():
+        _describe(exp, f"  {work}", exp.title, args.profile)
     print("parameters (--set KEY=VALUE, a comma-separated VALUE replaces a sweep axis):")
     seen: set[tuple[str, str]] = set()
     for family in workloads.FAMILIES.values():
@@ -642,8 +654,30 @@ EPILOG = ("fluidbench COMMAND --help says more.  Exit codes: 0 done, 2 bad input
           "was written whole before then is kept.")
 
 
+def version() -> str:
+    """The package's version and the commit of the checkout it runs from (``unknown`` for
+    an installed wheel)."""
+    from fluidbench import __version__
+    from fluidbench.bench.results import commit
+
+    return f"fluidbench {__version__} (commit {commit()})"
+
+
+class _Version(argparse.Action):
+    """``--version``, computed only when asked (it runs git)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: object) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS,
+                         help="print the version and the source commit, and exit")
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: object) -> None:
+        print(version())
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="fluidbench", description=DESCRIPTION, epilog=EPILOG)
+    parser.add_argument("--version", action=_Version)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name, (help_text, add_arguments, _) in COMMANDS.items():
         add_arguments(sub.add_parser(name, help=help_text, description=help_text))
@@ -653,8 +687,12 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Exit codes: 0 done, 2 bad input (or an output that cannot be written), 130 interrupted
     (SIGINT), 143 terminated (SIGTERM, handled like SIGINT); a message is one line."""
+    parser = build_parser()
+    if not (sys.argv[1:] if argv is None else argv):  # no command: what there is to run
+        sys.stderr.write(parser.format_help())
+        return 2
     try:
-        args = build_parser().parse_args(argv)
+        args = parser.parse_args(argv)
     except SystemExit as exc:  # a usage error (one line, see _Parser) or --help
         return exc.code if isinstance(exc.code, int) else 2
     warnings.simplefilter("once")

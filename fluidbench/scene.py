@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import difflib
 import math
 import warnings
 from collections.abc import Mapping
@@ -22,11 +23,8 @@ from fluidbench import kernels, registry
 from fluidbench.errors import SceneError
 from fluidbench.limits import FLOAT32_SAFE, MAX_CELLS, MAX_FRAME, MAX_PARTICLES, MAX_SAMPLES
 from fluidbench.registry import names
+from fluidbench.shipped import SCENE_DIR
 from fluidbench.tables import Table, read_toml
-
-SCENE_DIR = Path(__file__).resolve().parent.parent / "experiments" / "scenes"
-
-
 
 #: The finest h relative to the domain's largest extent: float32 positions over the extent
 #: resolve about extent / 2^24, and h spans at least 2^8 of those steps.
@@ -242,10 +240,36 @@ class Scene:
             return _parse(raw, self.source)
 
 
+class ShippedSceneWarning(UserWarning):
+    """A bare scene name took the shipped scene, though a folder of that name is here."""
+
+
 def resolve(path: str | Path) -> Path:
+    """A scene file: a path, or a bare name (no folder, no suffix) of a shipped scene.
+
+    A bare name that is both a shipped scene and a file here is refused (say ``./NAME`` for
+    the file); a folder of that name cannot be a scene, so the shipped one is taken and a
+    warning says so.  A path that does not exist is refused here, with the nearest shipped
+    name when it looks like a misspelt one."""
+    text = str(path)
     candidate = Path(path)
-    if not candidate.exists() and candidate.suffix == "" and (SCENE_DIR / f"{path}.toml").exists():
-        return SCENE_DIR / f"{path}.toml"
+    shipped = shipped_scenes()
+    if text in shipped:
+        where = SCENE_DIR / f"{text}.toml"
+        if candidate.is_file():
+            raise SceneError(f"scene {text}: is both a shipped scene ({where}) and the file "
+                             f"./{text} here; give ./{text} for the file or {where} for the "
+                             "shipped one")
+        if candidate.exists():
+            warnings.warn(f"scene {text}: took the shipped scene {where}, not the folder "
+                          f"./{text}", ShippedSceneWarning, stacklevel=3)
+        return where
+    if not candidate.exists():
+        bare = candidate.parent == Path(".") and candidate.suffix in ("", ".toml")
+        close = difflib.get_close_matches(candidate.stem, shipped, n=1) if bare else []
+        hint = f"; did you mean {close[0]}?" if close else ""
+        raise SceneError(f"scene file {text}: cannot read it: no such file, and no shipped "
+                         f"scene is called that{hint} (shipped: {', '.join(shipped)})")
     return candidate
 
 

@@ -116,3 +116,38 @@ def test_each_command_builds_only_what_it_writes(tmp_path, monkeypatch, command,
     assert main([command, "drop", "--samples", "8", "--out", str(tmp_path / f"x{suffix}")]
                 if command != "simulate" else
                 [command, "drop", "--steps", "1", "--out", str(tmp_path / "x.npz")]) == 0
+
+
+def test_a_misspelt_scene_suggests_the_shipped_one(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["simulate", "damm-break", "--out", "s.npz"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "did you mean dam-break?" in err, err
+
+
+def test_a_local_name_of_a_shipped_scene_is_never_taken_silently(tmp_path, capsys,
+                                                                  monkeypatch):
+    """A file here named like a shipped scene is refused (which one was meant?); a folder
+    cannot be a scene, so the shipped one is taken and a warning says so."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "drop").write_text("not a scene")
+    assert main(["simulate", "drop", "--steps", "0", "--out", "s.npz"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "./drop" in err and "shipped" in err, err
+    (tmp_path / "drop").unlink()
+    (tmp_path / "drop").mkdir()
+    assert main(["simulate", "drop", "--steps", "0", "--out", "s.npz"]) == 0
+    assert "took the shipped scene" in capsys.readouterr().err
+
+
+def test_version_and_no_command(capsys):
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.startswith("fluidbench 0.")
+    assert main([]) == 2
+    assert capsys.readouterr().err.startswith("usage: fluidbench")
+
+
+def test_list_names_the_peers_experiment(capsys):
+    assert main(["list", "--profile", "quick"]) == 0
+    out = capsys.readouterr().out
+    assert "\n  peers " in out and "    grid " in out and "    mesh " in out

@@ -20,9 +20,8 @@ from fluidbench.bench.results import COLUMNS, STAGES
 from fluidbench.errors import InputError
 from fluidbench.limits import MAX_POINTS
 from fluidbench.registry import PROFILES
+from fluidbench.shipped import EXPERIMENT_DIR
 from fluidbench.tables import Table, read_toml
-
-EXPERIMENT_DIR = Path(__file__).resolve().parent.parent.parent / "experiments"
 
 
 @dataclass(frozen=True)

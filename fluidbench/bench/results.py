@@ -102,6 +102,8 @@ def commit() -> str:
     """The source commit the numbers come from (``+dirty`` with uncommitted changes outside
     ``reports/``, which a run itself rewrites)."""
     root = Path(__file__).resolve().parent.parent.parent
+    if not (root / "pyproject.toml").is_file():  # an installed package, not a checkout: the
+        return "unknown"  # repository around it (a venv inside another checkout) is not its
     try:
         head = subprocess.run(["git", "rev-parse", "--short=10", "HEAD"], cwd=root,
                               capture_output=True, text=True, check=True).stdout.strip()

@@ -17,8 +17,6 @@ import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-import numpy as np
-
 from fluidbench import outputs
 from fluidbench.errors import DivergedError, FluidbenchError, InputError, Interrupted, one_line
 from fluidbench.limits import FLOAT32_SAFE, MAX_FRAME
@@ -104,37 +102,77 @@ def _print_timings(timings: dict[str, float], renderer: str, clock: str) -> None
 
 
 def _args_simulate(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scene", help="scene TOML file, or the name of a shipped scene")
+    p.add_argument("scene", nargs="?",
+                   help="scene TOML file, or the name of a shipped scene (or give --from)")
+    p.add_argument("--from", dest="start", metavar="STATE.npz",
+                   help="continue the run that wrote STATE.npz (its scene, step and time), "
+                        "exactly as if it had not stopped")
     p.add_argument("--steps", type=positive_int("--steps"), default=100,
                    help="steps to take (default %(default)s; 0: the sort, index and density "
                         "passes of the initial state only)")
     p.add_argument("--surface", action="store_true",
                    help="also run the scene's [surface] (field and marching cubes) in its "
                         "steps, to time it; the state written is the same without it")
-    p.add_argument("--out", required=True, help="STATE.npz to write")
+    p.add_argument("--every", type=positive_int("--every", 1), default=None, metavar="K",
+                   help="write a state every K steps, the first before any, as "
+                        "OUT/state_STEP.npz (default: only the last, to the file OUT)")
+    p.add_argument("--ply", action="store_true",
+                   help="write the particles as PLY point clouds (x, y, z, velocity, density, "
+                        "pressure) instead of .npz; an OUT ending in .ply does too")
+    p.add_argument("--out", required=True,
+                   help="STATE.npz (or .ply) to write; with --every a folder")
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from fluidbench import gl
     from fluidbench.pipeline import Simulation
+    from fluidbench.saved import load_state, save_points, save_state
     from fluidbench.scene import Scene
 
-    scene = Scene.load(args.scene)
+    if (args.scene is None) == (args.start is None):
+        raise InputError("simulate: give either SCENE or --from STATE.npz (exactly one)")
+    snapshot = None
+    if args.start is not None:
+        scene, snapshot = load_state(args.start)
+        inputs = [args.start]
+    else:
+        scene = Scene.load(args.scene)
+        inputs = [scene.source]
     if args.surface and scene.surface is None:
         raise InputError(f"--surface: {scene.source} has no [surface] table")
-    out = output_file(args.out, suffix=".npz", inputs=[scene.source])
+    ply = args.ply or Path(args.out).suffix == ".ply"
+    suffix = ".ply" if ply else ".npz"
+    write = save_points if ply else save_state
+    if args.every is None:
+        out = output_file(args.out, suffix=suffix, inputs=inputs)
+    else:
+        folder = output_folder(args.out)
     with Simulation(scene, "render" if args.surface else "force") as sim:
-        if args.steps == 0:
-            sim.prepare()
+        if snapshot is not None:
+            sim.restore(snapshot)
+        first = sim.steps
+        if args.every is None:
+            if args.steps == 0:
+                sim.prepare()
+            else:
+                with progress(args.steps, scene.name) as bar:
+                    _advance(sim, args.steps, bar)
+            write(out, sim)
+            wrote = str(out)
         else:
+            sim.prepare()  # the densities of the first state (its order is kept: see restore)
+            paths = []
             with progress(args.steps, scene.name) as bar:
-                _advance(sim, args.steps, bar)
-        # STATE.npz is float32 throughout (the API's positions are float64 for far domains)
-        state = {key: value.astype(np.float32) for key, value in sim.state().items()}
-        with outputs.atomic(out) as handle:
-            np.savez(handle, **state)
+                while True:
+                    paths.append(folder / f"state_{sim.steps:06d}{suffix}")
+                    write(paths[-1], sim)
+                    left = first + args.steps - sim.steps
+                    if left == 0:
+                        break
+                    _advance(sim, min(args.every, left), bar)
+            wrote = f"{len(paths)} states to {folder} ({paths[0].name} .. {paths[-1].name})"
         _print_timings(sim.timings, gl.renderer(), sim.timer.clock)
-        print(f"wrote {out} ({scene.n} particles, {sim.steps} steps, t = {sim.time:.4g} s)")
+        print(f"wrote {wrote} ({scene.n} particles, {sim.steps} steps, t = {sim.time:.4g} s)")
     return 0
 
 
@@ -340,11 +378,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _method(text: str) -> str:
-    from fluidbench.registry import MESH_METHODS
-
-    if text not in MESH_METHODS:
+    if text not in _mesh_methods():
         raise argparse.ArgumentTypeError(f"--method {text!r} is not one of "
-                                         f"{', '.join(MESH_METHODS)}")
+                                         f"{', '.join(_mesh_methods())}")
     return text
 
 
@@ -403,20 +439,21 @@ def _scene_source(name: str) -> str:
 def _args_field(p: argparse.ArgumentParser) -> None:
     _surface_args(p)
     p.add_argument("--out", required=True,
-                   help="FIELD.npy: float32 (S, S, S), [i, j, k] = (x, y, z)")
+                   help="FIELD.npz: phi float32 (S, S, S), [i, j, k] = (x, y, z), with its "
+                        "bounds lo, hi, its iso and what made it; FIELD.npy: the array alone")
 
 
 def _cmd_field(args: argparse.Namespace) -> int:
     from fluidbench import gl
+    from fluidbench.saved import save_field
 
-    out = output_file(args.out, suffix=".npy", inputs=[_scene_source(args.scene)])
+    out = output_file(args.out, suffix=".npz", inputs=[_scene_source(args.scene)])
     with _surface_simulation(args, "field") as sim:
         with progress(args.steps, sim.scene.name) as bar:
             _advance(sim, args.steps, bar)
         sim.prepare()
         values = sim.field()
-        with outputs.atomic(out) as handle:
-            np.save(handle, values)
+        save_field(out, values, sim.gpu.grid, sim.surface.iso, sim)
         _print_timings(sim.timings, gl.renderer(), sim.timer.clock)
         print(f"wrote {out} (S = {values.shape[0]}, phi in [{values.min():.4g}, "
               f"{values.max():.4g}], {sim.steps} steps)")
@@ -425,36 +462,50 @@ def _cmd_field(args: argparse.Namespace) -> int:
 
 def _args_mesh(p: argparse.ArgumentParser) -> None:
     _surface_args(p, scene_required=False)
-    p.add_argument("--field", help="FIELD.npy: a float (S, S, S) array instead of a scene")
+    p.add_argument("--field", help="FIELD.npz (or a float (S, S, S) .npy) instead of a scene")
     p.add_argument("--iso", type=number("--iso", math.inf), default=None,
-                   help="iso value (required with --field; default: the scene's)")
+                   help="iso value (default: the scene's, or the FIELD.npz's; required with "
+                        "a .npy)")
     p.add_argument("--bounds", type=number("--bounds"), nargs=6,
                    metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
-                   help="with --field: where samples (0,0,0) and (S-1,S-1,S-1) lie "
-                        "(default the unit cube)")
+                   help="with --field: where samples (0,0,0) and (S-1,S-1,S-1) lie (default: "
+                        "the FIELD.npz's, or the unit cube for a .npy)")
     p.add_argument("--method", type=_method, default=None,
-                   help="classic | geometry | compact (default: the scene's, or classic)")
+                   help=f"{' | '.join(_mesh_methods())} (default: the scene's, or classic)")
+    p.add_argument("--open", action="store_true",
+                   help="plain marching cubes, open where the fluid meets the field's border "
+                        "(default: closed there, as a scene's surface is, every edge shared "
+                        "by two triangles)")
     p.add_argument("--out", required=True, help="MESH.ply to write")
 
 
+def _mesh_methods() -> tuple[str, ...]:
+    from fluidbench.registry import MESH_METHODS
+
+    return tuple(MESH_METHODS)
+
+
 def _cmd_mesh(args: argparse.Namespace) -> int:
+    from fluidbench.saved import load_field
     from fluidbench.stages.mesh import check_iso
-    from fluidbench.surface import load_volume, mesh_of_volume, warn_if_empty, write_mesh
+    from fluidbench.surface import mesh_of_volume, warn_if_empty, write_mesh
 
     if (args.scene is None) == (args.field is None):
-        raise InputError("mesh: give either SCENE or --field FIELD.npy (exactly one)")
+        raise InputError("mesh: give either SCENE or --field FIELD.npz (exactly one)")
     if args.field is not None:
-        if args.iso is None:
-            raise InputError("--iso is required with --field")
         if args.steps or args.samples:
             raise InputError("--steps and --samples need a SCENE, not --field")
-        iso = check_iso(args.iso)
         out = output_file(args.out, suffix=".ply", inputs=[args.field])
-        values = load_volume(args.field)
+        field = load_field(args.field)
+        if args.iso is None and field.iso is None:
+            raise InputError(f"--iso is required with --field {args.field} (a .npy holds no "
+                             "iso value)")
+        iso = check_iso(args.iso if args.iso is not None else field.iso)
+        values = field.values
         bounds = ((args.bounds[:3], args.bounds[3:]) if args.bounds is not None
-                  else ((0.0, 0.0, 0.0), (1.0, 1.0, 1.0)))
+                  else field.bounds or ((0.0, 0.0, 0.0), (1.0, 1.0, 1.0)))
         method = args.method or "classic"
-        mesh = mesh_of_volume(values, iso, method, bounds)
+        mesh = mesh_of_volume(values, iso, method, bounds, closed=not args.open)
         source = f"{args.field} iso {iso:g}"
     else:
         if args.bounds is not None:
@@ -463,6 +514,7 @@ def _cmd_mesh(args: argparse.Namespace) -> int:
         with _surface_simulation(args, "mesh", args.method) as sim:
             if args.iso is not None:
                 sim.surface.iso = check_iso(args.iso)
+            sim.surface.mesher.closed = not args.open
             with progress(args.steps, sim.scene.name) as bar:
                 _advance(sim, args.steps, bar)
             sim.prepare()
@@ -472,9 +524,10 @@ def _cmd_mesh(args: argparse.Namespace) -> int:
             source = (f"{sim.scene.name} after {sim.steps} steps, S {sim.gpu.grid.samples}, "
                       f"iso {iso:g}")
     warn_if_empty(mesh, values, iso)
-    write_mesh(mesh, out, f"fluidbench marching cubes ({method}): {source}")
+    write_mesh(mesh, out, f"fluidbench marching cubes ({method}"
+                          f"{', open' if args.open else ''}): {source}")
     print(f"wrote {out} ({mesh.n_triangles} triangles, {len(mesh.vertices)} vertices, "
-          f"method {method})")
+          f"method {method}, {'open' if args.open else 'closed'} at the border)")
     return 0
 
 
@@ -493,11 +546,18 @@ def _args_render(p: argparse.ArgumentParser) -> None:
     p.add_argument("--particles", action="store_true", help="draw the particles as points too")
     p.add_argument("--method", type=_method, default=None,
                    help="marching-cubes form (default: the scene's)")
+    p.add_argument("--mesh-every", type=positive_int("--mesh-every", 1), default=None,
+                   metavar="K", help="also write the mesh every K steps (a multiple of "
+                                     "--every) as OUT/mesh_STEP.ply (default: none)")
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
     from fluidbench.stages.render import Renderer, save_png, video_writer
+    from fluidbench.surface import write_mesh
 
+    if args.mesh_every is not None and args.mesh_every % args.every:
+        raise InputError(f"--mesh-every {args.mesh_every}: must be a multiple of --every "
+                         f"{args.every} (a mesh is taken from a drawn frame's state)")
     folder = output_folder(args.out)
     video = None
     if args.video:
@@ -522,6 +582,10 @@ def _cmd_render(args: argparse.Namespace) -> int:
                         path = folder / f"frame_{sim.steps:06d}.png"
                         save_png(image, path)
                         frames.append(path)
+                        if args.mesh_every and sim.steps % args.mesh_every == 0:
+                            write_mesh(sim.mesh(), folder / f"mesh_{sim.steps:06d}.ply",
+                                       f"fluidbench marching cubes of {sim.scene.name}, "
+                                       f"step {sim.steps}")
                         if video is not None:
                             video.append(image)
                         if sim.steps + args.every > args.steps:

@@ -25,6 +25,8 @@ coherence); ``ids`` maps slots back to particle ids for :meth:`Simulation.state`
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
 from fluidbench import kernels, registry
@@ -312,6 +314,34 @@ class Simulation:
         return {"position": g.position.front.read()[:, :3],
                 "velocity": g.velocity.front.read()[:, :3], "ids": g.ids.front.read(),
                 "density": g.density.read()}
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """What continues this run exactly (:meth:`restore`): the GPU's particle arrays in
+        their slots (the order of the last sort, which the next step's sums follow), its
+        clock (dt, time), the walls compiled in and the step."""
+        self.check()
+        g = self.gpu
+        return {"position": g.position.front.read()[:, :3], "velocity":
+                g.velocity.front.read()[:, :3], "ids": g.ids.front.read(),
+                "clock": g.clock.front.read().reshape(-1)[:4],
+                "walls": np.asarray(self.walls), "step": np.asarray(self.steps)}
+
+    def restore(self, snapshot: Mapping[str, np.ndarray]) -> None:
+        """Continue from a :meth:`snapshot` of a simulation of the same scene: the steps that
+        follow are those the snapshotted run would have taken, bit for bit."""
+        n = np.shape(snapshot["position"])[0]
+        if n != self.n:
+            raise SceneError(f"{self.scene.source}: the saved state has {n} particles, the "
+                             f"scene {self.n}")
+        g = self.gpu
+        for name in ("position", "velocity"):
+            padded = np.zeros((self.n, 4), dtype=np.float32)
+            padded[:, :3] = snapshot[name]
+            getattr(g, name).front.upload(padded)
+        g.ids.front.upload(np.asarray(snapshot["ids"], dtype=np.int32))
+        g.clock.front.upload(np.asarray(snapshot["clock"], dtype=np.float32)[None])
+        g.step = int(snapshot["step"])
+        self._use_walls(int(snapshot["walls"]))
 
     def damp(self) -> None:
         """Every velocity to zero, between steps (dynamic relaxation: the way to a static

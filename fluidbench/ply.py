@@ -67,3 +67,45 @@ def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     vertices = np.stack([vert[k] for k in ("x", "y", "z")], axis=1)
     normals = np.stack([vert[k] for k in ("nx", "ny", "nz")], axis=1)
     return vertices, normals, face["index"].astype(np.int64)
+
+
+def write_points(path: str | Path, positions: np.ndarray, attributes: dict[str, np.ndarray],
+                 comment: str = "") -> None:
+    """A point cloud: vertices x, y, z and one float property per named (N,) or (N, 3)
+    attribute (a vector becomes NAME_x, NAME_y, NAME_z), no faces."""
+    positions = np.asarray(positions)
+    columns = {"x": positions[:, 0], "y": positions[:, 1], "z": positions[:, 2]}
+    for name, values in attributes.items():
+        values = np.asarray(values)
+        if values.ndim == 2:
+            columns.update({f"{name}_{axis}": values[:, k] for k, axis in enumerate("xyz")})
+        else:
+            columns[name] = values
+    for name, values in columns.items():
+        big = np.asarray(values, dtype=np.float64)
+        if len(big) != len(positions):
+            raise ValueError(f"{name}: {len(big)} values for {len(positions)} points")
+        if not np.all(np.isfinite(big)) or np.any(np.abs(big) > np.finfo(np.float32).max):
+            raise ValueError(f"the points' {name} are not all finite in float32; not written")
+    vert = np.empty(len(positions), np.dtype([(name, "<f4") for name in columns]))
+    for name, values in columns.items():
+        vert[name] = values
+    lines = ["ply", "format binary_little_endian 1.0"]
+    lines += [f"comment {line}" for line in comment.splitlines() if line]
+    lines += [f"element vertex {len(vert)}"]
+    lines += [f"property float {name}" for name in columns] + ["end_header"]
+    with atomic(path) as out:
+        out.write(("\n".join(lines) + "\n").encode("ascii"))
+        out.write(vert.tobytes())
+
+
+def read_points(path: str | Path) -> dict[str, np.ndarray]:
+    """The float properties of a point cloud :func:`write_points` wrote, by name."""
+    data = Path(path).read_bytes()
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    header = data[:end].decode("ascii").splitlines()
+    count = next(int(line.split()[2]) for line in header if line.startswith("element vertex"))
+    names = [line.split()[2] for line in header if line.startswith("property float")]
+    vert = np.frombuffer(data, np.dtype([(name, "<f4") for name in names]), count=count,
+                         offset=end)
+    return {name: vert[name].copy() for name in names}

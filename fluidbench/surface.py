@@ -17,13 +17,12 @@ from pathlib import Path
 import numpy as np
 
 from fluidbench import registry
-from fluidbench.errors import InputError, SceneError
+from fluidbench.errors import SceneError
 from fluidbench.gl import GpuArray, StageTimer
 from fluidbench.ply import write_ply
 from fluidbench.scene import Scene
 from fluidbench.stages import State
 from fluidbench.stages.field import (
-    MAX_SAMPLES,
     SampleGrid,
     as_volume,
     field_components,
@@ -135,29 +134,6 @@ def surface_scene(scene: Scene, samples: int | None = None, method: str | None =
     return scene.with_values(values) if values else scene
 
 
-def load_volume(path: str | Path) -> np.ndarray:
-    """A scalar field file: a float (S, S, S) .npy, S >= 2, finite values."""
-    try:
-        values = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as exc:
-        raise InputError(f"--field {path}: cannot read a .npy array "
-                         f"({exc or 'the file is empty'})") from exc
-    if not isinstance(values, np.ndarray) or values.ndim != 3:
-        raise InputError(f"--field {path}: must be a 3-D array (S, S, S), got shape "
-                         f"{np.shape(values)}")
-    if len(set(values.shape)) != 1:
-        raise InputError(f"--field {path}: must be cubic (S, S, S), got shape {values.shape}")
-    if values.dtype.kind != "f":
-        raise InputError(f"--field {path}: dtype must be float32 or float64, got {values.dtype}")
-    if not 2 <= values.shape[0] <= MAX_SAMPLES:
-        raise InputError(f"--field {path}: S = {values.shape[0]} is out of range: must be "
-                         f"2..{MAX_SAMPLES}")
-    if not np.all(np.isfinite(values)):
-        raise InputError(f"--field {path}: holds {int(np.sum(~np.isfinite(values)))} non-finite "
-                         "values")
-    return values
-
-
 class EmptySurfaceWarning(UserWarning):
     """The iso value does not cross the field: the mesh is empty."""
 
@@ -175,10 +151,12 @@ def warn_if_empty(mesh: Mesh, values: np.ndarray, iso: float) -> None:
 
 
 def mesh_of_volume(values: np.ndarray, iso: float, method: str,
-                   bounds: tuple[Sequence[float], Sequence[float]] = ((0, 0, 0), (1, 1, 1))
-                   ) -> Mesh:
+                   bounds: tuple[Sequence[float], Sequence[float]] = ((0, 0, 0), (1, 1, 1)),
+                   closed: bool = False) -> Mesh:
     """Marching cubes (a GPU form) of an (S, S, S) array indexed [i, j, k]; sample (0, 0, 0)
     at ``bounds[0]``, (S-1, S-1, S-1) at ``bounds[1]``; normals from central differences.
+    ``closed``: the border samples read as outside, so a surface that reaches the border
+    (fluid resting on a wall) is closed just inside it, as a scene's surface is.
 
     The field and the iso value are divided by their largest magnitude, and the differences
     taken in units of the finest sample spacing, before anything reaches float32: marching
@@ -192,7 +170,7 @@ def mesh_of_volume(values: np.ndarray, iso: float, method: str,
         values, iso = values / scale, iso / scale
     spacing = np.asarray(grid.spacing)
     return gpu_marching_cubes(from_volume(values, spacing / spacing.min()), grid, iso,
-                              registry.MESH_METHODS[method].on("vertex"))
+                              registry.MESH_METHODS[method].on("vertex"), closed)
 
 
 def write_mesh(mesh: Mesh, path: str | Path, comment: str = "") -> None:

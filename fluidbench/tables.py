@@ -190,3 +190,64 @@ class Table:
 def _short(value: Any) -> str:
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
+
+
+def to_toml(raw: Mapping[str, Any]) -> str:
+    """A parsed TOML document (tables, arrays of tables, strings, numbers, booleans, lists
+    of them) as TOML text that reads back to the same dict: what a scene was built from,
+    stored beside the results it made."""
+    lines: list[str] = []
+    _toml_table(raw, [], lines)
+    return "\n".join(lines) + "\n"
+
+
+def _toml_key(key: str) -> str:
+    return key if _NAME.match(key) else _toml_value(key)
+
+
+def _toml_value(value: Any) -> str:
+    import json
+
+    import numpy as np
+
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, bool | np.bool_):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value)  # JSON's escapes are TOML's basic string's
+    if isinstance(value, int | np.integer):
+        return str(int(value))
+    if isinstance(value, float | np.floating):
+        value = float(value)
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, Mapping):
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(v)}"
+                               for k, v in value.items()) + "}"
+    raise TypeError(f"cannot write {type(value).__name__} as TOML")
+
+
+def _is_tables(value: Any) -> bool:
+    return isinstance(value, list) and bool(value) and all(isinstance(v, Mapping) for v in value)
+
+
+def _toml_table(table: Mapping[str, Any], path: list[str], lines: list[str]) -> None:
+    nested = {k: v for k, v in table.items() if isinstance(v, Mapping) or _is_tables(v)}
+    for key, value in table.items():
+        if key not in nested:
+            lines.append(f"{_toml_key(key)} = {_toml_value(value)}")
+    for key, value in nested.items():
+        name = ".".join(_toml_key(k) for k in [*path, key])
+        if isinstance(value, Mapping):
+            lines += ["", f"[{name}]"]
+            _toml_table(value, [*path, key], lines)
+        else:
+            for item in value:
+                lines += ["", f"[[{name}]]"]
+                _toml_table(item, [*path, key], lines)

@@ -21,7 +21,8 @@ def test_simulate_writes_state(tmp_path, capsys):
     n = state["position"].shape[0]
     assert state["position"].shape == (n, 3) and state["velocity"].shape == (n, 3)
     assert state["density"].shape == (n,) and state["pressure"].shape == (n,)
-    assert all(state[k].dtype == np.float32 for k in state.files)
+    assert all(state[k].dtype == np.float32 for k in ("position", "velocity", "density",
+                                                      "pressure"))
     printed = capsys.readouterr().out
     for stage in ("sort", "index", "density", "force"):
         assert stage in printed

@@ -169,3 +169,44 @@ def test_a_render_that_diverges_says_which_frames_it_kept(ctx, tmp_path, capsys)
     assert kept and "frame_000000.png" in kept and "frame_000040.png" not in kept
     assert (f"kept the one frame drawn before it (of a state within the bound): "
             f"{out / kept[0]}" if len(kept) == 1 else f"kept the {len(kept)} frames") in err[0]
+
+
+def test_a_field_file_carries_its_bounds_and_iso(ctx, tmp_path, capsys):
+    """FIELD.npz holds where its samples lie and its iso, so mesh --field needs neither; its
+    mesh is closed at the border as the scene's own is (the pool rests on the floor and the
+    walls: plain marching cubes, --open, leaves it open there)."""
+    field = tmp_path / "field.npz"
+    assert main(["field", "drop", "--samples", "24", "--out", str(field)]) == 0
+    data = np.load(field)
+    assert data["phi"].shape == (24, 24, 24) and float(data["iso"]) == 0.5
+    np.testing.assert_array_equal(data["lo"], [0, 0, 0])
+    np.testing.assert_array_equal(data["hi"], [1, 1, 1])
+    assert "[surface]" in str(data["scene"]) and int(data["step"]) == 0
+    closed, opened, scene = (tmp_path / f"{n}.ply" for n in ("closed", "open", "scene"))
+    assert main(["mesh", "--field", str(field), "--out", str(closed)]) == 0
+    assert main(["mesh", "--field", str(field), "--open", "--out", str(opened)]) == 0
+    assert main(["mesh", "drop", "--samples", "24", "--method", "classic", "--out",
+                 str(scene)]) == 0
+    from fluidbench.stages.mesh import Mesh
+
+    def edge_use(path):
+        v, n, f = read_ply(path)
+        return Mesh(v, n, f, np.arange(len(v))).edge_use()
+
+    assert np.all(edge_use(closed) == 2) and np.any(edge_use(opened) == 1)
+    np.testing.assert_array_equal(read_ply(closed)[2], read_ply(scene)[2])
+    np.testing.assert_allclose(read_ply(closed)[0], read_ply(scene)[0], atol=1e-6)
+
+
+def test_render_writes_the_mesh_sequence_beside_the_frames(ctx, small_scene, tmp_path,
+                                                           capsys):
+    out = tmp_path / "frames"
+    assert main(["render", str(small_scene), "--steps", "4", "--every", "2", "--mesh-every",
+                 "4", "--size", "32x24", "--out", str(out)]) == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert [n for n in names if n.startswith("mesh_")] == ["mesh_000000.ply", "mesh_000004.ply"]
+    assert len(read_ply(out / "mesh_000004.ply")[2]) > 0
+    assert main(["render", str(small_scene), "--every", "2", "--mesh-every", "3", "--out",
+                 str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--mesh-every 3" in err and "--every 2" in err

@@ -24,12 +24,25 @@ from fluidbench.outputs import output_file, output_folder
 from fluidbench.registry import PROFILES
 
 
+class _Help(argparse.HelpFormatter):
+    """Every option's help says its default: its own words where it has them, else
+    ``(default: VALUE)``."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if ("default" in text or not action.option_strings
+                or action.default in (None, False, argparse.SUPPRESS)):
+            return text
+        return f"{text} (default: %(default)s)"
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse, but a usage error is one line and exit 2 (argparse prints usage first), and
     a negative number in scientific notation (``--eye -1e3 0 0``) is a value, not an option
     (argparse's own test knows ``-5`` and ``-.5`` only)."""
 
     def __init__(self, *args: object, **kwargs: object) -> None:
+        kwargs.setdefault("formatter_class", _Help)
         super().__init__(*args, **kwargs)  # type: ignore[arg-type]
         self._negative_number_matcher = re.compile(
             r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$", re.IGNORECASE)
@@ -80,13 +93,11 @@ def device_label(text: str) -> str:
 
 
 def progress(total: int, desc: str):  # type: ignore[no-untyped-def]
-    """A progress bar on stderr, only when stderr is a terminal: a log or a pipe gets the
-    command's one-line result and, on failure, its one-line message, and no carriage-return
-    redraws between them."""
-    from tqdm import tqdm
+    """Progress of ``total`` steps on stderr: a bar on a terminal, plain lines in a log
+    (:mod:`fluidbench.progress`)."""
+    from fluidbench.progress import Progress
 
-    return tqdm(total=total, desc=desc, unit="step", leave=False,
-                disable=not sys.stderr.isatty(), file=sys.stderr)
+    return Progress(total, desc)
 
 
 def _print_timings(timings: dict[str, float], renderer: str, clock: str) -> None:
@@ -106,7 +117,7 @@ def _args_simulate(p: argparse.ArgumentParser) -> None:
                    help="scene TOML file, or the name of a shipped scene (or give --from)")
     p.add_argument("--from", dest="start", metavar="STATE.npz",
                    help="continue the run that wrote STATE.npz (its scene, step and time), "
-                        "exactly as if it had not stopped")
+                        "exactly as if it had not stopped (default: start the SCENE afresh)")
     p.add_argument("--steps", type=positive_int("--steps"), default=100,
                    help="steps to take (default %(default)s; 0: the sort, index and density "
                         "passes of the initial state only)")
@@ -119,6 +130,7 @@ def _args_simulate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ply", action="store_true",
                    help="write the particles as PLY point clouds (x, y, z, velocity, density, "
                         "pressure) instead of .npz; an OUT ending in .ply does too")
+    _particles_arg(p)
     p.add_argument("--out", required=True,
                    help="STATE.npz (or .ply) to write; with --every a folder")
 
@@ -127,16 +139,18 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from fluidbench import gl
     from fluidbench.pipeline import Simulation
     from fluidbench.saved import load_state, save_points, save_state
-    from fluidbench.scene import Scene
 
     if (args.scene is None) == (args.start is None):
         raise InputError("simulate: give either SCENE or --from STATE.npz (exactly one)")
     snapshot = None
     if args.start is not None:
+        if args.particles is not None:
+            raise InputError("--particles goes with a SCENE: --from continues a state with "
+                             "its own particles")
         scene, snapshot = load_state(args.start)
         inputs = [args.start]
     else:
-        scene = Scene.load(args.scene)
+        scene = _load_scene(args)
         inputs = [scene.source]
     if args.surface and scene.surface is None:
         raise InputError(f"--surface: {scene.source} has no [surface] table")
@@ -202,7 +216,8 @@ def _cmd_device(args: argparse.Namespace) -> int:
 def _profile_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--profile", choices=tuple(PROFILES), default="default",
                    help="sweep sizes: " + "; ".join(f"{c.name}, {c.help}"
-                                                    for c in PROFILES.values()))
+                                                    for c in PROFILES.values())
+                        + " (default: %(default)s)")
     for name in ("quick", "full"):
         p.add_argument(f"--{name}", dest="profile", action="store_const", const=name,
                        help=f"the same as --profile {name}")
@@ -259,7 +274,8 @@ def _args_run(p: argparse.ArgumentParser) -> None:
                                       "you know; needs the peers extra) or a .toml file")
     _profile_arg(p)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="change a parameter or replace a sweep axis (N=1024,4096)")
+                   help="change a parameter or replace a sweep axis (N=1024,4096; "
+                        "scene=PATH.toml runs your own scene; default: none)")
     p.add_argument("--variants", help="comma-separated variants to measure (default: the "
                                       "experiment's)")
     p.add_argument("--device-label", type=device_label,
@@ -396,11 +412,31 @@ def _size(text: str) -> tuple[int, int]:
     return width, height
 
 
+def _particles_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--particles", type=positive_int("--particles", 2), default=None,
+                   metavar="N", help="scale the scene to about N particles: spacing, h, the "
+                                     "cells and dt shrink together (default: the scene's own)")
+
+
+def _load_scene(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    """The command's scene, scaled to ``--particles`` N when given."""
+    from fluidbench.scene import Scene
+
+    scene = Scene.load(args.scene)
+    if args.particles is not None:
+        if scene.raw.get("particles"):
+            raise InputError(f"--particles {args.particles}: {scene.source} places particles "
+                             "one by one ([[particles]]); only [[fluid]] boxes can be scaled")
+        scene = scene.scaled(args.particles)
+    return scene
+
+
 def _surface_args(p: argparse.ArgumentParser, scene_required: bool = True) -> None:
     p.add_argument("scene", nargs=None if scene_required else "?",
                    help="scene TOML file, or the name of a shipped scene")
     p.add_argument("--steps", type=positive_int("--steps"), default=0,
-                   help="simulation steps before the surface is taken (default 0)")
+                   help="simulation steps before the surface is taken (default %(default)s)")
+    _particles_arg(p)
     p.add_argument("--samples", type=positive_int("--samples", 2), default=None,
                    help="S samples per axis (default: the scene's [surface] samples)")
 
@@ -410,10 +446,9 @@ def _surface_simulation(args: argparse.Namespace, upto: str,  # type: ignore[no-
     """A Simulation of the scene built up to the stage ``upto``, whose surface runs only when
     asked (``prepare``)."""
     from fluidbench.pipeline import Simulation
-    from fluidbench.scene import Scene
     from fluidbench.surface import surface_scene
 
-    scene = surface_scene(Scene.load(args.scene), args.samples, method)
+    scene = surface_scene(_load_scene(args), args.samples, method)
     sim = Simulation(scene, upto)
     assert sim.surface is not None
     sim.surface.every = 0
@@ -462,7 +497,8 @@ def _cmd_field(args: argparse.Namespace) -> int:
 
 def _args_mesh(p: argparse.ArgumentParser) -> None:
     _surface_args(p, scene_required=False)
-    p.add_argument("--field", help="FIELD.npz (or a float (S, S, S) .npy) instead of a scene")
+    p.add_argument("--field", help="FIELD.npz (or a float (S, S, S) .npy) instead of a scene "
+                                   "(default: the SCENE's own field)")
     p.add_argument("--iso", type=number("--iso", math.inf), default=None,
                    help="iso value (default: the scene's, or the FIELD.npz's; required with "
                         "a .npy)")
@@ -535,15 +571,32 @@ def _args_render(p: argparse.ArgumentParser) -> None:
     _surface_args(p)
     p.set_defaults(steps=100)
     p.add_argument("--every", type=positive_int("--every", 1), default=10,
-                   help="steps between frames (default 10)")
+                   help="steps between frames (default %(default)s)")
     p.add_argument("--out", required=True, help="folder for frame_STEP.png")
-    p.add_argument("--video", help="also write FILE.mp4 (needs the 'video' extra)")
+    p.add_argument("--video", help="also write FILE.mp4 (needs the video extra; default: none)")
+    p.add_argument("--fps", type=positive_int("--fps", 1), default=30,
+                   help="the video's frames per second (default %(default)s)")
     p.add_argument("--size", type=_size, default=None, help="WxH (default: the scene camera's)")
     p.add_argument("--eye", type=number("--eye", FLOAT32_SAFE**0.5), nargs=3,
-                   metavar=("X", "Y", "Z"), help="camera position")
+                   metavar=("X", "Y", "Z"), help="camera position (default: the scene's)")
     p.add_argument("--target", type=number("--target", FLOAT32_SAFE**0.5), nargs=3,
-                   metavar=("X", "Y", "Z"), help="point the camera looks at")
-    p.add_argument("--particles", action="store_true", help="draw the particles as points too")
+                   metavar=("X", "Y", "Z"),
+                   help="point the camera looks at (default: the scene's)")
+    p.add_argument("--points", action="store_true",
+                   help="draw the particles as points too (default: as the scene's camera "
+                        "says; a scene without [surface] draws them always)")
+    p.add_argument("--colour-by", choices=("speed", "density", "pressure"), default=None,
+                   help="colour the particles by this, with a colour bar (default: one "
+                        "colour); implies --points")
+    p.add_argument("--range", type=number("--range"), nargs=2, metavar=("LO", "HI"),
+                   default=None, help="the values at the colour map's ends (default: speed "
+                                      "0..sqrt(2 g H), density rho0 -+2 %%, pressure "
+                                      "0..rho0 g H, H the domain's height)")
+    p.add_argument("--overlay", action="store_true",
+                   help="write the step and the simulated time into each frame (default: "
+                        "none)")
+    p.add_argument("--no-tank", dest="tank", action="store_false",
+                   help="leave out the domain's edges and floor (default: drawn)")
     p.add_argument("--method", type=_method, default=None,
                    help="marching-cubes form (default: the scene's)")
     p.add_argument("--mesh-every", type=positive_int("--mesh-every", 1), default=None,
@@ -552,33 +605,54 @@ def _args_render(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
-    from fluidbench.stages.render import Renderer, save_png, video_writer
-    from fluidbench.surface import write_mesh
+    from fluidbench.pipeline import Simulation
+    from fluidbench.stages.render import COLOUR_BY, Renderer, annotate, save_png, video_writer
+    from fluidbench.surface import surface_scene, write_mesh
 
     if args.mesh_every is not None and args.mesh_every % args.every:
         raise InputError(f"--mesh-every {args.mesh_every}: must be a multiple of --every "
                          f"{args.every} (a mesh is taken from a drawn frame's state)")
+    if args.range is not None and not args.range[0] < args.range[1]:
+        raise InputError(f"--range {args.range[0]:g} {args.range[1]:g}: LO must be below HI")
+    if args.range is not None and args.colour_by is None:
+        raise InputError("--range goes with --colour-by")
+    scene = _load_scene(args)
+    particles_only = scene.surface is None and args.samples is None
+    if particles_only and (args.method or args.mesh_every):
+        raise InputError(f"--method and --mesh-every need a surface: {scene.source} has no "
+                         "[surface] table (add one, or give --samples S)")
+    if not particles_only:
+        scene = surface_scene(scene, args.samples, args.method)
+    width, height = args.size or scene.camera.size
+    if args.video and (width % 2 or height % 2):
+        raise InputError(f"--video: the frame size {width}x{height} must be even in both "
+                         "(H.264's 4:2:0 colour); give --size with even numbers")
     folder = output_folder(args.out)
-    video = None
     if args.video:
         out_video = output_file(args.video, "--video", suffix=".mp4")
-    with _surface_simulation(args, "render", args.method) as sim:
-        if args.size or args.eye or args.target or args.particles:
-            sim.use_renderer(Renderer(sim.scene, args.size, args.eye, args.target,
-                                      True if args.particles else None))
+    video = None
+    with Simulation(scene, "render") as sim:
+        if sim.surface is not None:
+            sim.surface.every = 0
+        points = args.points or particles_only or args.colour_by is not None
+        sim.use_renderer(Renderer(sim.scene, args.size, args.eye, args.target,
+                                  True if points else None, args.colour_by,
+                                  tuple(args.range) if args.range else None, args.tank))
+        bar_of = None
+        if args.colour_by is not None:
+            low, high = sim.renderer.range
+            bar_of = (f"{args.colour_by} ({COLOUR_BY[args.colour_by][1]})", low, high)
         if args.video:
-            width, height = sim.renderer.frame.size
-            if width % 2 or height % 2:
-                raise InputError(f"--video: the frame size {width}x{height} must be even in "
-                                 "both (H.264's 4:2:0 colour); give --size with even numbers")
-            video = video_writer(out_video)
+            video = video_writer(out_video, args.fps)
         frames: list[Path] = []
         try:
             with progress(args.steps, sim.scene.name) as bar:
                 try:
                     while True:
                         sim.prepare()
-                        image = sim.image()
+                        text = (f"step {sim.steps}  t = {sim.time:.4f} s" if args.overlay
+                                else None)
+                        image = annotate(sim.image(), text, bar_of)
                         path = folder / f"frame_{sim.steps:06d}.png"
                         save_png(image, path)
                         frames.append(path)
@@ -760,6 +834,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # a usage error (one line, see _Parser) or --help
         return exc.code if isinstance(exc.code, int) else 2
     warnings.simplefilter("once")
+    # Python's own default: an unclosed file is for a library's developers (a failed ffmpeg
+    # leaves its pipe to the collector), not a line for the user
+    warnings.simplefilter("ignore", ResourceWarning)
     shown = warnings.showwarning
     warnings.showwarning = _one_line_warning
     previous = signal.signal(signal.SIGTERM, _terminate)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from fluidbench.cli import main
+from fluidbench.scene import Scene
 
 
 def run_cli(*args):
@@ -152,3 +153,66 @@ def test_list_names_the_peers_experiment(capsys):
     assert main(["list", "--profile", "quick"]) == 0
     out = capsys.readouterr().out
     assert "\n  peers " in out and "    grid " in out and "    mesh " in out
+
+
+def test_every_option_says_its_default():
+    """An option's help names its default (a value, or words: "the scene's", "none"); flags,
+    which are off unless given, and required options have none to say."""
+    import argparse
+
+    from fluidbench.cli import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    silent = []
+    for name, command in sub.choices.items():
+        formatter = command._get_formatter()
+        for action in command._actions:
+            if (not action.option_strings or action.required or action.nargs == 0
+                    or isinstance(action, argparse._HelpAction)):
+                continue
+            text = formatter._expand_help(action) if action.help else ""
+            if "default" not in text:
+                silent.append(f"{name} {action.option_strings[0]}")
+    assert not silent, f"options whose help does not say their default: {silent}"
+    render = sub.choices["render"]
+    steps = next(a for a in render._actions if a.dest == "steps")
+    assert "(default 100)" in render._get_formatter()._expand_help(steps)
+    mesh = sub.choices["mesh"]
+    method = next(a for a in mesh._actions if a.dest == "method")
+    assert "compact" in method.help
+
+
+def test_particles_scales_a_scene(tmp_path, capsys):
+    out = tmp_path / "s.npz"
+    assert main(["simulate", "dam-break", "--particles", "2000", "--steps", "1", "--out",
+                 str(out)]) == 0
+    n = np.load(out)["position"].shape[0]
+    assert n == Scene.load("dam-break").scaled(2000).n and 1000 < n < 4000
+    field = tmp_path / "f.npz"
+    assert main(["field", "drop", "--particles", "3000", "--samples", "8", "--out",
+                 str(field)]) == 0
+    assert "scaled" not in capsys.readouterr().err
+    scene = tmp_path / "points.toml"
+    scene.write_text('[sph]\nsmoothing_length = 0.1\ndt = 1e-4\n[[particles]]\n'
+                     'position = [[0.5, 0.5, 0.5]]\nspacing = 0.05\n')
+    assert main(["simulate", str(scene), "--particles", "100", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--particles" in err and "[[particles]]" in err
+
+
+def test_run_takes_your_own_scene(tmp_path, capsys):
+    from pathlib import Path
+
+    from fluidbench.bench.results import read_one
+
+    mine = tmp_path / "mine.toml"
+    mine.write_text(Path(Scene.load("column").source).read_text()
+                    .replace('name = "column"', 'name = "mine"'))
+    assert main(["run", "update_vs_particles", "--quick", "--set", f"scene={mine}",
+                 "--set", "N=600", "--out", str(tmp_path / "r")]) == 0
+    rows = read_one(tmp_path / "r" / "data" / "update_vs_particles.csv")
+    assert set(rows["scene"]) == {str(mine)}
+    assert main(["run", "update_vs_particles", "--quick", "--set", "scene=nope.toml",
+                 "--out", str(tmp_path / "r")]) == 2
+    assert "or a scene .toml file" in capsys.readouterr().err

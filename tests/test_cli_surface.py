@@ -66,7 +66,7 @@ def test_field_then_mesh_from_file_equals_mesh_of_scene(ctx, small_scene, tmp_pa
 def test_render_writes_frames(ctx, small_scene, tmp_path):
     out = tmp_path / "frames"
     assert main(["render", str(small_scene), "--steps", "4", "--every", "2", "--out", str(out),
-                 "--size", "64x48", "--particles"]) == 0
+                 "--size", "64x48", "--points"]) == 0
     names = sorted(p.name for p in out.iterdir())
     assert names == ["frame_000000.png", "frame_000002.png", "frame_000004.png"]
     from PIL import Image
@@ -210,3 +210,48 @@ def test_render_writes_the_mesh_sequence_beside_the_frames(ctx, small_scene, tmp
                  str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--mesh-every 3" in err and "--every 2" in err
+
+
+def test_render_draws_particles_of_a_scene_without_surface(ctx, tmp_path, capsys):
+    out = tmp_path / "frames"
+    assert main(["render", "column", "--steps", "2", "--every", "2", "--size", "64x48",
+                 "--colour-by", "speed", "--overlay", "--out", str(out)]) == 0
+    from PIL import Image
+
+    with Image.open(out / "frame_000002.png") as image:
+        pixels = np.asarray(image).astype(int)
+    assert pixels.std() > 10  # not a blank frame
+    assert main(["render", "column", "--method", "compact", "--out", str(tmp_path / "x")]) == 2
+    assert "[surface]" in capsys.readouterr().err
+
+
+def test_render_video_fps_and_a_failed_video_is_an_error(ctx, small_scene, tmp_path, capsys,
+                                                         monkeypatch):
+    pytest.importorskip("imageio_ffmpeg")
+    import imageio.v2 as imageio
+
+    video = tmp_path / "v.mp4"
+    assert main(["render", str(small_scene), "--steps", "2", "--every", "1", "--fps", "5",
+                 "--size", "32x24", "--out", str(tmp_path / "f"), "--video", str(video)]) == 0
+    with imageio.get_reader(str(video)) as reader:
+        assert reader.get_meta_data()["fps"] == 5
+    capsys.readouterr()
+    monkeypatch.setenv("IMAGEIO_FFMPEG_EXE", "/bin/false")  # an encoder that fails
+    failed = tmp_path / "failed.mp4"
+    assert main(["render", str(small_scene), "--steps", "2", "--every", "1", "--size", "32x24",
+                 "--out", str(tmp_path / "g"), "--video", str(failed)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--video" in err and "ffmpeg" in err, err
+    assert not failed.exists() and not list(tmp_path.glob(".failed*"))
+
+
+def test_an_odd_frame_size_for_a_video_is_refused_before_any_work(small_scene, tmp_path,
+                                                                  capsys, monkeypatch):
+    from fluidbench import pipeline
+
+    monkeypatch.setattr(pipeline, "Simulation", None)  # building one would fail the test
+    assert main(["render", str(small_scene), "--size", "33x24", "--out", str(tmp_path / "f"),
+                 "--video", str(tmp_path / "v.mp4")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "33x24" in err and "even" in err
+    assert not (tmp_path / "f").exists()

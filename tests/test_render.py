@@ -80,3 +80,53 @@ def test_both_forms_draw_the_same_picture(ctx):
     assert np.mean(np.any(images["classic"] != images["geometry"], axis=2)) < 0.002
     field.release()
     frame.release()
+
+
+def column_frame(**options):
+    from fluidbench.stages.render import Renderer
+
+    scene = Scene.load("column")
+    with Simulation(scene, "render") as sim:
+        sim.use_renderer(Renderer(scene, (160, 120), particles=True, **options))
+        sim.step(2)
+        sim.prepare()
+        return sim.image().astype(int)
+
+
+def test_the_tank_is_drawn_and_can_be_left_out(ctx):
+    from fluidbench.stages.render import EDGE_COLOUR
+
+    edge = np.round(np.asarray(EDGE_COLOUR) * 255)
+    with_tank, without = column_frame(), column_frame(tank=False)
+    near_edge = lambda image: np.mean(np.all(np.abs(image - edge) <= 8, axis=2))  # noqa: E731
+    assert near_edge(with_tank) > 0.001 and near_edge(without) == 0.0
+    assert background_share(with_tank) < background_share(without)
+
+
+def test_particles_coloured_by_pressure_run_low_to_high_down_the_column(ctx):
+    """The column's pressure grows with depth (to about rho0 g H = 3900 Pa): viridis'
+    violet at its top, green below."""
+    image = column_frame(colour_by="pressure", colour_range=(0.0, 4000.0))
+    r, g, b = image[..., 0], image[..., 1], image[..., 2]
+    violet = (b > g + 20) & (r > g)
+    green = (g > b + 10) & (g > r)
+    assert violet.any() and green.any()
+    rows = np.arange(image.shape[0])[:, None] * np.ones(image.shape[1])
+    assert rows[violet].mean() < rows[green].mean()  # violet above green
+    plain = column_frame()
+    assert not ((plain[..., 1] > plain[..., 2] + 10) & (plain[..., 1] > plain[..., 0])).any()
+
+
+def test_annotate_writes_text_and_a_colour_bar_only_where_asked():
+    from fluidbench.stages.render import annotate, colour_map
+
+    image = np.full((120, 160, 3), 240, dtype=np.uint8)
+    assert annotate(image) is image
+    text = annotate(image, "step 10  t = 0.0020 s")
+    changed = np.any(text != image, axis=2)
+    assert changed[:20, :120].any() and not changed[20:].any()
+    bar = annotate(image, None, ("pressure (Pa)", 0.0, 9810.0))
+    column = bar[:, -10]
+    top, bottom = (colour_map()[[-1, 0]] * 255).round()
+    assert np.abs(column[18].astype(int) - top).max() <= 1  # the bar spans rows 18 .. 101
+    assert np.abs(column[101].astype(int) - bottom).max() <= 1

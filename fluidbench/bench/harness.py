@@ -10,7 +10,6 @@ concatenate.
 
 from __future__ import annotations
 
-import sys
 import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -183,26 +182,26 @@ def unmeasured_rows(experiment: Experiment, point: Point, profile: str, device: 
 
 
 class _bar:
-    """A progress bar weighted by each point's estimated cost, so the time left it shows
-    is not fooled by a sweep whose last points are a thousand times bigger than its first."""
+    """Progress weighted by each point's estimated cost, so the time left it shows is not
+    fooled by a sweep whose last points are a thousand times bigger than its first: a bar on
+    a terminal, plain lines in a log (:mod:`fluidbench.progress`)."""
 
     def __init__(self, name: str, costs: list[float], enabled: bool | None) -> None:
-        from tqdm import tqdm
+        from fluidbench.progress import Progress
 
         self.total = float(sum(costs)) or 1.0
-        disable = (not sys.stderr.isatty()) if enabled is None else not enabled
-        self.tqdm = tqdm(total=100.0, desc=name, unit="%", file=sys.stderr, disable=disable,
-                         bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining} "
-                                    "{postfix}")
+        self.progress = Progress(
+            100.0, name, "%", enabled is not False, None if enabled is None else True,
+            bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining} {postfix}")
         self.points, self.count = 0, len(costs)
 
     def __enter__(self) -> Callable[[float, str], None]:
         def advance(cost: float, key: str) -> None:
             self.points += 1
-            self.tqdm.set_postfix_str(f"{self.points}/{self.count} {key}", refresh=False)
-            self.tqdm.update(100.0 * cost / self.total)
+            self.progress.update(100.0 * cost / self.total, f"{self.points}/{self.count} "
+                                                            f"points, {key}")
 
         return advance
 
     def __exit__(self, *exc: object) -> None:
-        self.tqdm.close()
+        self.progress.close()

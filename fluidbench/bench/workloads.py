@@ -23,6 +23,7 @@ import time
 import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -65,6 +66,8 @@ class Param:
     minimum: int | None = None
     maximum: int | None = None
     choices: Callable[[], list[str]] | None = None
+    #: what else a string may be besides ``choices`` (its description, and the test)
+    otherwise: tuple[str, Callable[[str], bool]] | None = None
 
     def parse(self, value: Any, experiment: str) -> Any:
         where = f"{experiment}: parameter {self.name}"
@@ -85,8 +88,11 @@ class Param:
                                  f"{self.minimum}..{self.maximum}")
         elif self.kind is str:
             value = str(value)
-            if self.choices is not None and value not in self.choices():
-                raise InputError(f"{where} = {value!r} is not one of {', '.join(self.choices())}")
+            if (self.choices is not None and value not in self.choices()
+                    and not (self.otherwise and self.otherwise[1](value))):
+                also = f", or {self.otherwise[0]}" if self.otherwise else ""
+                raise InputError(f"{where} = {value!r} is not one of "
+                                 f"{', '.join(self.choices())}{also}")
         return value
 
 
@@ -109,8 +115,10 @@ def _sort_cost(n: int) -> float:
 _N = Param("N", int, "number of particles (a scaled scene gets about N)", 2, 1 << 26)
 _C = Param("C", int, "space cells per axis (C^3 cells)", 1, MAX_CELLS)
 _S = Param("S", int, "scalar-field samples per axis (S^3 samples)", 2, MAX_SAMPLES)
-_SCENE = Param("scene", str, "shipped scene scaled to N (spacing, h and dt shrink together)",
-               choices=shipped_scenes)
+_SCENE = Param("scene", str, "shipped scene, or a scene .toml file of [[fluid]] boxes, scaled "
+               "to N (spacing, h and dt shrink together)", choices=shipped_scenes,
+               otherwise=("a scene .toml file", lambda v: v.endswith(".toml")
+                          and Path(v).is_file()))
 _QUERY = Param("query", str, "neighbourhood query: the report's corner8 or cell27",
                choices=lambda: ["corner8", "cell27"])
 _C_SIM = Param("C", int, "space cells per axis (C^3 cells); 0 keeps the scene's own grid "

@@ -33,6 +33,36 @@ if TYPE_CHECKING:
 
 BACKGROUND = (0.93, 0.94, 0.96, 1.0)
 PARTICLE_COLOUR = (0.9, 0.35, 0.2)
+EDGE_COLOUR = (0.25, 0.27, 0.3)
+FLOOR_COLOUR = (0.78, 0.8, 0.82)
+#: What particles can be coloured by: the uniform the shader switches on, and the unit.
+COLOUR_BY = {"speed": (1, "m/s"), "density": (2, "kg/m^3"), "pressure": (3, "Pa")}
+#: How to install what a video needs (the README says the same).
+VIDEO_HINT = "pip install 'fluidbench[video]' (in a checkout: pip install -e '.[video]')"
+#: The colour map's entries: the shader looks colours up in it, the colour bar draws it.
+COLOUR_MAP_SIZE = 256
+
+
+def colour_map() -> np.ndarray:
+    """(COLOUR_MAP_SIZE, 3) float colours from low to high (matplotlib's viridis)."""
+    from matplotlib import colormaps
+
+    return colormaps["viridis"](np.linspace(0.0, 1.0, COLOUR_MAP_SIZE))[:, :3]
+
+
+def colour_range(scene: Scene, quantity: str) -> tuple[float, float]:
+    """A fixed range for a quantity, from the scene alone, so every frame of a run (and its
+    video) maps a value to the same colour: speed 0 .. sqrt(2 g H) (a fall through the
+    domain's height along gravity), density rho0 -+ 2 %, pressure 0 .. rho0 g H."""
+    g = float(np.linalg.norm(scene.sph.gravity))
+    axis = int(np.argmax(np.abs(scene.sph.gravity))) if g > 0 else 1
+    height = float(scene.domain.extent[axis])
+    rho0 = scene.sph.rest_density
+    if quantity == "speed":
+        return 0.0, max(math.sqrt(2.0 * g * height), 1e-6)
+    if quantity == "density":
+        return 0.98 * rho0, 1.02 * rho0
+    return 0.0, max(rho0 * g * height, 1e-6)
 
 
 class Frame:
@@ -159,7 +189,13 @@ class Renderer:
 
     def __init__(self, scene: Scene, size: Sequence[int] | None = None,
                  eye: Sequence[float] | None = None, target: Sequence[float] | None = None,
-                 particles: bool | None = None) -> None:
+                 particles: bool | None = None, colour_by: str | None = None,
+                 colour_range: tuple[float, float] | None = None, tank: bool = True) -> None:
+        """``colour_by``: colour the particles by speed, density or pressure over
+        ``colour_range`` (default :func:`colour_range`); ``tank``: draw the domain's edges and
+        its floor (the face gravity points to)."""
+        if colour_by is not None and colour_by not in COLOUR_BY:
+            raise InputError(f"colour by {colour_by!r}: must be one of {', '.join(COLOUR_BY)}")
         cam = scene.camera
         self.frame = Frame(size or cam.size)
         camera = dataclasses.replace(
@@ -171,20 +207,32 @@ class Renderer:
         # a particle drawn as large on screen as its spacing: projected size f * d / w pixels
         f = 1.0 / math.tan(math.radians(camera.fov) / 2.0)
         self.point_size = 0.5 * self.frame.size[1] * f * scene.spacing
-        self.points = Draw("particles")
+        self.points = Draw("particles", {"COLOUR_MAP_SIZE": COLOUR_MAP_SIZE})
+        self.colour_by = colour_by
+        self.range = (colour_range or _default_range(scene, colour_by)) if colour_by else None
+        self.map = GpuArray(COLOUR_MAP_SIZE, 4)
+        self.map.upload(np.concatenate([colour_map(), np.ones((COLOUR_MAP_SIZE, 1))], axis=1))
+        self.tank = Tank(scene) if tank else None
 
     def clear(self) -> None:
         with self.frame.bound():
             self.frame.clear()
 
     def run(self, state: State) -> None:
+        """The render stage: the tank, and the particles when asked for."""
+        if self.tank is not None:
+            self.tank.draw(self.frame, self.view)
         if self.particles:
-            self.draw_particles(state.position.front, state.n)
+            self.draw_particles(state)
 
-    def draw_particles(self, position: GpuArray, n: int) -> None:
+    def draw_particles(self, state: State) -> None:
+        colour_by = COLOUR_BY[self.colour_by][0] if self.colour_by else 0
         with self.frame.bound():
-            self.points.draw(moderngl.POINTS, n, {"u_position": position}, u_mvp=self.view.mvp,
-                             u_point_size=self.point_size, u_colour=PARTICLE_COLOUR)
+            self.points.draw(moderngl.POINTS, state.n, {
+                "u_position": state.position.front, "u_velocity": state.velocity.front,
+                "u_density": state.density, "u_colour_map": self.map},
+                u_mvp=self.view.mvp, u_point_size=self.point_size, u_colour=PARTICLE_COLOUR,
+                u_colour_by=colour_by, u_range=self.range or (0.0, 1.0))
 
     def image(self) -> np.ndarray:
         return self.frame.image()
@@ -192,6 +240,63 @@ class Renderer:
     def release(self) -> None:
         self.frame.release()
         self.points.release()
+        self.map.release()
+        if self.tank is not None:
+            self.tank.release()
+
+
+def _default_range(scene: Scene, quantity: str | None) -> tuple[float, float] | None:
+    return colour_range(scene, quantity) if quantity else None
+
+
+class Tank:
+    """The domain drawn around the fluid: its twelve edges as lines and its floor, the face
+    gravity points to, as a checkered quad a little below the fluid's lowest possible place
+    (so the fluid resting on it is never hidden by it)."""
+
+    def __init__(self, scene: Scene) -> None:
+        extent = scene.domain.extent
+        corners = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)],
+                           dtype=np.float64) * extent
+        pairs = [(a, b) for a in range(8) for b in range(a + 1, 8)
+                 if bin(a ^ b).count("1") == 1]  # corners one axis apart: the 12 edges
+        self.edges = _points([corners[i] for pair in pairs for i in pair])
+        g = np.asarray(scene.sph.gravity, dtype=np.float64)
+        axis = int(np.argmax(np.abs(g))) if np.any(g) else 1
+        side = extent[axis] if g[axis] > 0 else 0.0
+        others = [a for a in range(3) if a != axis]
+        quad = []
+        for u, v in ((0, 0), (1, 0), (1, 1), (0, 0), (1, 1), (0, 1)):
+            p = np.zeros(3)
+            p[axis] = side - (1e-3 if side == 0.0 else -1e-3) * extent[axis]
+            p[others[0]], p[others[1]] = u * extent[others[0]], v * extent[others[1]]
+            quad.append(p)
+        self.floor = _points(quad)
+        self.axes = tuple(tuple(float(a == k) for k in range(3)) for a in others)
+        self.tile = float(np.max(extent)) / 10.0
+        self.program = Draw("tank")
+
+    def draw(self, frame: Frame, view: View) -> None:
+        with frame.bound():
+            self.program.draw(moderngl.TRIANGLES, 6, {"u_corner": self.floor}, u_mvp=view.mvp,
+                              u_colour=FLOOR_COLOUR, u_tile=self.tile, u_axis_a=self.axes[0],
+                              u_axis_b=self.axes[1])
+            self.program.draw(moderngl.LINES, 24, {"u_corner": self.edges}, u_mvp=view.mvp,
+                              u_colour=EDGE_COLOUR, u_tile=0.0, u_axis_a=self.axes[0],
+                              u_axis_b=self.axes[1])
+
+    def release(self) -> None:
+        self.program.release()
+        self.edges.release()
+        self.floor.release()
+
+
+def _points(points: Sequence[np.ndarray]) -> GpuArray:
+    array = GpuArray(len(points), 4)
+    values = np.zeros((len(points), 4))
+    values[:, :3] = np.asarray(points)
+    array.upload(values)
+    return array
 
 
 def save_png(image: np.ndarray, path: str | Path) -> None:
@@ -211,8 +316,7 @@ class VideoWriter:
             import imageio.v2 as imageio
             import imageio_ffmpeg  # noqa: F401
         except ImportError as exc:
-            raise InputError(f"--video {path}: needs imageio-ffmpeg (pip install "
-                             "'fluidbench[video]')") from exc
+            raise InputError(f"--video {path}: needs imageio-ffmpeg: {VIDEO_HINT}") from exc
         self.path = Path(path)
         self.part = self.path.with_name(f".{self.path.stem}.part{self.path.suffix}")
         self.frames = 0
@@ -254,3 +358,35 @@ class VideoWriter:
 def video_writer(path: str | Path, fps: int = 30) -> VideoWriter:
     """An mp4 writer; InputError naming the extra when imageio-ffmpeg is missing."""
     return VideoWriter(path, fps)
+
+
+def annotate(image: np.ndarray, text: str | None = None,
+             colour_bar: tuple[str, float, float] | None = None) -> np.ndarray:
+    """A read-back frame with a line of text in its top-left corner and a colour bar (a
+    label, the values at its two ends) at its right edge, drawn on the host after the frame
+    is timed: neither is part of the pipeline a phone would run."""
+    if text is None and colour_bar is None:
+        return image
+    from PIL import Image, ImageDraw
+
+    picture = Image.fromarray(image)
+    draw = ImageDraw.Draw(picture)
+    ink = (30, 32, 36)
+    if text is not None:
+        draw.text((6, 4), text, fill=ink)
+    if colour_bar is not None:
+        label, low, high = colour_bar
+        width, height = picture.size
+        top, bottom = int(0.15 * height), int(0.85 * height)
+        left = width - max(8, width // 40) - 6
+        colours = (colour_map() * 255).round().astype(np.uint8)
+        for y in range(top, bottom):
+            t = (bottom - 1 - y) / max(1, bottom - 1 - top)
+            draw.line([(left, y), (width - 7, y)],
+                      fill=tuple(int(c) for c in colours[round(t * (COLOUR_MAP_SIZE - 1))]))
+        for value, y in ((high, top), (low, bottom)):
+            words = f"{value:.4g}"
+            x = left - 4 - draw.textlength(words)
+            draw.text((x, y - 6), words, fill=ink)
+        draw.text((max(0, left - draw.textlength(label) - 4), top - 18), label, fill=ink)
+    return np.asarray(picture).copy()

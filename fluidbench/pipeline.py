@@ -218,6 +218,13 @@ class Simulation:
             return float(StepControl.read(self.gpu)[1])
         return self.steps * self.scene.sph.dt
 
+    @property
+    def dt(self) -> float:
+        """The next step's dt: the scene's, or with ``dt = "cfl"`` the one the GPU chose."""
+        if self.scene.sph.adaptive_dt:
+            return float(StepControl.read(self.gpu)[0])
+        return self.scene.sph.dt
+
     def memory(self) -> dict[str, int]:
         """Bytes of GPU memory allocated, by owner (buffer plus texture of every array)."""
         g = self.gpu

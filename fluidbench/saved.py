@@ -38,9 +38,8 @@ def provenance(sim: Simulation) -> dict[str, np.ndarray]:
     """What made a result: the simulated time, step and dt, the scene (as TOML), the source
     commit, the renderer and fluidbench's version."""
     scene = sim.scene
-    dt = (float(sim.snapshot()["clock"][0]) if scene.sph.adaptive_dt else scene.sph.dt)
     raw = {"name": scene.name, **{k: v for k, v in scene.raw.items() if k != "name"}}
-    return {"time": np.float64(sim.time), "step": np.int64(sim.steps), "dt": np.float64(dt),
+    return {"time": np.float64(sim.time), "step": np.int64(sim.steps), "dt": np.float64(sim.dt),
             "scene": np.str_(to_toml(raw)), "commit": np.str_(commit()),
             "renderer": np.str_(gl.renderer()), "version": np.str_(__version__)}
 

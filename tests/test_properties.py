@@ -57,7 +57,8 @@ def assert_finite_files(folder: Path) -> None:
         elif path.suffix in (".npz", ".npy"):
             data = np.load(path)
             arrays = [data[k] for k in data.files] if hasattr(data, "files") else [data]
-            assert all(np.all(np.isfinite(a)) for a in arrays), path
+            # the numbers (a state also holds text: its scene, commit and renderer)
+            assert all(np.all(np.isfinite(a)) for a in arrays if a.dtype.kind in "fc"), path
 
 
 # --------------------------------------------------------------------------- values

@@ -171,12 +171,13 @@ def plot(table: pd.DataFrame, out: Path) -> list[Path]:
         front = pareto(table, metric).sort_values("cost")
         ax.step(front["cost"], front[metric], where="post", color="k", lw=1,
                 label="Pareto front")
-        ax.set_xlabel("compute s per simulated s (median frame / dt)")
         ax.set_title(METRICS[metric][0], fontsize=9)
         if METRICS[metric][1] and (table[metric] > 0).all():
             ax.set_yscale("log")
         ax.grid(True, alpha=0.3)
     axes[0][0].legend(fontsize=7)
+    # one label for the shared x axis: one per panel overlapped its neighbours'
+    fig.supxlabel("compute s per simulated s (median frame / dt)", fontsize=10)
     return plots.save(fig, out, NAME)
 
 

@@ -19,13 +19,23 @@ import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-import numpy as np
-
 from fluidbench import outputs
 from fluidbench.errors import DivergedError, FluidbenchError, InputError, Interrupted, one_line
 from fluidbench.limits import FLOAT32_SAFE, MAX_FRAME
 from fluidbench.outputs import output_file, output_folder
 from fluidbench.registry import PROFILES
+
+
+class _Help(argparse.HelpFormatter):
+    """Every option's help says its default: its own words where it has them, else
+    ``(default: VALUE)``."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if ("default" in text or not action.option_strings
+                or action.default in (None, False, argparse.SUPPRESS)):
+            return text
+        return f"{text} (default: %(default)s)"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -34,6 +44,7 @@ class _Parser(argparse.ArgumentParser):
     (argparse's own test knows ``-5`` and ``-.5`` only)."""
 
     def __init__(self, *args: object, **kwargs: object) -> None:
+        kwargs.setdefault("formatter_class", _Help)
         super().__init__(*args, **kwargs)  # type: ignore[arg-type]
         self._negative_number_matcher = re.compile(
             r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$", re.IGNORECASE)
@@ -84,13 +95,11 @@ def device_label(text: str) -> str:
 
 
 def progress(total: int, desc: str):  # type: ignore[no-untyped-def]
-    """A progress bar on stderr, only when stderr is a terminal: a log or a pipe gets the
-    command's one-line result and, on failure, its one-line message, and no carriage-return
-    redraws between them."""
-    from tqdm import tqdm
+    """Progress of ``total`` steps on stderr: a bar on a terminal, plain lines in a log
+    (:mod:`fluidbench.progress`)."""
+    from fluidbench.progress import Progress
 
-    return tqdm(total=total, desc=desc, unit="step", leave=False,
-                disable=not sys.stderr.isatty(), file=sys.stderr)
+    return Progress(total, desc)
 
 
 def _print_timings(timings: dict[str, float], renderer: str, clock: str) -> None:
@@ -106,30 +115,80 @@ def _print_timings(timings: dict[str, float], renderer: str, clock: str) -> None
 
 
 def _args_simulate(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scene", help="scene TOML file, or the name of a shipped scene")
-    p.add_argument("--steps", type=positive_int("--steps"), default=100)
-    p.add_argument("--out", required=True, help="STATE.npz to write")
+    p.add_argument("scene", nargs="?",
+                   help="scene TOML file, or the name of a shipped scene (or give --from)")
+    p.add_argument("--from", dest="start", metavar="STATE.npz",
+                   help="continue the run that wrote STATE.npz (its scene, step and time), "
+                        "exactly as if it had not stopped (default: start the SCENE afresh)")
+    p.add_argument("--steps", type=positive_int("--steps"), default=100,
+                   help="steps to take (default %(default)s; 0: the sort, index and density "
+                        "passes of the initial state only)")
+    p.add_argument("--surface", action="store_true",
+                   help="also run the scene's [surface] (field and marching cubes) in its "
+                        "steps, to time it; the state written is the same without it")
+    p.add_argument("--every", type=positive_int("--every", 1), default=None, metavar="K",
+                   help="write a state every K steps, the first before any, as "
+                        "OUT/state_STEP.npz (default: only the last, to the file OUT)")
+    p.add_argument("--ply", action="store_true",
+                   help="write the particles as PLY point clouds (x, y, z, velocity, density, "
+                        "pressure) instead of .npz; an OUT ending in .ply does too")
+    _particles_arg(p)
+    p.add_argument("--out", required=True,
+                   help="STATE.npz (or .ply) to write; with --every a folder")
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from fluidbench import gl
     from fluidbench.pipeline import Simulation
-    from fluidbench.scene import Scene
+    from fluidbench.saved import load_state, save_points, save_state
 
-    scene = Scene.load(args.scene)
-    out = output_file(args.out, suffix=".npz", inputs=[scene.source])
-    with Simulation(scene) as sim:
-        if args.steps == 0:
-            sim.prepare()
+    if (args.scene is None) == (args.start is None):
+        raise InputError("simulate: give either SCENE or --from STATE.npz (exactly one)")
+    snapshot = None
+    if args.start is not None:
+        if args.particles is not None:
+            raise InputError("--particles goes with a SCENE: --from continues a state with "
+                             "its own particles")
+        scene, snapshot = load_state(args.start)
+        inputs = [args.start]
+    else:
+        scene = _load_scene(args)
+        inputs = [scene.source]
+    if args.surface and scene.surface is None:
+        raise InputError(f"--surface: {scene.source} has no [surface] table")
+    ply = args.ply or Path(args.out).suffix == ".ply"
+    suffix = ".ply" if ply else ".npz"
+    write = save_points if ply else save_state
+    if args.every is None:
+        out = output_file(args.out, suffix=suffix, inputs=inputs)
+    else:
+        folder = output_folder(args.out)
+    with Simulation(scene, "render" if args.surface else "force") as sim:
+        if snapshot is not None:
+            sim.restore(snapshot)
+        first = sim.steps
+        if args.every is None:
+            if args.steps == 0:
+                sim.prepare()
+            else:
+                with progress(args.steps, scene.name) as bar:
+                    _advance(sim, args.steps, bar)
+            write(out, sim)
+            wrote = str(out)
         else:
+            sim.prepare()  # the densities of the first state (its order is kept: see restore)
+            paths = []
             with progress(args.steps, scene.name) as bar:
-                _advance(sim, args.steps, bar)
-        # STATE.npz is float32 throughout (the API's positions are float64 for far domains)
-        state = {key: value.astype(np.float32) for key, value in sim.state().items()}
-        with outputs.atomic(out) as handle:
-            np.savez(handle, **state)
+                while True:
+                    paths.append(folder / f"state_{sim.steps:06d}{suffix}")
+                    write(paths[-1], sim)
+                    left = first + args.steps - sim.steps
+                    if left == 0:
+                        break
+                    _advance(sim, min(args.every, left), bar)
+            wrote = f"{len(paths)} states to {folder} ({paths[0].name} .. {paths[-1].name})"
         _print_timings(sim.timings, gl.renderer(), sim.timer.clock)
-        print(f"wrote {out} ({scene.n} particles, {sim.steps} steps, t = {sim.time:.4g} s)")
+        print(f"wrote {wrote} ({scene.n} particles, {sim.steps} steps, t = {sim.time:.4g} s)")
     return 0
 
 
@@ -159,7 +218,8 @@ def _cmd_device(args: argparse.Namespace) -> int:
 def _profile_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--profile", choices=tuple(PROFILES), default="default",
                    help="sweep sizes: " + "; ".join(f"{c.name}, {c.help}"
-                                                    for c in PROFILES.values()))
+                                                    for c in PROFILES.values())
+                        + " (default: %(default)s)")
     for name in ("quick", "full"):
         p.add_argument(f"--{name}", dest="profile", action="store_const", const=name,
                        help=f"the same as --profile {name}")
@@ -170,24 +230,36 @@ def _args_list(p: argparse.ArgumentParser) -> None:
                    help="the profile whose sweeps are listed")
 
 
+def _describe(exp, name: str, title: str, profile: str) -> None:  # type: ignore[no-untyped-def]
+    """An experiment's lines in ``fluidbench list``."""
+    settings = exp.profiles.get(profile)
+    sweep = settings.sweep if settings else {}
+    print(f"  {name:<20} {title}")
+    print(f"  {'':<20} variants: {', '.join(exp.variants)} "
+          f"(available: {', '.join(exp.family.variants)}); stages: {', '.join(exp.stages)}")
+    fixed = ", ".join(f"{k}={v}" for k, v in exp.parameters.items())
+    swept = ", ".join(f"{k}={','.join(map(str, v))}" for k, v in sweep.items())
+    for extra in settings.also if settings else ():
+        swept += " + " + ", ".join(f"{k}={','.join(map(str, v))}" for k, v in extra.items())
+    print(f"  {'':<20} {profile} sweep: {swept or '-'}; fixed: {fixed or '-'}; "
+          f"{len(exp.points(profile)) if settings else 0} points")
+
+
 def _cmd_list(args: argparse.Namespace) -> int:
     from fluidbench.bench import catalog, experiment
+    from fluidbench.bench.peers import experiment as peers
     from fluidbench.scene import shipped_scenes
 
     print("experiments (fluidbench run NAME):")
     for exp in experiment.load_all():
-        family = exp.family
-        settings = exp.profiles.get(args.profile)
-        sweep = settings.sweep if settings else {}
-        print(f"  {exp.name:<20} {exp.title} (report section {exp.section})")
-        print(f"  {'':<20} variants: {', '.join(exp.variants)} "
-              f"(available: {', '.join(family.variants)}); stages: {', '.join(exp.stages)}")
-        fixed = ", ".join(f"{k}={v}" for k, v in exp.parameters.items())
-        swept = ", ".join(f"{k}={','.join(map(str, v))}" for k, v in sweep.items())
-        for extra in settings.also if settings else ():
-            swept += " + " + ", ".join(f"{k}={','.join(map(str, v))}" for k, v in extra.items())
-        print(f"  {'':<20} {args.profile} sweep: {swept or '-'}; fixed: {fixed or '-'}; "
-              f"{len(exp.points(args.profile)) if settings else 0} points")
+        _describe(exp, exp.name, f"{exp.title} (report section {exp.section})", args.profile)
+    missing = peers.extra_installed()
+    extra = (f"; the peers extra is not installed ({', '.join(missing)} missing): pip install "
+             "'fluidbench[peers]'" if missing else "")
+    print(f"  {peers.NAME:<20} fluidbench against the tools you know, three works in one run"
+          f"{extra}")
+    for work, exp in peers.load().items():
+        _describe(exp, f"  {work}", exp.title, args.profile)
     print("parameters (--set KEY=VALUE, a comma-separated VALUE replaces a sweep axis):")
     seen: set[tuple[str, str]] = set()
     for family in catalog.FAMILIES.values():
@@ -204,7 +276,8 @@ def _args_run(p: argparse.ArgumentParser) -> None:
                                       "you know; needs the peers extra) or a .toml file")
     _profile_arg(p)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="change a parameter or replace a sweep axis (N=1024,4096)")
+                   help="change a parameter or replace a sweep axis (N=1024,4096; "
+                        "scene=PATH.toml runs your own scene; default: none)")
     p.add_argument("--variants", help="comma-separated variants to measure (default: the "
                                       "experiment's)")
     p.add_argument("--device-label", type=device_label,
@@ -347,11 +420,9 @@ def _tune_first(profile: str, out: Path) -> None:
 
 
 def _method(text: str) -> str:
-    from fluidbench.registry import MESH_METHODS
-
-    if text not in MESH_METHODS:
+    if text not in _mesh_methods():
         raise argparse.ArgumentTypeError(f"--method {text!r} is not one of "
-                                         f"{', '.join(MESH_METHODS)}")
+                                         f"{', '.join(_mesh_methods())}")
     return text
 
 
@@ -367,23 +438,44 @@ def _size(text: str) -> tuple[int, int]:
     return width, height
 
 
+def _particles_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--particles", type=positive_int("--particles", 2), default=None,
+                   metavar="N", help="scale the scene to about N particles: spacing, h, the "
+                                     "cells and dt shrink together (default: the scene's own)")
+
+
+def _load_scene(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    """The command's scene, scaled to ``--particles`` N when given."""
+    from fluidbench.scene import Scene
+
+    scene = Scene.load(args.scene)
+    if args.particles is not None:
+        if scene.raw.get("particles"):
+            raise InputError(f"--particles {args.particles}: {scene.source} places particles "
+                             "one by one ([[particles]]); only [[fluid]] boxes can be scaled")
+        scene = scene.scaled(args.particles)
+    return scene
+
+
 def _surface_args(p: argparse.ArgumentParser, scene_required: bool = True) -> None:
     p.add_argument("scene", nargs=None if scene_required else "?",
                    help="scene TOML file, or the name of a shipped scene")
     p.add_argument("--steps", type=positive_int("--steps"), default=0,
-                   help="simulation steps before the surface is taken (default 0)")
+                   help="simulation steps before the surface is taken (default %(default)s)")
+    _particles_arg(p)
     p.add_argument("--samples", type=positive_int("--samples", 2), default=None,
                    help="S samples per axis (default: the scene's [surface] samples)")
 
 
-def _surface_simulation(args: argparse.Namespace, method: str | None = None):  # type: ignore[no-untyped-def]
-    """A Simulation of the scene whose surface runs only when asked (``prepare``)."""
+def _surface_simulation(args: argparse.Namespace, upto: str,  # type: ignore[no-untyped-def]
+                        method: str | None = None):
+    """A Simulation of the scene built up to the stage ``upto``, whose surface runs only when
+    asked (``prepare``)."""
     from fluidbench.pipeline import Simulation
-    from fluidbench.scene import Scene
     from fluidbench.surface import surface_scene
 
-    scene = surface_scene(Scene.load(args.scene), args.samples, method)
-    sim = Simulation(scene)
+    scene = surface_scene(_load_scene(args), args.samples, method)
+    sim = Simulation(scene, upto)
     assert sim.surface is not None
     sim.surface.every = 0
     return sim
@@ -408,20 +500,21 @@ def _scene_source(name: str) -> str:
 def _args_field(p: argparse.ArgumentParser) -> None:
     _surface_args(p)
     p.add_argument("--out", required=True,
-                   help="FIELD.npy: float32 (S, S, S), [i, j, k] = (x, y, z)")
+                   help="FIELD.npz: phi float32 (S, S, S), [i, j, k] = (x, y, z), with its "
+                        "bounds lo, hi, its iso and what made it; FIELD.npy: the array alone")
 
 
 def _cmd_field(args: argparse.Namespace) -> int:
     from fluidbench import gl
+    from fluidbench.saved import save_field
 
-    out = output_file(args.out, suffix=".npy", inputs=[_scene_source(args.scene)])
-    with _surface_simulation(args) as sim:
+    out = output_file(args.out, suffix=".npz", inputs=[_scene_source(args.scene)])
+    with _surface_simulation(args, "field") as sim:
         with progress(args.steps, sim.scene.name) as bar:
             _advance(sim, args.steps, bar)
         sim.prepare()
         values = sim.field()
-        with outputs.atomic(out) as handle:
-            np.save(handle, values)
+        save_field(out, values, sim.gpu.grid, sim.surface.iso, sim)
         _print_timings(sim.timings, gl.renderer(), sim.timer.clock)
         print(f"wrote {out} (S = {values.shape[0]}, phi in [{values.min():.4g}, "
               f"{values.max():.4g}], {sim.steps} steps)")
@@ -430,44 +523,60 @@ def _cmd_field(args: argparse.Namespace) -> int:
 
 def _args_mesh(p: argparse.ArgumentParser) -> None:
     _surface_args(p, scene_required=False)
-    p.add_argument("--field", help="FIELD.npy: a float (S, S, S) array instead of a scene")
+    p.add_argument("--field", help="FIELD.npz (or a float (S, S, S) .npy) instead of a scene "
+                                   "(default: the SCENE's own field)")
     p.add_argument("--iso", type=number("--iso", math.inf), default=None,
-                   help="iso value (required with --field; default: the scene's)")
+                   help="iso value (default: the scene's, or the FIELD.npz's; required with "
+                        "a .npy)")
     p.add_argument("--bounds", type=number("--bounds"), nargs=6,
                    metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
-                   help="with --field: where samples (0,0,0) and (S-1,S-1,S-1) lie "
-                        "(default the unit cube)")
+                   help="with --field: where samples (0,0,0) and (S-1,S-1,S-1) lie (default: "
+                        "the FIELD.npz's, or the unit cube for a .npy)")
     p.add_argument("--method", type=_method, default=None,
-                   help="classic | geometry | compact (default: the scene's, or classic)")
+                   help=f"{' | '.join(_mesh_methods())} (default: the scene's, or classic)")
+    p.add_argument("--open", action="store_true",
+                   help="plain marching cubes, open where the fluid meets the field's border "
+                        "(default: closed there, as a scene's surface is, every edge shared "
+                        "by two triangles)")
     p.add_argument("--out", required=True, help="MESH.ply to write")
 
 
+def _mesh_methods() -> tuple[str, ...]:
+    from fluidbench.registry import MESH_METHODS
+
+    return tuple(MESH_METHODS)
+
+
 def _cmd_mesh(args: argparse.Namespace) -> int:
+    from fluidbench.saved import load_field
     from fluidbench.stages.mesh import check_iso
-    from fluidbench.surface import load_volume, mesh_of_volume, warn_if_empty, write_mesh
+    from fluidbench.surface import mesh_of_volume, warn_if_empty, write_mesh
 
     if (args.scene is None) == (args.field is None):
-        raise InputError("mesh: give either SCENE or --field FIELD.npy (exactly one)")
+        raise InputError("mesh: give either SCENE or --field FIELD.npz (exactly one)")
     if args.field is not None:
-        if args.iso is None:
-            raise InputError("--iso is required with --field")
         if args.steps or args.samples:
             raise InputError("--steps and --samples need a SCENE, not --field")
-        iso = check_iso(args.iso)
         out = output_file(args.out, suffix=".ply", inputs=[args.field])
-        values = load_volume(args.field)
+        field = load_field(args.field)
+        if args.iso is None and field.iso is None:
+            raise InputError(f"--iso is required with --field {args.field} (a .npy holds no "
+                             "iso value)")
+        iso = check_iso(args.iso if args.iso is not None else field.iso)
+        values = field.values
         bounds = ((args.bounds[:3], args.bounds[3:]) if args.bounds is not None
-                  else ((0.0, 0.0, 0.0), (1.0, 1.0, 1.0)))
+                  else field.bounds or ((0.0, 0.0, 0.0), (1.0, 1.0, 1.0)))
         method = args.method or "classic"
-        mesh = mesh_of_volume(values, iso, method, bounds)
+        mesh = mesh_of_volume(values, iso, method, bounds, closed=not args.open)
         source = f"{args.field} iso {iso:g}"
     else:
         if args.bounds is not None:
             raise InputError("--bounds goes with --field (a scene's surface spans its domain)")
         out = output_file(args.out, suffix=".ply", inputs=[_scene_source(args.scene)])
-        with _surface_simulation(args, args.method) as sim:
+        with _surface_simulation(args, "mesh", args.method) as sim:
             if args.iso is not None:
                 sim.surface.iso = check_iso(args.iso)
+            sim.surface.mesher.closed = not args.open
             with progress(args.steps, sim.scene.name) as bar:
                 _advance(sim, args.steps, bar)
             sim.prepare()
@@ -477,9 +586,10 @@ def _cmd_mesh(args: argparse.Namespace) -> int:
             source = (f"{sim.scene.name} after {sim.steps} steps, S {sim.gpu.grid.samples}, "
                       f"iso {iso:g}")
     warn_if_empty(mesh, values, iso)
-    write_mesh(mesh, out, f"fluidbench marching cubes ({method}): {source}")
+    write_mesh(mesh, out, f"fluidbench marching cubes ({method}"
+                          f"{', open' if args.open else ''}): {source}")
     print(f"wrote {out} ({mesh.n_triangles} triangles, {len(mesh.vertices)} vertices, "
-          f"method {method})")
+          f"method {method}, {'open' if args.open else 'closed'} at the border)")
     return 0
 
 
@@ -487,47 +597,95 @@ def _args_render(p: argparse.ArgumentParser) -> None:
     _surface_args(p)
     p.set_defaults(steps=100)
     p.add_argument("--every", type=positive_int("--every", 1), default=10,
-                   help="steps between frames (default 10)")
+                   help="steps between frames (default %(default)s)")
     p.add_argument("--out", required=True, help="folder for frame_STEP.png")
-    p.add_argument("--video", help="also write FILE.mp4 (needs the 'video' extra)")
+    p.add_argument("--video", help="also write FILE.mp4 (needs the video extra; default: none)")
+    p.add_argument("--fps", type=positive_int("--fps", 1), default=30,
+                   help="the video's frames per second (default %(default)s)")
     p.add_argument("--size", type=_size, default=None, help="WxH (default: the scene camera's)")
     p.add_argument("--eye", type=number("--eye", FLOAT32_SAFE**0.5), nargs=3,
-                   metavar=("X", "Y", "Z"), help="camera position")
+                   metavar=("X", "Y", "Z"), help="camera position (default: the scene's)")
     p.add_argument("--target", type=number("--target", FLOAT32_SAFE**0.5), nargs=3,
-                   metavar=("X", "Y", "Z"), help="point the camera looks at")
-    p.add_argument("--particles", action="store_true", help="draw the particles as points too")
+                   metavar=("X", "Y", "Z"),
+                   help="point the camera looks at (default: the scene's)")
+    p.add_argument("--points", action="store_true",
+                   help="draw the particles as points too (default: as the scene's camera "
+                        "says; a scene without [surface] draws them always)")
+    p.add_argument("--colour-by", choices=("speed", "density", "pressure"), default=None,
+                   help="colour the particles by this, with a colour bar (default: one "
+                        "colour); implies --points")
+    p.add_argument("--range", type=number("--range"), nargs=2, metavar=("LO", "HI"),
+                   default=None, help="the values at the colour map's ends (default: speed "
+                                      "0..sqrt(2 g H), density rho0 -+2 %%, pressure "
+                                      "0..rho0 g H, H the domain's height)")
+    p.add_argument("--overlay", action="store_true",
+                   help="write the step and the simulated time into each frame (default: "
+                        "none)")
+    p.add_argument("--no-tank", dest="tank", action="store_false",
+                   help="leave out the domain's edges and floor (default: drawn)")
     p.add_argument("--method", type=_method, default=None,
                    help="marching-cubes form (default: the scene's)")
+    p.add_argument("--mesh-every", type=positive_int("--mesh-every", 1), default=None,
+                   metavar="K", help="also write the mesh every K steps (a multiple of "
+                                     "--every) as OUT/mesh_STEP.ply (default: none)")
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
-    from fluidbench.stages.render import Renderer, save_png, video_writer
+    from fluidbench.pipeline import Simulation
+    from fluidbench.stages.render import COLOUR_BY, Renderer, annotate, save_png, video_writer
+    from fluidbench.surface import surface_scene, write_mesh
 
+    if args.mesh_every is not None and args.mesh_every % args.every:
+        raise InputError(f"--mesh-every {args.mesh_every}: must be a multiple of --every "
+                         f"{args.every} (a mesh is taken from a drawn frame's state)")
+    if args.range is not None and not args.range[0] < args.range[1]:
+        raise InputError(f"--range {args.range[0]:g} {args.range[1]:g}: LO must be below HI")
+    if args.range is not None and args.colour_by is None:
+        raise InputError("--range goes with --colour-by")
+    scene = _load_scene(args)
+    particles_only = scene.surface is None and args.samples is None
+    if particles_only and (args.method or args.mesh_every):
+        raise InputError(f"--method and --mesh-every need a surface: {scene.source} has no "
+                         "[surface] table (add one, or give --samples S)")
+    if not particles_only:
+        scene = surface_scene(scene, args.samples, args.method)
+    width, height = args.size or scene.camera.size
+    if args.video and (width % 2 or height % 2):
+        raise InputError(f"--video: the frame size {width}x{height} must be even in both "
+                         "(H.264's 4:2:0 colour); give --size with even numbers")
     folder = output_folder(args.out)
-    video = None
     if args.video:
         out_video = output_file(args.video, "--video", suffix=".mp4")
-    with _surface_simulation(args, args.method) as sim:
-        surface = sim.surface
-        if args.size or args.eye or args.target or args.particles:
-            surface.use_renderer(sim.gpu, Renderer(sim.scene, args.size, args.eye, args.target,
-                                                   True if args.particles else None))
+    video = None
+    with Simulation(scene, "render") as sim:
+        if sim.surface is not None:
+            sim.surface.every = 0
+        points = args.points or particles_only or args.colour_by is not None
+        sim.use_renderer(Renderer(sim.scene, args.size, args.eye, args.target,
+                                  True if points else None, args.colour_by,
+                                  tuple(args.range) if args.range else None, args.tank))
+        bar_of = None
+        if args.colour_by is not None:
+            low, high = sim.renderer.range
+            bar_of = (f"{args.colour_by} ({COLOUR_BY[args.colour_by][1]})", low, high)
         if args.video:
-            width, height = surface.renderer.frame.size
-            if width % 2 or height % 2:
-                raise InputError(f"--video: the frame size {width}x{height} must be even in "
-                                 "both (H.264's 4:2:0 colour); give --size with even numbers")
-            video = video_writer(out_video)
+            video = video_writer(out_video, args.fps)
         frames: list[Path] = []
         try:
             with progress(args.steps, sim.scene.name) as bar:
                 try:
                     while True:
                         sim.prepare()
-                        image = sim.image()
+                        text = (f"step {sim.steps}  t = {sim.time:.4f} s" if args.overlay
+                                else None)
+                        image = annotate(sim.image(), text, bar_of)
                         path = folder / f"frame_{sim.steps:06d}.png"
                         save_png(image, path)
                         frames.append(path)
+                        if args.mesh_every and sim.steps % args.mesh_every == 0:
+                            write_mesh(sim.mesh(), folder / f"mesh_{sim.steps:06d}.ply",
+                                       f"fluidbench marching cubes of {sim.scene.name}, "
+                                       f"step {sim.steps}")
                         if video is not None:
                             video.append(image)
                         if sim.steps + args.every > args.steps:
@@ -711,8 +869,30 @@ EPILOG = ("fluidbench COMMAND --help says more.  Exit codes: 0 done, 2 bad input
           "was written whole before then is kept.")
 
 
+def version() -> str:
+    """The package's version and the commit of the checkout it runs from (``unknown`` for
+    an installed wheel)."""
+    from fluidbench import __version__
+    from fluidbench.bench.results import commit
+
+    return f"fluidbench {__version__} (commit {commit()})"
+
+
+class _Version(argparse.Action):
+    """``--version``, computed only when asked (it runs git)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: object) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS,
+                         help="print the version and the source commit, and exit")
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: object) -> None:
+        print(version())
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="fluidbench", description=DESCRIPTION, epilog=EPILOG)
+    parser.add_argument("--version", action=_Version)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name, (help_text, add_arguments, _) in COMMANDS.items():
         add_arguments(sub.add_parser(name, help=help_text, description=help_text))
@@ -722,11 +902,18 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Exit codes: 0 done, 2 bad input (or an output that cannot be written), 130 interrupted
     (SIGINT), 143 terminated (SIGTERM, handled like SIGINT); a message is one line."""
+    parser = build_parser()
+    if not (sys.argv[1:] if argv is None else argv):  # no command: what there is to run
+        sys.stderr.write(parser.format_help())
+        return 2
     try:
-        args = build_parser().parse_args(argv)
+        args = parser.parse_args(argv)
     except SystemExit as exc:  # a usage error (one line, see _Parser) or --help
         return exc.code if isinstance(exc.code, int) else 2
     warnings.simplefilter("once")
+    # Python's own default: an unclosed file is for a library's developers (a failed ffmpeg
+    # leaves its pipe to the collector), not a line for the user
+    warnings.simplefilter("ignore", ResourceWarning)
     shown = warnings.showwarning
     warnings.showwarning = _one_line_warning
     previous = signal.signal(signal.SIGTERM, _terminate)

@@ -17,13 +17,12 @@ from pathlib import Path
 import numpy as np
 
 from fluidbench import registry
-from fluidbench.errors import InputError, SceneError
+from fluidbench.errors import SceneError
 from fluidbench.gl import GpuArray, StageTimer
 from fluidbench.ply import write_ply
 from fluidbench.scene import Scene
 from fluidbench.stages import State
 from fluidbench.stages.field import (
-    MAX_SAMPLES,
     SampleGrid,
     as_volume,
     field_components,
@@ -35,41 +34,43 @@ from fluidbench.stages.step_control import FluidBounds
 
 
 class Surface:
-    """The field, mesh and render stages of a scene with a ``[surface]`` table, on the
-    simulation's state: ``run`` inside every E-th step (``every``; 0 runs it only when asked,
-    ``Simulation.prepare``).  It adds the field, its sample grid and the frame to the state."""
+    """The field and mesh stages of a scene with a ``[surface]`` table, on the simulation's
+    state: ``run`` inside every E-th step (``every``; 0 runs it only when asked,
+    ``Simulation.prepare``).  It adds the field and its sample grid to the state.
+
+    It builds what its caller needs: the field alone (``mesh=False``: ``fluidbench field``),
+    or the marching-cubes form too; the mesh is drawn each time only with a ``renderer`` (the
+    simulation's, whose frame it clears first), and otherwise made only when captured."""
 
     def __init__(self, scene: Scene, defines: dict[str, object], state: State,
-                 bounds: FluidBounds | None = None, renderer: Renderer | None = None) -> None:
+                 bounds: FluidBounds | None = None, renderer: Renderer | None = None,
+                 mesh: bool = True) -> None:
         """``bounds``: the stage that fills ``state.bounds`` first, for a field that skips the
         samples beyond h of the fluid's box (``[surface] bounds = "fluid"``)."""
         surface = scene.surface
         if surface is None:
             raise SceneError(f"{scene.source}: the scene has no [surface] table")
+        if renderer is not None and not mesh:
+            raise ValueError("a surface drawn into a frame needs its mesh stage")
         self.every = surface.every
         self.field_stage = registry.field_stage(scene, defines)
-        self.mesher = registry.mesh_stage(scene, defines)
-        self.renderer = renderer or Renderer(scene)
+        self.mesher = registry.mesh_stage(scene, defines) if mesh else None
+        self.renderer = renderer
         self.bounds = bounds
+        self._iso = surface.iso
         state.grid = SampleGrid.of_domain(scene.domain, surface.samples)
         # (phi, grad phi), or phi alone with normals = "differences"
         state.field = GpuArray(state.grid.n, field_components(scene))
-        self.use_renderer(state, self.renderer)
-
-    def use_renderer(self, state: State, renderer: Renderer) -> None:
-        """Draw into another frame (a size or camera of the command line's)."""
-        if renderer is not self.renderer:
-            self.renderer.release()
-            self.renderer = renderer
-        state.frame, state.view = renderer.frame, renderer.view
 
     @property
     def iso(self) -> float:
-        return self.mesher.iso
+        return self.mesher.iso if self.mesher is not None else self._iso
 
     @iso.setter
     def iso(self, value: float) -> None:
-        self.mesher.iso = check_iso(value)
+        self._iso = check_iso(value)
+        if self.mesher is not None:
+            self.mesher.iso = self._iso
 
     def due(self, step: int) -> bool:
         return self.every > 0 and step % self.every == 0
@@ -77,6 +78,8 @@ class Surface:
     def run(self, state: State, timer: StageTimer) -> None:
         with timer.stage("field"):
             self.run_field(state)
+        if self.renderer is None:  # nothing to draw into: the mesh waits for capture
+            return
         with timer.stage("mesh"):
             self.run_mesh(state)
         with timer.stage("render"):
@@ -103,15 +106,15 @@ class Surface:
         return as_volume(phi, state.grid.samples).astype(np.float32)
 
     def capture(self, state: State) -> Mesh:
+        if self.mesher is None:
+            raise ValueError("this surface was built without its mesh stage (mesh=False)")
         return self.mesher.capture(state.field, state.grid, self.iso)
 
-    def image(self) -> np.ndarray:
-        return self.renderer.image()
-
     def release(self) -> None:
+        """The field and mesh stages (the renderer is its simulation's)."""
         self.field_stage.release()
-        self.mesher.release()
-        self.renderer.release()
+        if self.mesher is not None:
+            self.mesher.release()
 
 
 # --------------------------------------------------------------------------- standalone use
@@ -131,29 +134,6 @@ def surface_scene(scene: Scene, samples: int | None = None, method: str | None =
     return scene.with_values(values) if values else scene
 
 
-def load_volume(path: str | Path) -> np.ndarray:
-    """A scalar field file: a float (S, S, S) .npy, S >= 2, finite values."""
-    try:
-        values = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as exc:
-        raise InputError(f"--field {path}: cannot read a .npy array "
-                         f"({exc or 'the file is empty'})") from exc
-    if not isinstance(values, np.ndarray) or values.ndim != 3:
-        raise InputError(f"--field {path}: must be a 3-D array (S, S, S), got shape "
-                         f"{np.shape(values)}")
-    if len(set(values.shape)) != 1:
-        raise InputError(f"--field {path}: must be cubic (S, S, S), got shape {values.shape}")
-    if values.dtype.kind != "f":
-        raise InputError(f"--field {path}: dtype must be float32 or float64, got {values.dtype}")
-    if not 2 <= values.shape[0] <= MAX_SAMPLES:
-        raise InputError(f"--field {path}: S = {values.shape[0]} is out of range: must be "
-                         f"2..{MAX_SAMPLES}")
-    if not np.all(np.isfinite(values)):
-        raise InputError(f"--field {path}: holds {int(np.sum(~np.isfinite(values)))} non-finite "
-                         "values")
-    return values
-
-
 class EmptySurfaceWarning(UserWarning):
     """The iso value does not cross the field: the mesh is empty."""
 
@@ -171,10 +151,12 @@ def warn_if_empty(mesh: Mesh, values: np.ndarray, iso: float) -> None:
 
 
 def mesh_of_volume(values: np.ndarray, iso: float, method: str,
-                   bounds: tuple[Sequence[float], Sequence[float]] = ((0, 0, 0), (1, 1, 1))
-                   ) -> Mesh:
+                   bounds: tuple[Sequence[float], Sequence[float]] = ((0, 0, 0), (1, 1, 1)),
+                   closed: bool = False) -> Mesh:
     """Marching cubes (a GPU form) of an (S, S, S) array indexed [i, j, k]; sample (0, 0, 0)
     at ``bounds[0]``, (S-1, S-1, S-1) at ``bounds[1]``; normals from central differences.
+    ``closed``: the border samples read as outside, so a surface that reaches the border
+    (fluid resting on a wall) is closed just inside it, as a scene's surface is.
 
     The field and the iso value are divided by their largest magnitude, and the differences
     taken in units of the finest sample spacing, before anything reaches float32: marching
@@ -188,7 +170,7 @@ def mesh_of_volume(values: np.ndarray, iso: float, method: str,
         values, iso = values / scale, iso / scale
     spacing = np.asarray(grid.spacing)
     return gpu_marching_cubes(from_volume(values, spacing / spacing.min()), grid, iso,
-                              registry.MESH_METHODS[method].on("vertex"))
+                              registry.MESH_METHODS[method].on("vertex"), closed)
 
 
 def write_mesh(mesh: Mesh, path: str | Path, comment: str = "") -> None:

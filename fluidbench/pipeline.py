@@ -81,7 +81,7 @@ class Simulation:
         fluid_bounds = surface is not None and surface.bounds == "fluid" and surface.reuse == 0
         self.walls_touched = scene.sph.walls == "touched"
         # one box of the particles serves both: the walls the fluid can reach, the field's
-        self.fluid_bounds = (FluidBounds(scene) if self.walls_touched or fluid_bounds
+        self.fluid_bounds = (backend.bounds(scene) if self.walls_touched or fluid_bounds
                              else None)
         self.gpu = allocate_state(scene, self.spec.n_keys, backend.neighbour_list,
                                   self.fluid_bounds is not None)
@@ -192,7 +192,8 @@ class Simulation:
         g = self.gpu
         memory = {"particles": g.nbytes("position", "velocity", "ids", "pairs", "cell_start",
                                         "density", "neighbours"),
-                  "step_control": self.control.nbytes + g.nbytes("clock", "bounds")}
+                  "step_control": self.control.nbytes + g.nbytes("clock", "bounds")
+                  + (self.fluid_bounds.nbytes if self.fluid_bounds is not None else 0)}
         if self.surface is not None:
             memory["surface"] = g.nbytes("field")
         return memory

@@ -33,6 +33,7 @@ from fluidbench.stages.sort import (
     Reorder,
     ReorderCompute,
 )
+from fluidbench.stages.step_control import FluidBounds, FluidBoundsCompute
 
 if TYPE_CHECKING:
     from fluidbench.scene import Scene
@@ -97,6 +98,7 @@ class Backend:
     density: type[Density] | type[DensityCompute]
     force: type[ForceIntegrate]
     field: type[Field]
+    bounds: type[FluidBounds]  # the particles' box, for the walls and bounds = "fluid"
     webgl2: bool = False
     neighbour_list: bool = False  # density hands force a NeighbourList
 
@@ -104,10 +106,10 @@ class Backend:
 BACKENDS = {b.name: b for b in (
     Backend("vertex", "the report's vertex-shader passes, their outputs captured by transform "
             "feedback (GLES 3.0, WebGL2)", CellKeys, Reorder, CellStart, Density,
-            ForceIntegrate, Field, webgl2=True),
+            ForceIntegrate, Field, FluidBounds, webgl2=True),
     Backend("compute", "their compute-shader twins (GLES 3.1), with neighbour lists",
             CellKeysCompute, ReorderCompute, CellStartCompute, DensityCompute,
-            ForceIntegrateCompute, FieldCompute, neighbour_list=True),
+            ForceIntegrateCompute, FieldCompute, FluidBoundsCompute, neighbour_list=True),
 )}
 MESH_METHODS = _table(
     Choice("classic", "the report's classify pass, then 15 vertex invocations a cell",
@@ -125,7 +127,8 @@ FIELD_MODES = _table(
 )
 SURFACE_BOUNDS = _table(
     Choice("domain", "every sample of the domain is evaluated", webgl2=True),
-    Choice("fluid", "samples beyond h of the fluid's box skip the query (the same field)"),
+    Choice("fluid", "samples beyond h of the fluid's box skip the query (the same field)",
+           webgl2=True),
 )
 SURFACE_NORMALS = _table(
     Choice("gradient", "the field's SPH gradient, summed with phi", webgl2=True),
@@ -157,7 +160,8 @@ WALL_CONDITIONS = _table(
            webgl2=True),
 )
 WALL_TERMS = _table(
-    Choice("touched", "the walls the fluid cannot reach before the next check compiled out"),
+    Choice("touched", "the walls the fluid cannot reach before the next check compiled out",
+           webgl2=True),
     Choice("all", "every wall's terms evaluated", webgl2=True),
 )
 PROFILES = _table(

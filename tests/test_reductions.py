@@ -14,7 +14,12 @@ from fluidbench.gl import GpuArray, PingPong
 from fluidbench.pipeline import Simulation
 from fluidbench.scene import Scene
 from fluidbench.stages import State
-from fluidbench.stages.step_control import CHECK_EVERY, FluidBounds, bounds_reference
+from fluidbench.stages.step_control import (
+    CHECK_EVERY,
+    FluidBounds,
+    FluidBoundsCompute,
+    bounds_reference,
+)
 
 
 def preprocessed(name, scene, **defines):
@@ -104,16 +109,19 @@ def test_walls_out_of_reach_are_compiled_out(walls, absent):
         assert absent not in preprocessed(name, scene, WALLS=walls)
 
 
-def test_fluid_bounds_match_reference(ctx, rng):
+@pytest.mark.parametrize("form", [FluidBounds, FluidBoundsCompute])
+def test_fluid_bounds_match_reference(ctx, rng, form):
+    """The vertex passes' reduction tree and the compute twin's atomics: the reference's
+    box bit for bit, over sizes at the tree's level boundaries."""
     extent = np.array([1.0, 0.7, 0.4], dtype=np.float32)
-    for n in (1, 15, 16, 17, 1000, int(rng.integers(2, 70000))):
+    for n in (1, 15, 16, 17, 256, 257, 1000, int(rng.integers(2, 70000))):
         p = np.zeros((n, 4), dtype=np.float32)
         p[:, :3] = rng.random((n, 3)) * extent
         if n > 2:  # particles on the walls, and a -0.0 from a clamp
             p[0, :3], p[1, :3] = 0.0, extent
             p[2, 0] = -0.0
         state = State(n=n, pairs=None, position=PingPong.like(n, 4), bounds=GpuArray(2, 4))
-        bounds = FluidBounds()
+        bounds = form()
         try:
             state.position.front.upload(p)
             bounds.run(state)
@@ -125,6 +133,7 @@ def test_fluid_bounds_match_reference(ctx, rng):
             texels = np.frombuffer(state.bounds.texture.read(), np.float32).reshape(-1, 4)
             np.testing.assert_array_equal(texels[1, :3], ref_hi.astype(np.float32))
         finally:
+            bounds.release()
             state.release()
 
 

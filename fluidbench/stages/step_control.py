@@ -91,19 +91,29 @@ class StepControl:
 class FluidBounds:
     """The particles' bounding box, reduced on the GPU (fluid_bounds.glsl) into
     ``state.bounds``: two float texels (min xyz, max xyz), domain-local, that passes read with
-    no read-back."""
-
-    _RESET = np.array([np.finfo(np.float32).max] * 4 + [0.0] * 4, dtype=np.float32)
+    no read-back.  A tree of vertex passes, FAN_IN elements an invocation and level, as the
+    step control's speed; :class:`FluidBoundsCompute` is its one-dispatch compute twin."""
 
     def __init__(self, scene: Scene | None = None, defines: object = None) -> None:
-        self.kernel = Kernel("fluid_bounds", {"FAN_IN": FAN_IN})
+        self.reduce = Pass("fluid_bounds", {"FAN_IN": FAN_IN})
+        self.levels: list[GpuArray] = []
+        if scene is not None:
+            self._allocate(scene.n)
+
+    def _allocate(self, n: int) -> None:
+        """The levels below the box: a (min, max) pair a group of FAN_IN."""
+        self.release()
+        self.levels = [GpuArray(2 * size, 4) for size in reduction_sizes(n)[:-1]]
 
     def run(self, state: State) -> None:
-        box = state.bounds
-        box.buffer.write(self._RESET.tobytes())
-        self.kernel.run(-(-state.n // FAN_IN),
-                        {"position": state.position.front, "bounds": box}, u_count=state.n)
-        box.sync()
+        if [level.n // 2 for level in self.levels] != reduction_sizes(state.n)[:-1]:
+            self._allocate(state.n)
+        position = state.position.front
+        source, count = position, state.n
+        for level in [*self.levels, state.bounds]:
+            self.reduce.run(level.n, {"u_source": source, "box": level}, u_count=count,
+                            u_first=int(source is position))
+            source, count = level, level.n // 2
 
     @staticmethod
     def read(state: State) -> tuple[np.ndarray, np.ndarray]:
@@ -111,8 +121,31 @@ class FluidBounds:
         box = state.bounds.read().astype(np.float64)
         return box[0, :3], box[1, :3]
 
+    @property
+    def nbytes(self) -> int:
+        return sum(level.nbytes for level in self.levels)
+
     def release(self) -> None:
-        """A kernel holds no buffers."""
+        for level in self.levels:
+            level.release()
+        self.levels = []
+
+
+class FluidBoundsCompute(FluidBounds):
+    """The same box in one compute dispatch (the compute backend)."""
+
+    _RESET = np.array([np.finfo(np.float32).max] * 4 + [0.0] * 4, dtype=np.float32)
+
+    def __init__(self, scene: Scene | None = None, defines: object = None) -> None:
+        self.kernel = Kernel("fluid_bounds", {"FAN_IN": FAN_IN})
+        self.levels = []
+
+    def run(self, state: State) -> None:
+        box = state.bounds
+        box.buffer.write(self._RESET.tobytes())
+        self.kernel.run(-(-state.n // FAN_IN),
+                        {"position": state.position.front, "bounds": box}, u_count=state.n)
+        box.sync()
 
 
 def bounds_reference(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -24,10 +24,10 @@ from fluidbench.bench.peers.work import (
     grid_work,
     mesh_metrics,
     mesh_work,
-    neighbours_seen,
     same_mesh,
     step_scene,
 )
+from fluidbench.grid import neighbours_seen
 
 TESTS = Path(__file__).resolve().parent
 FIXTURE_ENV = {"PYTHONPATH": os.pathsep.join(filter(None, [str(TESTS),

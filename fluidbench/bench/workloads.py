@@ -30,7 +30,7 @@ import numpy as np
 from fluidbench import gl, registry
 from fluidbench.errors import InputError, PointError, SceneError
 from fluidbench.gl import GpuArray, PingPong, StageTimer
-from fluidbench.grid import GridSpec, query_pairs
+from fluidbench.grid import GridSpec, neighbours_seen, query_pairs
 from fluidbench.limits import MAX_CELLS, MAX_SAMPLES
 from fluidbench.scene import QueryCoverageWarning, Scene, shipped_scenes
 from fluidbench.stages import State
@@ -281,6 +281,21 @@ def query_coverage(scene: Scene, sample: int = 1024, seed: int = 0) -> float:
     return seen / true if true else 1.0
 
 
+def point_columns(params: Mapping[str, Any], scene: Scene) -> dict[str, Any]:
+    """The columns that describe a simulation point before it runs (its rows' from this
+    harness and from the browser alike): the actual N, the sweep's C, S, scene and query, h,
+    the neighbours a particle's density sum sees (over a fixed sample of the initial
+    particles) and the query's coverage."""
+    local = scene.positions - scene.domain.lo
+    columns = {"N": scene.n, "C": params["C"], "scene": params["scene"],
+               "query": params["query"], "h": scene.sph.smoothing_length,
+               "neighbours": round(neighbours_seen(scene, local, complete=False), 3),
+               "coverage": round(query_coverage(scene), 5)}
+    if "S" in params:
+        columns["S"] = params["S"]
+    return columns
+
+
 class SimulationWorkload:
     """Whole steps of a scaled scene; each repetition is the next step, so the particles have
     moved and nothing computed for the previous one can be reused for free."""
@@ -309,8 +324,7 @@ class SimulationWorkload:
 
     def info(self) -> dict[str, Any]:
         self.sim.check()  # no row of a run past the CFL bound
-        return {"N": self.scene.n, "C": self.params["C"], "scene": self.params["scene"],
-                "query": self.params["query"], "coverage": round(query_coverage(self.scene), 5)}
+        return point_columns(self.params, self.scene)
 
     def close(self) -> None:
         self.sim.release()
@@ -350,9 +364,7 @@ class SurfaceWorkload(SimulationWorkload):
         return timer.ms
 
     def info(self) -> dict[str, Any]:
-        self.sim.check()
-        info = {"N": self.scene.n, "C": self.params["C"], "S": self.params["S"],
-                "scene": self.params["scene"], "query": self.params["query"]}
+        info = super().info()
         if self.stage == "mesh":
             info["triangles"] = self.sim.mesh().n_triangles
         return info
@@ -369,9 +381,7 @@ class FrameWorkload(SimulationWorkload):
         return {**self.sim.timings, "frame": frame}
 
     def info(self) -> dict[str, Any]:
-        self.sim.check()
-        return {"N": self.scene.n, "C": self.params["C"], "S": self.params["S"],
-                "scene": self.params["scene"], "query": self.params["query"],
+        return {**super().info(),
                 "triangles": self.sim.mesh().n_triangles if self.sim.surface else ""}
 
 

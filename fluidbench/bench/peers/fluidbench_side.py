@@ -29,8 +29,9 @@ from typing import Any
 
 import numpy as np
 
-from fluidbench.bench.peers.work import grid_work, mesh_metrics, mesh_work, neighbours_seen
+from fluidbench.bench.peers.work import grid_work, mesh_metrics, mesh_work
 from fluidbench.bench.peers.work import step_scene as shared_step_scene
+from fluidbench.grid import neighbours_seen
 
 
 def _renderer() -> dict[str, Any]:

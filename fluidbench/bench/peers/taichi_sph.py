@@ -20,7 +20,8 @@ import numpy as np
 
 from fluidbench import kernels
 from fluidbench.bench.peers.process import NotHere
-from fluidbench.bench.peers.work import neighbours_seen, step_scene
+from fluidbench.bench.peers.work import step_scene
+from fluidbench.grid import neighbours_seen
 
 
 def _build(ti: Any, scene: Any) -> dict[str, Any]:

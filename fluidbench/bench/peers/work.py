@@ -73,23 +73,6 @@ def step_scene(n: int, values: dict | None = None):  # -> fluidbench.scene.Scene
         return scene.with_values(values) if values else scene
 
 
-def neighbours_seen(scene, local: np.ndarray, complete: bool = True, sample: int = 4096,
-                    seed: int = 0) -> float:
-    """Mean number of other particles closer than h that a particle's density sum sees, over
-    a fixed random sample: every one (``complete``) or those in the cells the scene's query
-    visits (the report's ``corner8`` misses some).  ``local`` is relative to domain.min."""
-    from fluidbench.grid import GridSpec, query_pairs
-
-    local = np.asarray(local, dtype=np.float64)
-    h = scene.sph.smoothing_length
-    picks = np.random.default_rng(seed).choice(len(local), min(sample, len(local)),
-                                               replace=False)
-    i, j = query_pairs(GridSpec.of(scene), local[picks], local, radius=h if complete else None)
-    d = local[picks][i] - local[j]
-    near = (np.einsum("ij,ij->i", d, d) < h * h) & (j != picks[i])
-    return float(np.count_nonzero(near)) / len(picks)
-
-
 # --------------------------------------------------------------------------- mesh
 
 

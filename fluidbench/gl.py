@@ -6,16 +6,22 @@ device offer zero vertex-shader storage blocks, so a pass reads its inputs throu
 with ``texelFetch`` and writes through transform feedback into a buffer; the buffer is then copied
 into the texture that the next pass reads (a GPU-side pixel-unpack copy, GLES 3.0 core).  That
 pair is a :class:`GpuArray`; two of them that alternate are a :class:`PingPong`.
+
+While a :class:`Recorder` is active (:func:`recording`), what the vertex-shader backend issues
+here is also written down as the ops of a record a browser page replays
+(:mod:`fluidbench.web.record`); with none active nothing else happens.
 """
 
 from __future__ import annotations
 
+import base64
 import os
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cache
+from typing import Any
 
 import moderngl
 import numpy as np
@@ -193,21 +199,39 @@ class GpuArray:
         self.buffer = ctx.buffer(reserve=width * rows * self.components * 4)
         self.texture = ctx.texture((width, rows), self.components, dtype=self.dtype)
         self.texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        if _recorder is not None:
+            _recorder.array(self, fresh=True)
 
     @property
     def nbytes(self) -> int:
         return self.buffer.size + self.texture.width * self.texture.height * self.components * 4
 
     def upload(self, values: np.ndarray) -> None:
+        flat = self._write(values)
+        if _recorder is not None:
+            _recorder.upload(self, flat)
+
+    def upload_random_pairs(self, pairs: np.ndarray, n: int, keys: int) -> None:
+        """Upload a sort's fresh input: ``pairs`` holds n (key, slot) pairs with keys drawn
+        uniformly from 0 .. keys - 1, then pairs (0xFFFFFFFF, slot).  A record holds the op
+        ``random_pairs`` instead of the bytes: the page draws keys of its own, as fresh."""
+        self._write(pairs)
+        if _recorder is not None:
+            _recorder.random_pairs(self, n, keys)
+
+    def _write(self, values: np.ndarray) -> np.ndarray:
         flat = np.ascontiguousarray(values, dtype=_DTYPES[self.dtype]).reshape(-1)
         if flat.size != self.n * self.components:
             raise ValueError(f"expected {self.n}x{self.components} values, got {flat.size}")
         self.buffer.write(flat.tobytes())
-        self.sync()
+        self.texture.write(self.buffer)
+        return flat
 
     def sync(self) -> None:
         """Copy the buffer (what the last pass wrote) into the texture (what passes read)."""
         self.texture.write(self.buffer)
+        if _recorder is not None:
+            _recorder.sync(self)
 
     def read(self) -> np.ndarray:
         raw = np.frombuffer(self.buffer.read(size=self.n * self.components * 4),
@@ -269,6 +293,8 @@ class Pass:
         ctx.enable_only(moderngl.RASTERIZER_DISCARD)
         self.vao.transform([o.buffer for o in outputs], mode=moderngl.POINTS, vertices=count)
         ctx.disable(moderngl.RASTERIZER_DISCARD)
+        if _recorder is not None:
+            _recorder.pass_(self.program, count, arrays, outputs, uniforms)
         for out in outputs:
             out.sync()
 
@@ -283,6 +309,7 @@ class Draw:
         """``content``: vertex buffers with their format and attributes, for a program that
         draws stored vertices (``index_buffer``: indexed) rather than one per invocation."""
         self.program = Program(name, defines, "vertex", capture="interleaved")
+        self.reads_vertices = bool(content)
         ctx = context()
         self.vao = ctx.vertex_array(self.program.glsl, list(content), index_buffer=index_buffer,
                                     index_element_size=4)
@@ -293,10 +320,14 @@ class Draw:
         self.program.bind(arrays)
         self.program.set(**uniforms)
         self.vao.render(mode, vertices=vertices, first=first)
+        if _recorder is not None:
+            _recorder.draw(self, mode, vertices, first, arrays, uniforms)
 
     def draw_indirect(self, plan: Plan, command: str, mode: int,
                       arrays: Mapping[str, Array], **uniforms: object) -> None:
         """Draw with the counts the GPU wrote into ``plan``'s ``command`` field."""
+        if _recorder is not None:
+            raise NotRecordable("an indirect draw (counts the GPU wrote)")
         self.program.bind(arrays)
         self.program.set(**uniforms)
         self.vao.render_indirect(plan.buffer, mode, count=1, first=plan.struct.command(command))
@@ -305,6 +336,8 @@ class Draw:
                 arrays: Mapping[str, Array], first: int = 0, **uniforms: object) -> int:
         """Write the vertices the draw would make into ``target`` (the rasteriser off);
         returns the primitives written (a geometry stage decides how many)."""
+        if _recorder is not None:
+            raise NotRecordable("a draw captured for the host to read")
         ctx = context()
         self.program.bind(arrays)
         self.program.set(**uniforms)
@@ -415,17 +448,18 @@ def clock_kind() -> str:
     name = renderer(ctx).lower()
     if any(soft in name for soft in ("llvmpipe", "softpipe", "swrast", "lavapipe")):
         return "wall"
-    out = GpuArray(1 << 20, 4)
-    calib = Pass("calibrate")
-    query = ctx.query(time=True)
-    ctx.finish()
-    start = time.perf_counter()
-    with query:
-        for _ in range(8):
-            calib.run(1 << 20, {"value": out})
-    ctx.finish()
-    wall_ns = (time.perf_counter() - start) * 1e9
-    out.release()
+    with unrecorded():  # the device's calibration, not the job's work
+        out = GpuArray(1 << 20, 4)
+        calib = Pass("calibrate")
+        query = ctx.query(time=True)
+        ctx.finish()
+        start = time.perf_counter()
+        with query:
+            for _ in range(8):
+                calib.run(1 << 20, {"value": out})
+        ctx.finish()
+        wall_ns = (time.perf_counter() - start) * 1e9
+        out.release()
     return "gpu" if 0.25 * wall_ns < query.elapsed < 4 * wall_ns else "wall"
 
 
@@ -446,6 +480,8 @@ class StageTimer:
         if not self.enabled:
             yield
             return
+        if _recorder is not None:
+            _recorder.stage(name)
         ctx = context()
         if self.clock == "gpu":
             query = ctx.query(time=True)
@@ -461,6 +497,8 @@ class StageTimer:
         # a stage that read less than the clock resolves is recorded at that resolution:
         # the harness never writes a zero
         self.ms[name] = self.ms.get(name, 0.0) + max(ms, 1e-6)
+        if _recorder is not None:
+            _recorder.stage(None)
 
 
 # --------------------------------------------------------------------------- compute
@@ -495,6 +533,8 @@ class Kernel:
             **uniforms: object) -> None:
         """``count`` invocations, or exactly ``groups`` work groups; ``u_count`` is set to
         ``count`` unless the uniforms name it."""
+        if _recorder is not None:
+            _recorder.compute(self.program)
         self.program.bind(arrays)
         self.program.set(**{"u_count": count, **uniforms})
         total = -(-count // LOCAL_SIZE) if groups is None else groups
@@ -507,7 +547,253 @@ class Kernel:
                      index: int = 0, **uniforms: object) -> None:
         """Work-group counts read on the GPU from ``plan``'s dispatch ``field`` (its
         ``index``-th): the size of the work follows a count the GPU computed, no read-back."""
+        if _recorder is not None:
+            _recorder.compute(self.program)
         self.program.bind(arrays)
         self.program.set(**uniforms)
         self.program.glsl.run_indirect(plan.buffer, plan.struct.offset(field, index))
         context().memory_barrier()
+
+
+# --------------------------------------------------------------------------- recording
+
+
+class NotRecordable(DeviceError):
+    """Work a record cannot hold: what WebGL2 lacks (compute shaders, geometry shaders, draws
+    the GPU sizes) or what the host reads back to use."""
+
+
+_recorder: Recorder | None = None
+
+#: GL uniform types as a record names them (sampler uniforms are a pass's inputs).
+_UNIFORM_TYPES = {0x1404: "int", 0x1405: "uint", 0x1406: "float", 0x8B56: "bool",
+                  0x8B51: "vec3", 0x8B54: "ivec3", 0x8B5C: "mat4"}
+_MODES = {moderngl.TRIANGLES: "TRIANGLES", moderngl.POINTS: "POINTS"}
+
+
+@contextmanager
+def recording(recorder: Recorder) -> Iterator[Recorder]:
+    """Inside the block, everything issued here is also written into ``recorder``."""
+    global _recorder
+    if _recorder is not None:
+        raise RuntimeError("a recorder is already active")
+    _recorder = recorder
+    try:
+        yield recorder
+    finally:
+        _recorder = None
+
+
+@contextmanager
+def unrecorded() -> Iterator[None]:
+    """Inside the block nothing is recorded: a preparation whose result the record uploads
+    where it is used, or the device's own calibration."""
+    global _recorder
+    saved, _recorder = _recorder, None
+    try:
+        yield
+    finally:
+        _recorder = saved
+
+
+def recorder() -> Recorder | None:
+    """The active recorder, for the stages that issue work outside this module (a frame's
+    clear and presentation, the step control's check); None when nothing is recorded."""
+    return _recorder
+
+
+def _base64(data: bytes) -> str:
+    return base64.b64encode(data).decode("ascii")
+
+
+class Recorder:
+    """What the vertex-shader backend issues, as the parts of a record
+    (:mod:`fluidbench.web.record`): programs (their sources as GLSL ES 3.00), arrays,
+    constant textures, frames, the ops of the setup and of each repetition, and the arrays
+    that hold results.
+
+    Everything is numbered where it is first met.  An array made while recording starts
+    empty, as the page's do; one made before it is uploaded in the setup with what it holds
+    when first met (no recorded op wrote it before, so that is what the page needs).  A
+    compute or geometry program, an indirect draw or a capture raises :class:`NotRecordable`.
+    """
+
+    def __init__(self) -> None:
+        self.programs: list[dict[str, Any]] = []
+        self.arrays: list[dict[str, Any]] = []
+        self.textures: list[dict[str, Any]] = []
+        self.frames: list[dict[str, Any]] = []
+        self.setup: list[dict[str, Any]] = []
+        self.repetitions: list[list[dict[str, Any]]] = []
+        self.results: dict[str, int] = {}
+        self.ops = self.setup  # where the next op goes
+        self._number: dict[int, int] = {}  # id of a recorded object -> its place in its list
+        self._kept: list[object] = []  # what has a number stays alive, so no id is reused
+        self._bound: list[int] = []  # frames bound, innermost last
+
+    # ------------------------------------------------------------------ the record
+
+    def repetition(self) -> None:
+        """The ops from here on are the next repetition's."""
+        self.repetitions.append([])
+        self.ops = self.repetitions[-1]
+
+    def result(self, name: str, array: GpuArray) -> None:
+        """``array`` holds the result ``name`` at the end (what a test reads back)."""
+        self.results[name] = self.array(array)
+
+    def parts(self) -> dict[str, Any]:
+        """Everything but the envelope (format, host): ``texWidth`` to ``results``."""
+        arrays = [{**a, "label": a["label"] or f"array {k}"} for k, a in enumerate(self.arrays)]
+        return {"texWidth": TEX_WIDTH, "programs": self.programs, "arrays": arrays,
+                "textures": self.textures, "frames": self.frames, "setup": self.setup,
+                "repetitions": self.repetitions, "results": dict(self.results)}
+
+    def _numbered(self, item: object, items: list[dict[str, Any]],
+                  spec: Any) -> tuple[int, bool]:
+        """``item``'s number, and whether it is new (``spec()`` describes it then)."""
+        key = id(item)
+        if key in self._number:
+            return self._number[key], False
+        self._number[key] = len(items)
+        self._kept.append(item)
+        items.append(spec())
+        return len(items) - 1, True
+
+    # ------------------------------------------------------------------ objects
+
+    def array(self, array: GpuArray, fresh: bool = False, label: str | None = None) -> int:
+        """The array's number; ``fresh``: made now (empty, as the page makes it) or about to
+        be written whole, so nothing of what it holds is uploaded."""
+        index, new = self._numbered(array, self.arrays, lambda: {
+            "n": array.n, "components": array.components, "dtype": array.dtype,
+            "width": array.texture.width, "height": array.texture.height, "label": None})
+        if new and not fresh:
+            data = array.buffer.read(size=array.n * array.components * 4)
+            self.setup.append({"op": "upload", "array": index, "data": _base64(data)})
+        if label is not None and self.arrays[index]["label"] is None:
+            self.arrays[index]["label"] = label
+        return index
+
+    def texture(self, texture: moderngl.Texture) -> int:
+        """A constant texture's number (its bytes read once, when first met)."""
+        return self._numbered(texture, self.textures, lambda: {
+            "width": texture.width, "height": texture.height,
+            "components": texture.components, "dtype": texture.dtype,
+            "data": _base64(texture.read())})[0]
+
+    def frame(self, frame: object, size: tuple[int, int]) -> int:
+        return self._numbered(frame, self.frames,
+                              lambda: {"width": int(size[0]), "height": int(size[1])})[0]
+
+    def program(self, program: Program) -> int:
+        """A program's number, given where it is first used (a scene builds stages it never
+        runs); its stages as WebGL2 compiles them (GLSL ES 3.00)."""
+        if "geometry" in program.sources:
+            raise NotRecordable(f"shaders/{program.name}.glsl has a geometry stage (WebGL2 has "
+                                "no geometry shaders)")
+
+        def spec() -> dict[str, Any]:
+            source = {stage: glsl.source(program.name, stage, program.defines, target="webgl2")
+                      for stage in program.sources}
+            return {"name": program.name, "vertex": source["vertex"],
+                    "fragment": source.get("fragment"), "varyings": list(program.varyings),
+                    "capture": program.capture}
+        return self._numbered(program.glsl, self.programs, spec)[0]
+
+    def compute(self, program: Program) -> None:
+        raise NotRecordable(f"shaders/{program.name}.glsl runs as a compute shader (WebGL2 has "
+                            "no compute shaders)")
+
+    # ------------------------------------------------------------------ ops
+
+    def op(self, kind: str, **fields: Any) -> None:
+        self.ops.append({"op": kind, **fields})
+
+    def upload(self, array: GpuArray, flat: np.ndarray) -> None:
+        self.op("upload", array=self.array(array, fresh=True), data=_base64(flat.tobytes()))
+
+    def random_pairs(self, array: GpuArray, n: int, keys: int) -> None:
+        self.op("random_pairs", array=self.array(array, fresh=True), n=int(n), keys=int(keys))
+
+    def sync(self, array: GpuArray) -> None:
+        self.op("sync", array=self.array(array))
+
+    def stage(self, name: str | None) -> None:
+        self.op("stage", name=name)
+
+    def pass_(self, program: Program, count: int, arrays: Mapping[str, Array],
+              outputs: Sequence[GpuArray], uniforms: Mapping[str, object]) -> None:
+        names = {id(value): name for name, value in arrays.items()}
+        self.op("pass", program=self.program(program), count=int(count),
+                inputs=self._inputs(program, arrays),
+                outputs=[self.array(o, label=names[id(o)]) for o in outputs],
+                uniforms=self._uniforms(program, uniforms))
+
+    def draw(self, draw: Draw, mode: int, vertices: int, first: int,
+             arrays: Mapping[str, Array], uniforms: Mapping[str, object]) -> None:
+        if draw.reads_vertices or first or mode not in _MODES:
+            raise NotRecordable(f"a draw of {draw.program.name} from vertex buffers or a first "
+                                "vertex, or in a mode other than triangles and points")
+        if not self._bound:
+            raise NotRecordable(f"a draw of {draw.program.name} outside a frame")
+        self.op("draw", program=self.program(draw.program), frame=self._bound[-1],
+                mode=_MODES[mode], count=int(vertices), inputs=self._inputs(draw.program, arrays),
+                uniforms=self._uniforms(draw.program, uniforms))
+
+    def bind(self, frame: object, size: tuple[int, int]) -> None:
+        self._bound.append(self.frame(frame, size))
+
+    def unbind(self) -> None:
+        self._bound.pop()
+
+    def clear(self, frame: object, size: tuple[int, int], colour: Sequence[float]) -> None:
+        self.op("clear", frame=self.frame(frame, size), colour=[float(c) for c in colour])
+
+    def present(self, frame: object, size: tuple[int, int]) -> None:
+        self.op("present", frame=self.frame(frame, size))
+
+    def check(self, clock: GpuArray) -> None:
+        """The host reads the step control's clock (the page does too, at the same op)."""
+        self.op("check", clock=self.array(clock, label="clock"))
+
+    def _inputs(self, program: Program, arrays: Mapping[str, Array]) -> dict[str, Any]:
+        inputs: dict[str, Any] = {}
+        for name, value in arrays.items():
+            if program.declared[name].kind("vertex") != "texture":
+                continue
+            if isinstance(value, GpuArray):
+                inputs[name] = {"array": self.array(value, label=name)}
+            elif isinstance(value, moderngl.Texture):
+                inputs[name] = {"texture": self.texture(value)}
+            else:
+                raise NotRecordable(f"{program.name}: {name} is a buffer, which only compute "
+                                    "shaders read")
+        return inputs
+
+    @staticmethod
+    def _uniforms(program: Program, uniforms: Mapping[str, object]) -> dict[str, Any]:
+        """The uniforms the compiled program has, as ``[type, value]`` (matrices
+        column-major, as GLSL reads them)."""
+        out: dict[str, Any] = {}
+        for name, value in uniforms.items():
+            if name not in program.glsl:
+                continue
+            kind = _UNIFORM_TYPES.get(program.glsl[name].gl_type)
+            if kind is None:
+                raise NotRecordable(f"{program.name}: uniform {name} has GL type "
+                                    f"0x{program.glsl[name].gl_type:x}")
+            if kind == "mat4":
+                matrix = np.asarray(value, dtype=np.float64)
+                flat = (matrix.T if matrix.ndim == 2 else matrix).reshape(-1)
+                out[name] = [kind, [float(v) for v in flat]]
+            elif kind in ("vec3", "ivec3"):
+                cast = float if kind == "vec3" else int
+                out[name] = [kind, [cast(v) for v in value]]  # type: ignore[attr-defined]
+            elif kind == "float":
+                out[name] = [kind, float(value)]  # type: ignore[arg-type]
+            elif kind == "bool":
+                out[name] = [kind, bool(value)]
+            else:
+                out[name] = [kind, int(value)]  # type: ignore[call-overload]
+        return out

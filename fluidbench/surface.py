@@ -81,6 +81,7 @@ class Surface:
             self.run_mesh(state)
         with timer.stage("render"):
             self.renderer.run(state)
+        state.frame.present()
 
     def run_field(self, state: State) -> None:
         """The field of the state's particles (their box first, where the field needs it)."""

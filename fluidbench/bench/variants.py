@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from fluidbench import kernels, registry
+from fluidbench import gl, kernels, registry
 from fluidbench.bench.workloads import (
     _S,
     _SIM,
@@ -90,12 +90,14 @@ def warm_state(params: Mapping[str, Any], time: float) -> dict[str, np.ndarray]:
     key = (params["scene"], int(params["N"]), int(params["C"]), params["query"], float(time))
     if key not in _WARM:
         scene = scaled_scene(params, {"grid.sort": "counting", "backend": "compute"})
-        sim = Simulation(scene.without_surface())
-        try:
-            sim.step(max(0, round(time / scene.sph.dt)))
-            _WARM[key] = sim.state()
-        finally:
-            sim.release()
+        # a preparation, not the measured work: a record uploads the state it leaves
+        with gl.unrecorded():
+            sim = Simulation(scene.without_surface())
+            try:
+                sim.step(max(0, round(time / scene.sph.dt)))
+                _WARM[key] = sim.state()
+            finally:
+                sim.release()
     return _WARM[key]
 
 

@@ -196,7 +196,8 @@ class SortWorkload:
         self.rng = np.random.default_rng()
 
     def setup(self) -> None:
-        self.state.pairs.front.upload(pairs_for(random_keys(self.rng, self.n, self.cells)))
+        pairs = pairs_for(random_keys(self.rng, self.n, self.cells))
+        self.state.pairs.front.upload_random_pairs(pairs, self.n, self.cells**3)
 
     def run(self) -> dict[str, float]:
         timer = _timer()

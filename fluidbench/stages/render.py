@@ -24,7 +24,7 @@ import numpy as np
 
 from fluidbench import outputs
 from fluidbench.errors import InputError, OutputError
-from fluidbench.gl import Draw, GpuArray, context
+from fluidbench.gl import Draw, GpuArray, context, recorder
 from fluidbench.limits import MAX_FRAME
 from fluidbench.stages import State
 
@@ -48,6 +48,8 @@ class Frame:
         self.colour = ctx.renderbuffer(self.size, 4)
         self.depth = ctx.depth_renderbuffer(self.size)
         self.fbo = ctx.framebuffer([self.colour], self.depth)
+        if (record := recorder()) is not None:
+            record.frame(self, self.size)
 
     @property
     def aspect(self) -> float:
@@ -60,14 +62,27 @@ class Frame:
         ctx = context()
         self.fbo.use()
         ctx.enable_only(moderngl.DEPTH_TEST | moderngl.PROGRAM_POINT_SIZE)
+        record = recorder()
+        if record is not None:
+            record.bind(self, self.size)
         try:
             yield
         finally:
             ctx.enable_only(moderngl.NOTHING)
             ctx.extra["null_fbo"].use()
+            if record is not None:
+                record.unbind()
 
     def clear(self, colour: Sequence[float] = BACKGROUND) -> None:
         self.fbo.clear(*colour, depth=1.0)
+        if (record := recorder()) is not None:
+            record.clear(self, self.size, colour)
+
+    def present(self) -> None:
+        """The frame is done: headless, nothing more happens (:meth:`image` reads it); a
+        record's ``present`` op, where the page draws it to its canvas."""
+        if (record := recorder()) is not None:
+            record.present(self, self.size)
 
     def image(self) -> np.ndarray:
         """(height, width, 3) uint8, top row first."""

@@ -18,7 +18,7 @@ import numpy as np
 
 from fluidbench import kernels
 from fluidbench.errors import DivergedError
-from fluidbench.gl import GpuArray, Kernel, Pass, PingPong
+from fluidbench.gl import GpuArray, Kernel, Pass, PingPong, recorder
 from fluidbench.stages import State
 
 if TYPE_CHECKING:
@@ -74,7 +74,10 @@ class StepControl:
         return state.clock.front.read()[0].astype(np.float64)
 
     def check(self, state: State) -> None:
-        """Raise :class:`DivergedError` if any step since the start broke the bound."""
+        """Raise :class:`DivergedError` if any step since the start broke the bound (a
+        record's ``check`` op: the page reads the clock at the same point)."""
+        if (record := recorder()) is not None:
+            record.check(state.clock.front)
         _, _, first, speed = self.read(state)
         if first >= 0:
             raise DivergedError(diverged_message(self.scene, int(first), float(speed)))

@@ -11,8 +11,10 @@ Format (JSON; ``"format": "fluidbench-record/1"``)::
     {
       "format": "fluidbench-record/1",
       "texWidth": 2048,                  # every array is a texture this wide (or one row of n)
+      "host": "...",                     # how the host's work between passes is replayed
       "programs": [                      # GLSL ES 3.00 sources, complete (defines expanded)
-        {"vertex": "...", "fragment": "..." | null,
+        {"name": "density",              #   the shader file (shaders/density.glsl)
+         "vertex": "...", "fragment": "..." | null,
          "varyings": ["v_pair", ...],    # transform-feedback outputs, in order ([] to draw)
          "capture": "separate" | "interleaved"}
       ],
@@ -57,9 +59,26 @@ Ops (each an object with ``"op"``):
               "diverged at step K" (a NaN speed is recorded as -1).
 ``present``   ``{"frame": f}``: the frame is shown (the page draws it to its canvas).
 
+The host's own work between passes is replayed as :data:`HOST` says: the native host reads
+the step control's clock every 16 steps and before any read-back, and so does the page at each
+``check`` op; what the native host decides from the GPU's numbers (at a check, the walls the
+fluid can reach before the next one, from the fluid's box) is in the record as what follows
+it (the density and force programs compiled for those walls), while the passes that gave the
+numbers (the box's reduction) are replayed as any pass is.
+
 Uniform values are ``[type, value]`` with type one of ``int``, ``uint``, ``float``, ``bool``,
 ``vec3``, ``ivec3``, ``mat4`` (16 floats, column-major).  Texture formats follow the array:
 f4 -> R32F / RG32F / RGBA32F, i4 -> R32I ..., u4 -> R32UI ...; filtering NEAREST.
 """
 
 FORMAT = "fluidbench-record/1"
+
+#: A record's ``host``: what the native host did between passes, and how the page replays it.
+HOST = ("the step control's check (every 16 steps and before a read-back) is op check: the page "
+        "reads the clock there too and stops a run that broke the CFL bound; the walls the "
+        "native host found the fluid can reach at a check (from the fluid's box, reduced by "
+        "passes the page replays) are the density and force programs the record uses after it")
+
+#: The job a source may offer to show the fluid before any measured job: run untimed, never
+#: posted.
+PREVIEW = "preview"

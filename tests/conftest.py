@@ -211,3 +211,39 @@ def assert_same_mesh(got, want, spacing):
 def gpu_marching_cubes(field, grid, iso, form="geometry", closed=False):
     """One form's mesh of a field, the form by name."""
     return gpu_form(field, grid, iso, MESH_METHODS[form].vertex, closed)
+
+
+# --------------------------------------------------------------------------- the page
+
+
+PHONE = {"width": 390, "height": 844}
+FINISHED = "() => ['done', 'failed'].includes(window.fluidbench?.state?.phase)"
+
+
+@pytest.fixture(scope="module")
+def browser(tmp_path_factory):
+    """This machine's headless Chromium (WebGL2 on SwiftShader), a phone's screen wide."""
+    from playwright.sync_api import sync_playwright
+
+    from fluidbench.web import headless
+
+    with sync_playwright() as playwright:
+        context = playwright.chromium.launch_persistent_context(
+            tmp_path_factory.mktemp("chromium"), executable_path=headless.CHROMIUM,
+            headless=True, args=list(headless.ARGS), viewport=PHONE)
+        yield context
+        context.close()
+
+
+@pytest.fixture
+def page(browser):
+    page = browser.new_page()
+    yield page
+    page.close()
+
+
+def open_page(page, app, query="autorun=1&results=1"):
+    """The page of ``app`` run to its end (results kept); its state."""
+    page.goto(f"{app.url}?{query}")
+    page.wait_for_function(FINISHED, timeout=90_000)
+    return page.evaluate("() => window.fluidbench.state")

@@ -11,6 +11,7 @@ import subprocess
 import numpy as np
 import pytest
 import web_fakes
+from conftest import FINISHED, PHONE, open_page
 from web_fakes import ORANGE, PAIRS_KEYS, PAIRS_N, PAIRS_USED, VALUES, FakeJobs, job
 
 from fluidbench.bench import results
@@ -20,33 +21,6 @@ from fluidbench.web.server import Server
 WHY = headless.unavailable()
 pytestmark = pytest.mark.skipif(WHY is not None, reason=f"no headless browser here: {WHY}")
 
-PHONE = {"width": 390, "height": 844}
-FINISHED = "() => ['done', 'failed'].includes(window.fluidbench?.state?.phase)"
-
-
-@pytest.fixture(scope="module")
-def browser(tmp_path_factory):
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as playwright:
-        context = playwright.chromium.launch_persistent_context(
-            tmp_path_factory.mktemp("chromium"), executable_path=headless.CHROMIUM,
-            headless=True, args=list(headless.ARGS), viewport=PHONE)
-        yield context
-        context.close()
-
-
-@pytest.fixture
-def page(browser):
-    page = browser.new_page()
-    yield page
-    page.close()
-
-
-def open_page(page, app, query="autorun=1&results=1"):
-    page.goto(f"{app.url}?{query}")
-    page.wait_for_function(FINISHED, timeout=90_000)
-    return page.evaluate("() => window.fluidbench.state")
 
 
 def rows(app, experiment):

@@ -9,7 +9,6 @@ import json
 import signal
 import socket
 import subprocess
-import sys
 import threading
 import urllib.request
 
@@ -460,16 +459,3 @@ def test_serve_says_where_it_listens_and_stops_on_ctrl_c(tmp_path):
     assert process.returncode == 130
     assert "stored 0 rows in 0 batches" in out
     assert len(err.strip().splitlines()) == 1 and "interrupted" in err
-
-
-def test_serve_without_a_job_source_says_so(tmp_path):
-    try:
-        import fluidbench.web.jobs  # noqa: F401
-    except ModuleNotFoundError:
-        pass
-    else:
-        pytest.skip("this version has the native job source")
-    result = subprocess.run([sys.executable, "-m", "fluidbench.cli", "serve", "--port", "0"],
-                            capture_output=True, text=True, timeout=120, cwd=tmp_path)
-    assert result.returncode == 2 and "no job source" in result.stderr
-    assert len(result.stderr.strip().splitlines()) == 1

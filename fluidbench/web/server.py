@@ -35,6 +35,8 @@ from fluidbench import outputs
 from fluidbench.bench import results
 from fluidbench.errors import FluidbenchError, InputError, one_line
 from fluidbench.limits import MAX_CELLS, MAX_PARTICLES, MAX_SAMPLES
+from fluidbench.web.jobs import NativeJobs
+from fluidbench.web.record import PREVIEW
 
 STATIC = Path(__file__).resolve().parent / "static"
 
@@ -44,10 +46,6 @@ MAX_BODY = 4 << 20
 MAX_CELL = 1000
 #: Seconds a connection may stay silent before the server drops it.
 SOCKET_TIMEOUT = 30.0
-
-#: The job a source may offer to show the fluid before any measured job: run untimed, never
-#: posted.
-PREVIEW = "preview"
 
 _TOKEN = "{{token}}"
 _TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",
@@ -73,7 +71,7 @@ _JOB_KEYS = {"id": str, "experiment": str, "variant": str, "point": str, "stages
 
 
 class JobSource(Protocol):
-    """Where jobs come from (the native recorder, :mod:`fluidbench.web.jobs`).
+    """Where jobs come from (:class:`fluidbench.web.jobs.NativeJobs`, the native recorder).
 
     ``jobs(profile)`` lists the jobs of a profile, in the order the page runs them: dicts with
     ``id``, ``experiment``, ``variant``, ``point`` (the sweep point's key, as the native rows'
@@ -92,13 +90,6 @@ class JobSource(Protocol):
 
 def native_source() -> JobSource:
     """The jobs of the native pipeline, recorded as the page asks for them."""
-    try:
-        from fluidbench.web.jobs import NativeJobs
-    except ModuleNotFoundError as exc:
-        if exc.name != "fluidbench.web.jobs":
-            raise
-        raise InputError("serve: this version has no job source yet (fluidbench.web.jobs): "
-                         "the page has nothing to run") from None
     return NativeJobs()
 
 

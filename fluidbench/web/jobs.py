@@ -1,0 +1,227 @@
+"""The web runner's job source: the experiments' sweep points as jobs, and each job's record
+taken from the native pipeline while it runs that point.
+
+A job is one sweep point of an experiment (its TOML file and profile, as ``fluidbench run``
+sweeps them).  Its record is made on request: the point's workload is built, warmed up and
+repeated exactly as the harness does (:func:`fluidbench.bench.harness.measure`), on this
+process's GL context, while a :class:`fluidbench.gl.Recorder` writes down what the vertex
+backend issues; the page replays that.  The variants that need what WebGL2 lacks (compute
+shaders, geometry shaders, atomics) are jobs too, with ``available`` false and the reason, so
+their rows say why they have no time; so are the points past a profile's browser cap
+(:data:`BROWSER_CAPS`), which is printed and written in every row's ``config``.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from fluidbench import gl
+from fluidbench.bench import experiment as experiments
+from fluidbench.bench import results, workloads
+from fluidbench.bench.experiment import Experiment, Point
+from fluidbench.errors import InputError, PointError
+from fluidbench.scene import QueryCoverageWarning, Scene
+from fluidbench.web.record import FORMAT, HOST, PREVIEW
+
+#: The experiments a browser runs, in the order the page runs them: the report's figures,
+#: then its two proposals.
+EXPERIMENTS = ("sorting", "index_search", "update_vs_cells", "update_vs_particles",
+               "scalar_field", "marching_cubes", "frame", "incremental_sort", "field_reuse")
+
+#: The variants whose native run is vertex passes and draws alone, by workload family: the
+#: report's path.  Every other variant needs what WebGL2 lacks (``NEEDS``); the recorder
+#: refuses such work too, so this table cannot promise a job the page could not replay.
+WEBGL2_VARIANTS: dict[str, tuple[str, ...]] = {
+    "sort": ("bitonic",), "index": ("binary-search",), "update": ("vertex",),
+    "field": ("full",), "mesh": ("classic",), "frame": ("report",),
+    "coherent_sort": ("bitonic",),
+    # both field_reuse variants measure their error against a field the compute twin makes
+    "field_reuse": (),
+}
+NEEDS = {"geometry": "geometry shaders"}  # else compute shaders
+UNAVAILABLE = "not available in WebGL2"
+
+
+@dataclass(frozen=True)
+class BrowserCap:
+    """The largest sizes a profile's browser jobs run at: one core of a CPU renderer
+    (SwiftShader) replays them, so a profile sized for the native run's twenty minutes
+    would take the browser far longer.  Points beyond it are listed without a time."""
+
+    N: int
+    S: int
+
+    def allows(self, values: Mapping[str, Any]) -> bool:
+        return int(values.get("N", 0)) <= self.N and int(values.get("S", 0)) <= self.S
+
+    def __str__(self) -> str:
+        return f"browser cap N <= {self.N}, S <= {self.S}"
+
+
+#: Profiles with a browser cap (``quick`` and ``full`` have none).
+BROWSER_CAPS: dict[str, BrowserCap] = {"default": BrowserCap(N=65536, S=64)}
+
+#: The preview: the dam-break's surface drawn by the classic marching cubes while the page
+#: runs (untimed, never posted): this many frames, each after this many steps.
+PREVIEW_N, PREVIEW_S, PREVIEW_FRAMES, PREVIEW_STEPS = 4000, 32, 12, 4
+
+
+@dataclass(frozen=True)
+class _Job:
+    experiment: Experiment
+    point: Point
+    warmup: int
+    repeats: int
+
+
+class NativeJobs:
+    """``jobs(profile)`` lists every browser experiment's points as jobs; ``record(job_id)``
+    runs one natively and returns its record.  Both are called on the server's source thread
+    (the GL context's); nothing here touches GL before a record is asked for.
+    ``experiments`` and ``overrides`` (``--set``) narrow what is listed."""
+
+    def __init__(self, experiments: Sequence[str] = EXPERIMENTS,
+                 overrides: Mapping[str, Any] | None = None) -> None:
+        unknown = [name for name in experiments if name not in EXPERIMENTS]
+        if unknown:
+            raise InputError(f"serve: {', '.join(unknown)} has no browser jobs (those that "
+                             f"do: {', '.join(EXPERIMENTS)})")
+        self.names = tuple(experiments)
+        self.overrides = dict(overrides or {})
+        self._jobs: dict[str, _Job] = {}
+
+    def jobs(self, profile: str) -> list[dict[str, Any]]:
+        listed = [preview_job()]
+        for name in self.names:
+            exp = experiments.load(name)
+            if profile not in exp.profiles:
+                continue
+            settings = exp.profiles[profile]
+            overrides = {k: v for k, v in self.overrides.items() if k in exp.family.params}
+            for k, point in enumerate(exp.points(profile, overrides)):
+                job_id = f"{exp.name}.{k}"
+                self._jobs[job_id] = _Job(exp, point, settings.warmup, settings.repeats)
+                listed.append(_job(job_id, exp, point, settings, profile))
+        return listed
+
+    def record(self, job_id: str) -> dict[str, Any]:
+        if job_id == PREVIEW:
+            return simulation_record(preview_scene(), PREVIEW_FRAMES, PREVIEW_STEPS)[0]
+        job = self._jobs[job_id]
+        return point_record(job.experiment, job.point, job.warmup, job.repeats)
+
+
+def preview_job() -> dict[str, Any]:
+    return {"id": PREVIEW, "experiment": "frame", "variant": PREVIEW, "point": PREVIEW,
+            "stages": ["mesh"], "frame": False, "warmup": 0, "repeats": PREVIEW_FRAMES,
+            "columns": {}, "available": True, "reason": ""}
+
+
+def _job(job_id: str, exp: Experiment, point: Point, settings: experiments.Profile,
+         profile: str) -> dict[str, Any]:
+    cap = BROWSER_CAPS.get(profile)
+    columns = {k: v for k, v in point.values.items() if k in results.COLUMNS}
+    reason = ""
+    if point.variant not in WEBGL2_VARIANTS[exp.workload]:
+        reason = f"{UNAVAILABLE}: needs {NEEDS.get(point.variant, 'compute shaders')}"
+    elif cap is not None and not cap.allows(point.values):
+        reason = f"above this profile's {cap} (the page is not asked to run it)"
+    else:
+        try:
+            columns.update(known_columns(exp, point.values))
+        except PointError as exc:
+            reason = str(exc)  # a scene that cannot run: no time natively either
+    if cap is not None:
+        columns["config"] = f"{cap} (profile {profile})"
+    stages = [s for s in results.STAGES if s in exp.stages and s != "frame"]
+    return {"id": job_id, "experiment": exp.name, "variant": point.variant,
+            "point": point.key, "stages": stages, "frame": "frame" in exp.stages,
+            "warmup": settings.warmup, "repeats": settings.repeats, "columns": columns,
+            "available": not reason, "reason": reason}
+
+
+def known_columns(exp: Experiment, values: Mapping[str, Any]) -> dict[str, Any]:
+    """The columns that describe a point before it runs, as the native rows have them: N and
+    C of a sort; of a simulation its actual N, h, neighbours and coverage
+    (:func:`fluidbench.bench.workloads.point_columns`), and a coherent sort's dt (its
+    neighbours and coverage are of the fluid in motion, known only after its warm run)."""
+    if exp.workload in ("sort", "index"):
+        return {"N": int(values["N"]), "C": int(values["C"])}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QueryCoverageWarning)
+        scene = workloads.scaled_scene(values)
+    if exp.workload == "coherent_sort":
+        return {"N": scene.n, "h": scene.sph.smoothing_length,
+                "dt": scene.sph.dt * float(values["dt_scale"])}
+    return workloads.point_columns(values, scene)
+
+
+# --------------------------------------------------------------------------- records
+
+
+def envelope(recorder: gl.Recorder) -> dict[str, Any]:
+    """The record of what ``recorder`` wrote down."""
+    return {"format": FORMAT, "host": HOST, **recorder.parts()}
+
+
+def point_record(exp: Experiment, point: Point, warmup: int, repeats: int) -> dict[str, Any]:
+    """One sweep point's record: its workload built, warmed up and repeated as the harness
+    measures it, every repetition's ops (its fresh inputs, then its timed stages) recorded.
+    A point the native run cannot finish (past the CFL bound, beyond the device) raises, as
+    the harness gives it no time."""
+    recorder = gl.Recorder()
+    with gl.recording(recorder):
+        workload = workloads.make(exp.workload, point.variant, point.values)
+    try:
+        with gl.recording(recorder):
+            for _ in range(warmup + repeats):
+                recorder.repetition()
+                workload.setup()
+                workload.run()
+        workload.info()  # the harness's check that no repetition broke the CFL bound
+    finally:
+        workload.close()
+    return envelope(recorder)
+
+
+def preview_scene() -> Scene:
+    """The dam-break at PREVIEW_N particles, its surface drawn every PREVIEW_STEPS steps."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QueryCoverageWarning)
+        return Scene.load("dam-break").scaled(PREVIEW_N).with_values(
+            {"surface.samples": PREVIEW_S, "surface.method": "classic",
+             "surface.every": PREVIEW_STEPS})
+
+
+#: The arrays of a simulation's state a record names as its results.
+STATE_RESULTS = ("pairs", "cell_start", "position", "velocity", "density", "ids", "clock")
+
+
+def simulation_record(scene: Scene, repetitions: int, steps: int = 1
+                      ) -> tuple[dict[str, Any], dict[str, bytes]]:
+    """The record of a simulation of ``scene``, each repetition ``steps`` steps, and what the
+    native run left in the record's results (:data:`STATE_RESULTS`, read back natively as
+    the page reads them: each array's bytes)."""
+    from fluidbench.pipeline import Simulation
+
+    recorder = gl.Recorder()
+    with gl.recording(recorder):
+        sim = Simulation(scene)
+    try:
+        with gl.recording(recorder):
+            for _ in range(repetitions):
+                recorder.repetition()
+                sim.step(steps)
+        sim.check()
+        native = {}
+        for name in STATE_RESULTS:
+            array = getattr(sim.gpu, name)
+            front = array.front if isinstance(array, gl.PingPong) else array
+            recorder.result(name, front)
+            native[name] = front.buffer.read(size=front.n * front.components * 4)
+    finally:
+        sim.release()
+    return envelope(recorder), native

@@ -1,0 +1,292 @@
+"""The browser's jobs from the native pipeline (fluidbench/web/jobs.py) and the recorder behind
+them (fluidbench/gl.py): every browser experiment's points are jobs, the variants WebGL2 cannot
+run say so, and what the page computes from a record is what the native run computed, in this
+machine's headless Chromium (SwiftShader) against EGL (llvmpipe)."""
+
+from __future__ import annotations
+
+import base64
+import subprocess
+import sys
+import warnings
+
+import numpy as np
+import pytest
+import web_fakes
+from conftest import open_page
+
+from fluidbench import gl
+from fluidbench.bench import experiment as experiments
+from fluidbench.bench import harness, results
+from fluidbench.scene import QueryCoverageWarning, Scene
+from fluidbench.stages.field import SampleGrid
+from fluidbench.stages.mc_tables import triangle_counts
+from fluidbench.stages.mesh import ClassicMarchingCubes, upload_field
+from fluidbench.stages.render import Frame, View
+from fluidbench.web import headless, jobs
+from fluidbench.web.server import Server, check_jobs
+
+WHY = headless.unavailable()
+needs_browser = pytest.mark.skipif(WHY is not None, reason=f"no headless browser here: {WHY}")
+
+
+# --------------------------------------------------------------------------- the job list
+
+
+def test_every_browser_experiment_is_listed_with_what_the_page_needs():
+    source = jobs.NativeJobs()
+    listed = check_jobs(source.jobs("quick"))
+    assert listed[0]["id"] == "preview" and listed[0]["available"]
+    measured = listed[1:]
+    for name in jobs.EXPERIMENTS:
+        exp = experiments.load(name)
+        mine = [j for j in measured if j["experiment"] == name]
+        # every point of every variant, unavailable ones too: a row says why, never a gap
+        assert [j["point"] for j in mine] == [p.key for p in exp.points("quick")]
+        for job in mine:
+            assert job["warmup"] == exp.profiles["quick"].warmup
+            assert job["repeats"] == exp.profiles["quick"].repeats
+            assert job["stages"] == [s for s in results.STAGES if s in exp.stages
+                                     and s != "frame"]
+            assert job["frame"] == ("frame" in exp.stages)
+            if job["variant"] in jobs.WEBGL2_VARIANTS[exp.workload]:
+                assert job["available"] and job["reason"] == "", job
+                assert job["columns"]["N"] > 0
+            else:
+                assert not job["available"]
+                assert job["reason"].startswith("not available in WebGL2: needs ")
+    by = {(j["experiment"], j["variant"]) for j in measured if j["available"]}
+    assert ("marching_cubes", "classic") in by and ("marching_cubes", "geometry") not in by
+    geometry = next(j for j in measured if j["variant"] == "geometry")
+    assert geometry["reason"] == "not available in WebGL2: needs geometry shaders"
+    update = next(j for j in measured if j["experiment"] == "update_vs_cells" and j["available"])
+    assert {"N", "C", "scene", "query", "h", "neighbours", "coverage"} <= set(update["columns"])
+
+
+def test_a_capped_profile_lists_the_points_past_its_cap_with_the_cap():
+    cap = jobs.BROWSER_CAPS["default"]
+    listed = jobs.NativeJobs(["sorting", "marching_cubes"]).jobs("default")[1:]
+    past = [j for j in listed if not cap.allows(j["columns"])]
+    assert past and all(not j["available"] for j in past)
+    bitonic = [j for j in past if j["variant"] in ("bitonic", "classic")]
+    assert bitonic and all(str(cap) in j["reason"] for j in bitonic)
+    assert {j["columns"]["config"] for j in listed} == {f"{cap} (profile default)"}
+    assert any(j["available"] for j in listed)
+
+
+# --------------------------------------------------------------------------- the recorder
+
+
+def test_the_recorder_refuses_what_webgl2_lacks_and_stops_with_its_block(ctx):
+    from fluidbench.stages.mesh import GeometryMarchingCubes
+    from fluidbench.stages.sort import CountingSort, gpu_sort
+
+    assert gl.recorder() is None
+    with gl.recording(gl.Recorder()), pytest.raises(gl.NotRecordable, match="compute shader"):
+        gpu_sort(np.arange(64)[::-1], CountingSort)
+    grid = SampleGrid.from_bounds((0, 0, 0), (1, 1, 1), 8)
+    field = upload_field(np.linspace(-1, 1, grid.n), grid)
+    geometry, frame = GeometryMarchingCubes(closed=True), Frame((16, 16))
+    view = View.of_box((0, 0, 0), (1, 1, 1), 1.0, (0, 0, 0))
+    try:
+        with gl.recording(gl.Recorder()):
+            with pytest.raises(gl.NotRecordable, match="geometry stage"):
+                geometry.draw(field, grid, 0.0, frame, view)
+            with pytest.raises(gl.NotRecordable, match="captured"):
+                ClassicMarchingCubes(closed=True).capture(field, grid, 0.0)
+        # nothing is recorded once the block ends
+        assert gl.recorder() is None
+    finally:
+        for item in (field, geometry, frame):
+            item.release()
+
+
+def test_fresh_random_keys_are_a_random_pairs_op_not_their_bytes(ctx):
+    exp = experiments.load("sorting")
+    point = next(p for p in exp.points("quick") if p.variant == "bitonic")
+    record = jobs.point_record(exp, point, warmup=1, repeats=2)
+    assert len(record["repetitions"]) == 3 and record["format"] == "fluidbench-record/1"
+    for ops in record["repetitions"]:
+        first = ops[0]
+        assert first["op"] == "random_pairs" and first["n"] == point.values["N"]
+        assert first["keys"] == point.values["C"] ** 3
+        assert [op["name"] for op in ops if op["op"] == "stage"] == ["sort", None]
+    assert not any(op["op"] == "upload" for ops in record["repetitions"] for op in ops)
+
+
+# --------------------------------------------------------------------------- native = page
+
+
+def dam_break(n):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QueryCoverageWarning)
+        return Scene.load("dam-break").scaled(n).without_surface()
+
+
+def decode(data, spec):
+    """A results array's bytes, native or the page's, as (n, components) values."""
+    dtype = {"f4": "<f4", "i4": "<i4", "u4": "<u4"}[spec["dtype"]]
+    return np.frombuffer(data, dtype).reshape(spec["n"], spec["components"])
+
+
+def replayed(page, tmp_path, records):
+    """The page's results of each record, served as a job of its own: {job: {name: array}}."""
+    listed = [web_fakes.job(name, "update_vs_cells", "vertex", [stage(record)], {"N": 1},
+                            warmup=0, repeats=len(record["repetitions"]))
+              for name, record in records.items()]
+    with Server(web_fakes.FakeJobs(listed, records), tmp_path / "out", "quick", port=0) as app:
+        state = open_page(page, app)
+        assert state["phase"] == "done" and state["failed"] == 0, state["error"]
+        out = {}
+        for name, record in records.items():
+            got = page.evaluate("(id) => window.fluidbench.results(id)", name)
+            out[name] = {key: decode(base64.b64decode(got[key]), record["arrays"][index])
+                         for key, index in record["results"].items()}
+    return out
+
+
+def stage(record):
+    """The first stage a record times."""
+    return next(op["name"] for ops in record["repetitions"] for op in ops
+                if op["op"] == "stage" and op["name"])
+
+
+def by_id(arrays):
+    """Slot-order state arrays in particle-id order (two implementations may order the
+    particles of one cell differently once a key changes)."""
+    order = np.argsort(arrays["ids"][:, 0])
+    return {name: arrays[name][order] for name in ("position", "velocity", "density")}
+
+
+@needs_browser
+def test_the_page_computes_what_the_native_pipeline_computed(ctx, page, tmp_path):
+    """The dam-break (the report's configuration: bitonic sort, corner8, vertex passes) one
+    step and 20 steps (past the step check and the walls' narrowing at step 16), natively
+    and replayed in the page.
+
+    After one step the sort and the index are integer work on identical inputs, so they are
+    identical; positions agree within 1e-5 of the domain's extent and densities within 1e-4.
+    After 20 steps the tolerance is rounding's: Mesa's llvmpipe and SwiftShader compile the
+    same float32 expressions differently (fused multiply-adds, division by a reciprocal,
+    pow and sqrt within a few ulps), so each step adds a few ulps to every coordinate, about
+    1e-7 of the extent (measured: 6e-8 after 20 steps), and a particle's density, a sum of
+    kernels of slope ~ 1 / h, moves by a few times that relative to rho0 (measured: 1.1e-6).
+    1e-6 of the extent and 1e-5 of the density are ten times those; what a wrong or missing
+    pass does is far more: gravity alone moves the fluid 0.5 g (20 dt)^2 = 2e-5 of it."""
+    scene = dam_break(2000)
+    records, native = {}, {}
+    for steps in (1, 20):
+        records[f"steps{steps}"], raw = jobs.simulation_record(scene, 1, steps)
+        record = records[f"steps{steps}"]
+        native[f"steps{steps}"] = {name: decode(raw[name], record["arrays"][index])
+                                   for name, index in record["results"].items()}
+    assert any(op["op"] == "check" for op in records["steps20"]["repetitions"][0])
+    page_side = replayed(page, tmp_path, records)
+    extent = float(np.max(scene.domain.extent))
+
+    one, want = page_side["steps1"], native["steps1"]
+    np.testing.assert_array_equal(one["pairs"], want["pairs"])
+    np.testing.assert_array_equal(one["cell_start"], want["cell_start"])
+    np.testing.assert_array_equal(one["ids"], want["ids"])
+    np.testing.assert_allclose(one["position"], want["position"], rtol=0, atol=1e-5 * extent)
+    np.testing.assert_allclose(one["density"][:, 0], want["density"][:, 0], rtol=1e-4)
+    np.testing.assert_array_equal(one["clock"], want["clock"])  # no step broke the bound
+
+    got, want = by_id(page_side["steps20"]), by_id(native["steps20"])
+    np.testing.assert_allclose(got["position"], want["position"], rtol=0, atol=1e-6 * extent)
+    np.testing.assert_allclose(got["density"][:, 0], want["density"][:, 0], rtol=1e-5)
+    moved = np.abs(want["position"] - native["steps1"]["position"][
+        np.argsort(native["steps1"]["ids"][:, 0])]).max()
+    assert moved > 10 * 1e-6 * extent  # the tolerance is far below what the steps did
+
+
+@needs_browser
+def test_classic_marching_cubes_finds_the_same_triangles_on_the_same_field(ctx, page,
+                                                                          tmp_path):
+    """The field of a dam-break step, uploaded to both sides: the classify pass's cube index
+    per cell, and so the triangle count, are the native one's (a comparison of phi with the
+    iso value: no rounding to differ in)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QueryCoverageWarning)
+        scene = Scene.load("dam-break").scaled(2000).with_values({"surface.samples": 24})
+    from fluidbench.pipeline import Simulation
+
+    with Simulation(scene) as sim:
+        sim.step(1)
+        sim.prepare()
+        values = sim.gpu.field.read()
+    grid = SampleGrid.of_domain(scene.domain, 24)
+    recorder, timer = gl.Recorder(), gl.StageTimer()
+    mesher = ClassicMarchingCubes(scene)
+    with gl.recording(recorder):
+        field = upload_field(values, grid)
+        frame = Frame((64, 48))
+        recorder.repetition()
+        timer.enabled = True
+        with timer.stage("mesh"), frame.bound():
+            frame.clear()
+            mesher.draw(field, grid, mesher.iso, frame, View.of_box(
+                (0, 0, 0), grid.upper - grid.origin, frame.aspect, (0, 0, 0)))
+        frame.present()
+        recorder.result("cubes", mesher.cubes)
+    try:
+        native_cubes = mesher.cubes.read()
+        triangles = mesher.capture(field, grid, mesher.iso).n_triangles
+    finally:
+        for item in (field, frame, mesher):
+            item.release()
+    record = jobs.envelope(recorder)
+    assert [op["op"] for op in record["repetitions"][0]] == [
+        "stage", "clear", "pass", "sync", "draw", "stage", "present"]
+    cubes = replayed(page, tmp_path, {"mesh": record})["mesh"]["cubes"][:, 0]
+    np.testing.assert_array_equal(cubes, native_cubes)
+    assert triangles > 100
+    assert int(triangle_counts()[cubes].sum()) == triangles
+
+
+# --------------------------------------------------------------------------- serve, native
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory):
+    """``fluidbench serve --headless --profile quick`` with the native job source, once."""
+    out = tmp_path_factory.mktemp("served")
+    result = subprocess.run([sys.executable, "-m", "fluidbench.cli", "serve", "--headless",
+                             "--profile", "quick", "--port", "0", "--out", str(out)],
+                            capture_output=True, text=True, timeout=300, cwd=out)
+    return result, out
+
+
+@needs_browser
+def test_serve_headless_runs_every_browser_job_from_the_native_pipeline(served):
+    result, out = served
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert "stored" in lines[-1] and "from SwiftShader" in lines[-1], lines[-1]
+    for name in jobs.EXPERIMENTS:
+        rows = results.read_one(results.csv_path(out, name))
+        assert set(rows["device"]) == {"SwiftShader"}
+        assert rows["renderer"].str.contains("SwiftShader").all()
+        timed = rows[rows["ms"].notna()]
+        untimed = rows[rows["ms"].isna()]
+        assert untimed["note"].str.startswith("not available in WebGL2").all()
+        webgl2 = jobs.WEBGL2_VARIANTS[experiments.load(name).workload]
+        assert set(timed["variant"]) == set(webgl2)
+        assert (timed["ms"] > 0).all()
+
+
+@needs_browser
+def test_the_rows_of_both_sides_describe_the_same_points(ctx, served, tmp_path):
+    result, out = served
+    assert result.returncode == 0, result.stderr
+    for name, variant in (("update_vs_cells", "vertex"), ("scalar_field", "full")):
+        harness.run(experiments.load(name), "quick", tmp_path, variants=[variant],
+                    progress=False)
+        native = results.read_one(results.csv_path(tmp_path, name))
+        page = results.read_one(results.csv_path(out, name))
+        page = page[page["variant"] == variant]
+        columns = ["point", "N", "C", "S", "h", "neighbours"]
+        want = native[columns].drop_duplicates().sort_values("point").reset_index(drop=True)
+        got = page[columns].drop_duplicates().sort_values("point").reset_index(drop=True)
+        assert len(want) == 2
+        assert got.equals(want), (got, want)

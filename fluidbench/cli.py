@@ -565,10 +565,19 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     app = server.Server(server.native_source(), args.out, args.profile, args.host, args.port,
                         args.device_label, args.resume, log=None if args.headless else say)
     jobs = [job for job in app.jobs if job["id"] != server.PREVIEW]
-    unavailable = sum(not job["available"] for job in jobs)
+    webgl2 = sum(job["reason"].startswith("not available in WebGL2") for job in jobs)
+    others = sum(not job["available"] for job in jobs) - webgl2
+    notes = []
+    if webgl2:
+        notes.append(f"{webgl2} not available in WebGL2")
+    if others:
+        notes.append(f"{others} not run for another reason (see their notes)")
     say(f"{len(jobs)} jobs of profile {args.profile}"
-        + (f" ({unavailable} not available in WebGL2: posted with a note)" if unavailable else "")
+        + (f" ({', '.join(notes)}: posted with a note)" if notes else "")
         + f"; rows go to {app.out / 'data'}")
+    for config in sorted({str(job["columns"]["config"]) for job in jobs
+                          if "config" in job["columns"]}):
+        say(f"every row's config: {config}")
     try:
         if args.headless:
             app.start()

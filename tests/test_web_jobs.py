@@ -65,11 +65,15 @@ def test_every_browser_experiment_is_listed_with_what_the_page_needs():
 
 def test_a_capped_profile_lists_the_points_past_its_cap_with_the_cap():
     cap = jobs.BROWSER_CAPS["default"]
-    listed = jobs.NativeJobs(["sorting", "marching_cubes"]).jobs("default")[1:]
-    past = [j for j in listed if not cap.allows(j["columns"])]
+    listed = jobs.NativeJobs(["sorting", "marching_cubes", "incremental_sort"]).jobs(
+        "default")[1:]
+    past = [j for j in listed if cap.why_not(j["experiment"], j["columns"])]
     assert past and all(not j["available"] for j in past)
     bitonic = [j for j in past if j["variant"] in ("bitonic", "classic")]
-    assert bitonic and all(str(cap) in j["reason"] for j in bitonic)
+    assert {j["experiment"] for j in bitonic} == {"sorting", "marching_cubes",
+                                                   "incremental_sort"}
+    assert all(str(cap) in j["reason"] for j in bitonic)
+    assert max(j["columns"]["N"] for j in bitonic if j["experiment"] == "sorting") > cap.N
     assert {j["columns"]["config"] for j in listed} == {f"{cap} (profile default)"}
     assert any(j["available"] for j in listed)
 

@@ -8,7 +8,7 @@ process's GL context, while a :class:`fluidbench.gl.Recorder` writes down what t
 backend issues; the page replays that.  The variants that need what WebGL2 lacks (compute
 shaders, geometry shaders, atomics) are jobs too, with ``available`` false and the reason, so
 their rows say why they have no time; so are the points past a profile's browser cap
-(:data:`BROWSER_CAPS`), which is printed and written in every row's ``config``.
+(:data:`BROWSER_CAPS`), which ``serve`` prints and every row of the profile has in ``config``.
 """
 
 from __future__ import annotations
@@ -47,22 +47,37 @@ UNAVAILABLE = "not available in WebGL2"
 
 @dataclass(frozen=True)
 class BrowserCap:
-    """The largest sizes a profile's browser jobs run at: one core of a CPU renderer
-    (SwiftShader) replays them, so a profile sized for the native run's twenty minutes
-    would take the browser far longer.  Points beyond it are listed without a time."""
+    """The largest sizes a profile's browser jobs run at, and the experiments it leaves to
+    the native run: SwiftShader, a CPU renderer, replays a record several times slower than
+    llvmpipe runs it (a 64K bitonic sort: 0.7 s against 0.1 s), so a profile sized for the
+    native run's twenty minutes would take the browser far longer.  The points past it are
+    listed without a time, saying so."""
 
     N: int
     S: int
+    leaves_out: tuple[str, ...] = ()
 
-    def allows(self, values: Mapping[str, Any]) -> bool:
-        return int(values.get("N", 0)) <= self.N and int(values.get("S", 0)) <= self.S
+    def why_not(self, experiment: str, values: Mapping[str, Any]) -> str:
+        """Why a point is past the cap, or "" when it is not."""
+        if experiment in self.leaves_out or int(values.get("N", 0)) > self.N \
+                or int(values.get("S", 0)) > self.S:
+            return f"past this profile's {self} (the page is not asked to run it)"
+        return ""
 
     def __str__(self) -> str:
-        return f"browser cap N <= {self.N}, S <= {self.S}"
+        left = f", without {', '.join(self.leaves_out)}" if self.leaves_out else ""
+        return f"browser cap N <= {self.N}, S <= {self.S}{left}"
 
 
-#: Profiles with a browser cap (``quick`` and ``full`` have none).
-BROWSER_CAPS: dict[str, BrowserCap] = {"default": BrowserCap(N=65536, S=64)}
+#: Profiles with a browser cap (``quick`` and ``full`` have none).  The default profile's
+#: leaves out incremental_sort: its one WebGL2 variant is the bitonic sort the incremental
+#: one is compared with, the same full network at every dt of its sweep, and each of its
+#: scenes first runs 0.05 s natively (about 35 s at 64K): two minutes and a half for rows no
+#: figure compares.
+BROWSER_CAPS: dict[str, BrowserCap] = {
+    "default": BrowserCap(N=65536, S=64, leaves_out=("incremental_sort",)),
+}
+
 
 #: The preview: the dam-break's surface drawn by the classic marching cubes while the page
 #: runs (untimed, never posted): this many frames, each after this many steps.
@@ -127,8 +142,8 @@ def _job(job_id: str, exp: Experiment, point: Point, settings: experiments.Profi
     reason = ""
     if point.variant not in WEBGL2_VARIANTS[exp.workload]:
         reason = f"{UNAVAILABLE}: needs {NEEDS.get(point.variant, 'compute shaders')}"
-    elif cap is not None and not cap.allows(point.values):
-        reason = f"above this profile's {cap} (the page is not asked to run it)"
+    elif cap is not None and cap.why_not(exp.name, point.values):
+        reason = cap.why_not(exp.name, point.values)
     else:
         try:
             columns.update(known_columns(exp, point.values))

@@ -117,7 +117,7 @@ void main() { v_fence = float(${scalar}(texelFetch(u_source, ivec2(0), 0).x)); }
 `;
 
 const UNIFORM_TYPES = ["int", "uint", "float", "bool", "vec3", "ivec3", "mat4"];
-const MODES = ["TRIANGLES", "POINTS"];
+const MODES = ["TRIANGLES", "LINES", "POINTS"];
 
 export class Executor {
   constructor(gl) {

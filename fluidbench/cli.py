@@ -10,6 +10,7 @@ pandas or matplotlib (the CLI is the top of the package: nothing imports it).
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import os
 import re
@@ -18,6 +19,7 @@ import sys
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from fluidbench import outputs
 from fluidbench.errors import DivergedError, FluidbenchError, InputError, Interrupted, one_line
@@ -366,6 +368,12 @@ def _args_reproduce(p: argparse.ArgumentParser) -> None:
     p.add_argument("--replace", action="store_true",
                    help="drop this device's earlier rows of the points measured again")
     p.add_argument("--out", default="reports", help="output folder (default reports/)")
+    p.add_argument("--browser", choices=("auto", "yes", "no"), default="auto",
+                   help="also run the browser experiments in this machine's headless Chromium "
+                        "(WebGL2), its rows beside the native ones: auto where Chromium and "
+                        "Playwright are installed (default auto)")
+    p.add_argument("--chromium", default=None,
+                   help="the Chromium to drive (default /usr/bin/chromium)")
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
@@ -376,6 +384,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from fluidbench.bench.results import new_run_id
 
     out = output_folder(args.out)
+    browser = _browser_wanted(args)  # before anything runs: --browser yes may be refused
     start = time.perf_counter()
     _tune_first(args.profile, out)
     run_id = new_run_id()  # one run of the whole suite: every experiment's rows share it
@@ -388,9 +397,39 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         if missing:
             print(f"peers: {', '.join(missing)} not installed; those tools get a note")
         _run_one("peers", args, run_id)
+    failed = _browser_part(args, browser) if browser else 0
     path = report.build(report.default_csvs(Path(args.out)), Path(args.out))
     print(f"wrote {path} ({time.perf_counter() - start:.0f} s in all, run {run_id})")
-    return 0
+    if failed:
+        print("browser: the page stopped (above); REPORT.md has the native rows and the rows "
+              "the browser stored before it stopped", file=sys.stderr)
+    return failed
+
+
+def _browser_part(args: argparse.Namespace, chromium: str) -> int:
+    """``fluidbench serve --headless`` in a process of its own (a GL context of its own, made
+    on its jobs' thread), its progress on this terminal; its exit status."""
+    import subprocess
+
+    print("browser: the browser experiments in headless Chromium (WebGL2)", flush=True)
+    command = [sys.executable, "-m", "fluidbench.cli", "serve", "--headless", "--port", "0",
+               "--profile", args.profile, "--out", str(args.out), "--chromium", chromium]
+    return subprocess.call(command + (["--resume"] if args.resume else []))
+
+
+def _browser_wanted(args: argparse.Namespace) -> str | None:
+    """The Chromium that runs the browser experiments after the native ones, or None (one
+    line says why; ``--browser yes`` where it cannot run is refused before anything runs)."""
+    from fluidbench.web import headless
+
+    chromium = args.chromium or headless.CHROMIUM
+    why = "--browser no" if args.browser == "no" else headless.unavailable(chromium)
+    if why is None:
+        return chromium
+    if args.browser == "yes":
+        raise InputError(f"--browser yes: {why}")
+    print(f"browser: skipped ({why}); the native rows stand alone")
+    return None
 
 
 def _tune_first(profile: str, out: Path) -> None:
@@ -739,41 +778,19 @@ def _args_serve(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
-    import functools
-
     from fluidbench.web import headless, server
 
     say = functools.partial(print, flush=True)
     if args.headless and (why := headless.unavailable(args.chromium)):
         raise InputError(f"--headless: {why}")
+    if args.headless:
+        _serve_headless(args.out, args.profile, args.chromium, args.device_label, args.resume,
+                        args.host, args.port)
+        return 0
     app = server.Server(server.native_source(), args.out, args.profile, args.host, args.port,
-                        args.device_label, args.resume, log=None if args.headless else say)
-    jobs = [job for job in app.jobs if job["id"] != server.PREVIEW]
-    webgl2 = sum(job["reason"].startswith("not available in WebGL2") for job in jobs)
-    others = sum(not job["available"] for job in jobs) - webgl2
-    notes = []
-    if webgl2:
-        notes.append(f"{webgl2} not available in WebGL2")
-    if others:
-        notes.append(f"{others} not run for another reason (see their notes)")
-    say(f"{len(jobs)} jobs of profile {args.profile}"
-        + (f" ({', '.join(notes)}: posted with a note)" if notes else "")
-        + f"; rows go to {app.out / 'data'}")
-    for config in sorted({str(job["columns"]["config"]) for job in jobs
-                          if "config" in job["columns"]}):
-        say(f"every row's config: {config}")
+                        args.device_label, args.resume, log=say)
+    _say_jobs(app, args.profile)
     try:
-        if args.headless:
-            app.start()
-            say(f"headless Chromium runs {app.url}")
-            page = headless.run(app.url, args.chromium, on_line=say)
-            if app.stored_rows != page.rows:
-                raise headless.PageError(f"the page posted {page.rows} rows, the server stored "
-                                         f"{app.stored_rows}")
-            failed = f", {page.failed} jobs without a time (see notes)" if page.failed else ""
-            say(f"stored {app.stored_rows} rows in {app.stored_batches} batches from "
-                f"{page.device}{failed}")
-            return 0
         if app.host in ("0.0.0.0", ""):
             addresses = server.lan_addresses()
             say(f"listening on every network, port {app.port}")
@@ -791,8 +808,51 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         return 0
     finally:
         app.stop()
-        if not args.headless:
-            say(f"stored {app.stored_rows} rows in {app.stored_batches} batches")
+        say(f"stored {app.stored_rows} rows in {app.stored_batches} batches")
+
+
+def _say_jobs(app: Any, profile: str) -> None:
+    """What the page will run: the jobs, those without a time and why, the browser cap."""
+    from fluidbench.web import server
+
+    say = functools.partial(print, flush=True)
+    jobs = [job for job in app.jobs if job["id"] != server.PREVIEW]
+    webgl2 = sum(job["reason"].startswith("not available in WebGL2") for job in jobs)
+    others = sum(not job["available"] for job in jobs) - webgl2
+    notes = []
+    if webgl2:
+        notes.append(f"{webgl2} not available in WebGL2")
+    if others:
+        notes.append(f"{others} not run for another reason (see their notes)")
+    say(f"{len(jobs)} jobs of profile {profile}"
+        + (f" ({', '.join(notes)}: posted with a note)" if notes else "")
+        + f"; rows go to {app.out / 'data'}")
+    for config in sorted({str(job["columns"]["config"]) for job in jobs
+                          if "config" in job["columns"]}):
+        say(f"every row's config: {config}")
+
+
+def _serve_headless(out: str, profile: str, chromium: str, device_label: str | None,
+                    resume: bool, host: str = "127.0.0.1", port: int = 0) -> None:
+    """The server and this machine's headless Chromium running its page to the end."""
+    from fluidbench.web import headless, server
+
+    say = functools.partial(print, flush=True)
+    app = server.Server(server.native_source(), out, profile, host, port, device_label, resume,
+                        log=None)
+    _say_jobs(app, profile)
+    try:
+        app.start()
+        say(f"headless Chromium runs {app.url}")
+        page = headless.run(app.url, chromium, on_line=say)
+        if app.stored_rows != page.rows:
+            raise headless.PageError(f"the page posted {page.rows} rows, the server stored "
+                                     f"{app.stored_rows}")
+        failed = f", {page.failed} jobs without a time (see notes)" if page.failed else ""
+        say(f"stored {app.stored_rows} rows in {app.stored_batches} batches from "
+            f"{page.device}{failed}")
+    finally:
+        app.stop()
 
 
 # --------------------------------------------------------------------------- tune

@@ -340,15 +340,36 @@ def test_cli_list(capsys):
     assert "dam-break" in out
 
 
-def test_reproduce_quick(tmp_path, capsys, ctx):
+def test_reproduce_quick(tmp_path, capfd, ctx):
+    """Every experiment natively, then the browser's in this machine's headless Chromium
+    where it has one: one report of both devices."""
+    from fluidbench.web import headless
+
     assert main(["reproduce", "--profile", "quick", "--out", str(tmp_path),
                  "--device-label", "test-device"]) == 0
+    said = capfd.readouterr().out  # the browser's part runs in a process of its own
     text = (tmp_path / "REPORT.md").read_text()
     for exp in experiment.load_all():
         assert (tmp_path / "data" / f"{exp.name}.csv").exists()
         assert f"`{exp.name}`" in text
     assert "test-device" in text
     assert any(word in text for word in ("reproduced", "partly", "not measured"))
+    why = headless.unavailable()
+    if why is None:
+        rows = results.read_one(results.csv_path(tmp_path, "sorting"))
+        assert set(rows["device"]) == {"test-device", "SwiftShader"}
+        assert "SwiftShader" in text and "stored" in said
+    else:
+        assert f"browser: skipped ({why})" in said
+
+
+def test_reproduce_refuses_a_browser_it_cannot_run_before_running_anything(tmp_path, capsys):
+    code = main(["reproduce", "--profile", "quick", "--out", str(tmp_path), "--browser", "yes",
+                 "--chromium", str(tmp_path / "no-chromium")])
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("fluidbench: --browser yes: no Chromium at") and "\n" not in err
+    assert not (tmp_path / "data").exists()
 
 
 def test_csvs_concatenate_across_versions_and_reject_others(synthetic, tmp_path, ctx):

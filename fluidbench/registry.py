@@ -165,7 +165,8 @@ WALL_TERMS = _table(
     Choice("all", "every wall's terms evaluated", webgl2=True),
 )
 PROFILES = _table(
-    Choice("quick", "tiny sizes: every experiment in about a minute (the tests' profile)"),
+    Choice("quick", "tiny sizes: every experiment in about two minutes, the browser's "
+                    "included (the tests' profile)"),
     Choice("default", "every experiment within about 20 minutes on a 2-core CPU (llvmpipe)"),
     Choice("full", "the report's sizes and beyond, for GPUs"),
 )

@@ -4,6 +4,9 @@ Timing is never asserted; what is checked is that the numbers are bookkept corre
 
 import csv
 import itertools
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pandas as pd
@@ -288,21 +291,36 @@ def test_faster_and_scaling_rules(synthetic):
 # --------------------------------------------------------------------------- experiments
 
 
+@pytest.fixture(scope="module")
+def reproduced(tmp_path_factory):
+    """``fluidbench reproduce --profile quick`` once, as a user runs it (its own process):
+    every experiment natively, then the browser's in headless Chromium where this machine has
+    one; the tests below read its folder."""
+    out = tmp_path_factory.mktemp("reproduced")
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path_factory.mktemp("cache"))}
+    done = subprocess.run([sys.executable, "-m", "fluidbench.cli", "reproduce", "--profile",
+                           "quick", "--out", str(out), "--device-label", "test-device"],
+                          capture_output=True, text=True, timeout=600, env=env, cwd=out)
+    return done, out
+
+
 @pytest.mark.parametrize("name", experiment.names())
-def test_experiment_end_to_end_at_tiny_size(name, tmp_path, ctx):
+def test_experiment_end_to_end_at_tiny_size(name, reproduced, tmp_path):
+    done, out = reproduced
+    assert done.returncode == 0, done.stderr
     exp = experiment.load(name)
-    result = harness.run(exp, "quick", tmp_path, device="tiny")
-    assert result.measured and not result.failed
-    frame = results.read([result.path])
+    path = results.csv_path(out, name)
+    frame = results.read([path])
     assert tuple(frame.columns) == results.COLUMNS
+    frame = frame[frame["device"] == "test-device"]  # the browser's rows are other tests'
+    assert frame["note"].fillna("").eq("").all()  # no point failed
     assert set(frame["stage"]) == set(exp.stages)
     points = exp.points("quick")
     assert len(frame) == len(points) * exp.profiles["quick"].repeats * len(exp.stages)
     assert (frame["ms"] > 0).all() and frame["N"].notna().all()
-    written = report.plot([result.path], tmp_path)
-    figure = exp.name if name != "frame" else "frame"
-    assert (tmp_path / "figures" / f"{figure}.png").stat().st_size > 1000
-    assert (tmp_path / "figures" / f"{figure}.svg").exists()
+    written = report.plot([path], tmp_path)
+    assert (tmp_path / "figures" / f"{exp.name}.png").stat().st_size > 1000
+    assert (tmp_path / "figures" / f"{exp.name}.svg").exists()
     assert (tmp_path / "tables" / f"{exp.name}.md") in written
 
 
@@ -340,27 +358,28 @@ def test_cli_list(capsys):
     assert "dam-break" in out
 
 
-def test_reproduce_quick(tmp_path, capfd, ctx):
+def test_reproduce_quick(reproduced):
     """Every experiment natively, then the browser's in this machine's headless Chromium
     where it has one: one report of both devices."""
     from fluidbench.web import headless
 
-    assert main(["reproduce", "--profile", "quick", "--out", str(tmp_path),
-                 "--device-label", "test-device"]) == 0
-    said = capfd.readouterr().out  # the browser's part runs in a process of its own
-    text = (tmp_path / "REPORT.md").read_text()
+    done, out = reproduced
+    assert done.returncode == 0, done.stderr
+    text = (out / "REPORT.md").read_text()
     for exp in experiment.load_all():
-        assert (tmp_path / "data" / f"{exp.name}.csv").exists()
+        assert (out / "data" / f"{exp.name}.csv").exists()
         assert f"`{exp.name}`" in text
     assert "test-device" in text
     assert any(word in text for word in ("reproduced", "partly", "not measured"))
+    assert (out / "tuned.toml").exists()  # best was tuned first, and the tuning kept
     why = headless.unavailable()
     if why is None:
-        rows = results.read_one(results.csv_path(tmp_path, "sorting"))
+        rows = results.read_one(results.csv_path(out, "sorting"))
         assert set(rows["device"]) == {"test-device", "SwiftShader"}
-        assert "SwiftShader" in text and "stored" in said
+        assert "SwiftShader" in text and "stored" in done.stdout
+        assert "## Points without a time" in text and "not available in WebGL2" in text
     else:
-        assert f"browser: skipped ({why})" in said
+        assert f"browser: skipped ({why})" in done.stdout
 
 
 def test_reproduce_refuses_a_browser_it_cannot_run_before_running_anything(tmp_path, capsys):

@@ -284,3 +284,40 @@ def test_two_processes_appending_at_once_lose_nothing(tmp_path):
     assert len(pd.read_csv(path)) == 3 * 40 * 3
     assert sorted(rows["variant"].unique()) == ["a", "b", "c"]
     assert np.all(rows.groupby("variant")["repeat"].nunique() == 40)
+
+
+def test_a_frame_point_a_device_could_not_run_has_no_bar():
+    from fluidbench.bench import plots
+
+    timed = [{"device": "a", "variant": "report", "point": "p1", "stage": stage, "ms": ms,
+              "N": 16000, "S": 64} for stage, ms in (("sort", 2.0), ("mesh", 3.0))]
+    untimed = [{"device": "b", "variant": "best", "point": "p1", "stage": stage,
+                "ms": float("nan"), "N": 16000, "S": 64, "note": "not available in WebGL2"}
+               for stage in ("sort", "mesh")]  # a row per stage, each without a time
+    table = plots.frame_breakdown(pd.DataFrame(timed + untimed))
+    assert list(zip(table["device"], table["variant"], strict=True)) == [("a", "report")]
+    assert table.loc[0, "sort"] == 2.0 and table.loc[0, "mesh"] == 3.0
+
+
+def test_points_a_device_has_no_time_for_are_listed_with_their_reason(tmp_path):
+    from fluidbench.bench.report import Context, unmeasured_section
+
+    def row(device, variant, point, ms, note=""):
+        return {"experiment": "sorting", "device": device, "variant": variant, "point": point,
+                "stage": "sort", "ms": ms, "note": note}
+
+    rows = pd.DataFrame([
+        row("native", "counting", "p1", 1.0),
+        row("browser", "counting", "p1", float("nan"), "not available in WebGL2: compute"),
+        row("browser", "counting", "p2", float("nan"), "not available in WebGL2: compute"),
+        row("browser", "bitonic", "p3", float("nan"), "past this profile's browser cap"),
+        # a point with a time and a row without one (a stage it lacks) is measured
+        row("browser", "bitonic", "p4", 2.0), row("browser", "bitonic", "p4", float("nan"))])
+    ctx = Context(rows, {"sorting": experiment.load("sorting")}, tmp_path, [])
+    text = unmeasured_section(ctx)
+    lines = [line for line in text.splitlines() if line.startswith("| browser")]
+    assert lines == [
+        "| browser | sorting | bitonic | 1 | past this profile's browser cap |",
+        "| browser | sorting | counting | 2 | not available in WebGL2: compute |"]
+    assert unmeasured_section(Context(rows[rows["ms"].notna()], ctx.experiments, tmp_path,
+                                      [])) is None

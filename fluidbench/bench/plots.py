@@ -82,8 +82,9 @@ def _num(value: object) -> str:
 
 
 def frame_breakdown(rows: pd.DataFrame) -> pd.DataFrame:
-    """Median ms of each pipeline stage of a whole frame, one row per device and frame point."""
-    rows = rows[rows["stage"].isin(PIPELINE)]
+    """Median ms of each pipeline stage of a whole frame, one row per device and frame point
+    that has times (a point a device could not run, a row with a note alone, has no bar)."""
+    rows = rows[rows["stage"].isin(PIPELINE) & rows["ms"].notna()]
     medians = rows.groupby(["device", "variant", "point", "stage"])["ms"].median().unstack()
     sizes = rows.groupby(["device", "variant", "point"])[["N", "S"]].first()
     table = medians.reindex(columns=[s for s in PIPELINE if s in medians.columns])

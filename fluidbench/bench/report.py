@@ -138,6 +138,32 @@ def devices_section(ctx: Context) -> str:
         ["device", "renderer", "clock", "commit", "profile", "rows"], body)
 
 
+def unmeasured_section(ctx: Context) -> str | None:
+    """The points a device has rows for but no time, with the reason its rows give (a
+    variant WebGL2 cannot run, a point past the browser's cap, a point that failed): every
+    point of a sweep is accounted for on every device that was asked to run it."""
+    rows = ctx.rows[ctx.rows["experiment"].isin(list(ctx.experiments))]
+    timed = rows[rows["ms"].notna()].groupby(["device", "experiment", "variant", "point"]) \
+        .size()
+    untimed = rows[rows["ms"].isna()]
+    if untimed.empty:
+        return None
+    body = []
+    keys = ["device", "experiment", "variant"]
+    for (device, name, variant), part in untimed.groupby(keys, sort=True):
+        points = part.drop_duplicates("point")
+        points = points[[(device, name, variant, p) not in timed.index for p in points["point"]]]
+        for note, same in points.groupby(points["note"].fillna("").astype(str)):
+            body.append([device, name, variant, str(len(same)), note or "(no note)"])
+    if not body:
+        return None
+    return "\n".join([
+        "## Points without a time", "",
+        "Sweep points a device was asked for and has no time for, and why, from their rows' "
+        "`note` (each stays in the CSV as a row without `ms`).", "",
+        markdown_table(["device", "experiment", "variant", "points", "why"], body)])
+
+
 def device_comparison(rows: pd.DataFrame) -> pd.DataFrame:
     """Every (experiment, variant, stage, sweep point) measured on two or more devices: the
     median ms on each device (one column each), wide, with the sizes kept."""
@@ -257,7 +283,11 @@ def frame_section(ctx: Context) -> str | None:
                         on=["device", "variant", "point"], how="left")
     body = [[r["device"], r["variant"], r["N"], r["S"], *(_ms(r[s]) for s in stages),
              _ms(r[stages].sum()), _ms(r["frame"])] for _, r in table.iterrows()]
-    configs = rows[rows["config"].notna()].groupby(rows["device"].astype(str))["config"] \
+    # the timed rows of best alone (the browser's rows carry its cap in config, and where it
+    # cannot run best, a note and no time)
+    ran = rows[rows["config"].notna() & rows["ms"].notna()
+               & rows["variant"].astype(str).str.startswith("best")]
+    configs = ran.groupby(ran["device"].astype(str))["config"] \
         .agg(lambda c: ", ".join(sorted(set(c.astype(str)))))
     chosen = ["", "What `best` ran on each device (`fluidbench tune` measures it there; "
               "`default` where no tuning existed):", "",
@@ -310,7 +340,8 @@ def against_tools(ctx: Context) -> str | None:
 
 #: REPORT.md's sections in order.
 SECTIONS: tuple[Section, ...] = (
-    devices_section, devices_compared_section, summary_section, figures_section,
+    devices_section, devices_compared_section, unmeasured_section, summary_section,
+    figures_section,
     frame_section, could_have_had, targets.section, speed_accuracy.section,
     validation.section, against_tools,
 )

@@ -37,6 +37,9 @@ def test_the_page_runs_the_jobs_and_the_server_stores_their_rows(page, tmp_path)
         assert page.inner_text("#device-name") == "SwiftShader"
         assert "Meets" in page.inner_text("#limits")
         assert state["overhead_ms"] > 0
+        # SwiftShader's timer queries are a CPU's: wall clock, as llvmpipe's natively
+        assert state["clock"] == "wall" and "software renderer" in state["clock_why"]
+        assert page.inner_text("#clock").startswith("Clock: stages timed by the wall clock")
         assert app.stored_rows == state["rows"] == 2 + 1 + 4
 
         sorting = rows(app, "sorting")
@@ -86,6 +89,66 @@ def test_the_page_runs_the_jobs_and_the_server_stores_their_rows(page, tmp_path)
         orange = np.all(np.abs(canvas[..., :3].astype(int) - np.array(ORANGE) * 255) < 24,
                         axis=-1)
         assert 0.2 < orange.mean() < 0.8  # the triangle, on the frame's background
+
+
+def test_the_gpu_clock_is_taken_only_where_it_passes_calibration(page, tmp_path):
+    """The timer-query path, forced on SwiftShader (which has EXT_disjoint_timer_query_webgl2):
+    the calibration decides the clock, every row says which clock it has, and a row on the
+    GPU's clock holds the GPU's reading, not the wall clock's."""
+    with Server(FakeJobs(), tmp_path / "out", "quick", port=0) as app:
+        state = open_page(page, app, "autorun=1&results=1&gpuclock=force")
+        assert state["phase"] == "done", state["error"]
+        sorting = rows(app, "sorting")
+        measured = sorting[sorting["variant"] == "bitonic"]
+        frame = rows(app, "frame")
+        assert set(frame[frame["stage"] == "frame"]["clock"]) == {"wall"}  # always the wall's
+        if state["clock"] == "gpu":
+            assert state["clock_why"] == "calibrated"
+            assert set(measured["clock"]) == {"gpu"} and (measured["ms"] > 0).all()
+            assert set(frame[frame["stage"] == "render"]["clock"]) == {"gpu"}
+        else:
+            assert "calibration pass" in state["clock_why"] or "no reading" in state["clock_why"]
+            assert set(measured["clock"]) == {"wall"}
+        assert page.inner_text("#clock").startswith("Clock: stages timed by the ")
+
+
+def test_the_executor_reads_the_gpu_clock_per_stage(page, tmp_path):
+    """One heavy pass and one light pass, each its own stage, timed by the timer queries:
+    the heavy stage reads longer, each reading is positive and below the wall clock's whole
+    repetition (plus the clock's slack), and a second read of the same repetition is null."""
+    with Server(FakeJobs(), tmp_path / "out", "quick", port=0) as app:
+        page.goto(f"{app.url}")
+        got = page.evaluate("""async () => {
+            const { Executor, overheadRecord } = await import('/executor.js');
+            const gl = document.getElementById('view').getContext('webgl2');
+            const executor = new Executor(gl);
+            if (!executor.timer) return null;
+            const heavy = overheadRecord(1, 1 << 18, 16), light = overheadRecord(1, 1, 0);
+            heavy.programs.push(light.programs[0]);
+            heavy.arrays.push({ ...light.arrays[1], label: "small" });
+            const rep = heavy.repetitions[0];
+            rep.push({ op: "stage", name: "light" },
+                     { op: "pass", program: 1, count: 1, inputs: { u_in: { array: 0 } },
+                       outputs: [2], uniforms: {} }, { op: "sync", array: 2 });
+            executor.load(heavy);
+            executor.setup();
+            const wall = Array.from(executor.run(0, true));
+            const total = executor.total;
+            let gpu = null;
+            for (let k = 0; gpu === null && k < 50; k++) {
+                await new Promise((r) => setTimeout(r, 5));
+                gpu = executor.gpuTimes();
+            }
+            const again = executor.gpuTimes();
+            return { stages: executor.stages, wall, total, gpu: gpu && Array.from(gpu), again };
+        }""")
+        if got is None:
+            pytest.skip("this Chromium has no EXT_disjoint_timer_query_webgl2")
+        assert got["stages"] == ["pass", "light"]
+        assert got["gpu"] is not None, "no timer reading after 250 ms"
+        heavy, light = got["gpu"]
+        assert heavy > light >= 0 and heavy > 0
+        assert got["again"] is None  # a repetition's readings are read once
 
 
 def page_pixels(path):

@@ -144,6 +144,10 @@ export class Executor {
     }
     this.canvasFence = { wait: () => this.readPixel(null) };
     this.maxInputs = gl.getParameter(gl.MAX_VERTEX_TEXTURE_IMAGE_UNITS);
+    // the GPU's own clock, where the browser has it: one TIME_ELAPSED query a stage
+    this.timer = gl.getExtension("EXT_disjoint_timer_query_webgl2");
+    this.queries = [];  // made at load, as many as a repetition's stages; reused
+    this.pending = [];  // [slot, query] of the last timed repetition
     this.record = null;
   }
 
@@ -182,6 +186,12 @@ export class Executor {
         return ops.map((op, k) => this.compileOp(op, `repetitions[${r}][${k}]`));
       });
       this.ms = new Float64Array(this.stages.length);
+      this.gpuMs = new Float64Array(this.stages.length);
+      if (this.timer) {
+        const most = Math.max(0, ...this.repetitionOps.map(
+          (ops) => ops.filter((op) => op.run === undefined && op.stage >= 0).length));
+        while (this.queries.length < most) this.queries.push(gl.createQuery());
+      }
       this.resultArrays = Object.entries(record.results ?? {}).map(
         ([name, index]) => [name, this.array(index, `results.${name}`)]);
       this.sizeCanvas();
@@ -683,10 +693,13 @@ export class Executor {
   /** Run repetition ``index``: returns the milliseconds of each stage (``this.stages`` names
    *  the slots), each timed from a sync point to the next; ``this.total`` is the whole
    *  repetition's, sync point to sync point. */
-  run(index) {
+  run(index, gpu = false) {
+    const gl = this.gl;
     const ops = this.repetitionOps[index];
     const ms = this.ms;
+    const timer = gpu ? this.timer : null;
     ms.fill(0);
+    this.pending.length = 0;
     this.finish();
     const start = performance.now();
     let slot = -1;
@@ -698,20 +711,46 @@ export class Executor {
       } else {
         // a stage boundary: one sync point ends the stage before and starts the next
         if (slot >= 0 || op.stage >= 0) {
+          if (timer && slot >= 0) gl.endQuery(timer.TIME_ELAPSED_EXT);
           this.finish();
           const now = performance.now();
           if (slot >= 0) ms[slot] += now - since;
           since = now;
+          if (timer && op.stage >= 0) {
+            const query = this.queries[this.pending.length];
+            this.pending.push([op.stage, query]);
+            gl.beginQuery(timer.TIME_ELAPSED_EXT, query);
+          }
         }
         slot = op.stage;
       }
     }
+    if (timer && slot >= 0) gl.endQuery(timer.TIME_ELAPSED_EXT);
     this.finish();
     const end = performance.now();
     if (slot >= 0) ms[slot] += end - since;
     this.total = end - start;
     this.checkErrors(`repetition ${index}`);
     return ms;
+  }
+
+  /** The GPU's time of each stage of the last repetition run with ``gpu``, in ms (slots as
+   *  ``run``'s), or null where the browser gives none: no timer, a reading not yet
+   *  available, or a disjoint event (the GPU's clock was interrupted) since.  WebGL makes a
+   *  query's result available only after the page returns to its event loop. */
+  gpuTimes() {
+    const gl = this.gl;
+    const timer = this.timer;
+    if (!timer || this.pending.length === 0) return null;
+    const disjoint = gl.getParameter(timer.GPU_DISJOINT_EXT);
+    const ms = this.gpuMs;
+    ms.fill(0);
+    for (const [slot, query] of this.pending) {
+      if (!gl.getQueryParameter(query, gl.QUERY_RESULT_AVAILABLE)) return null;
+      ms[slot] += gl.getQueryParameter(query, gl.QUERY_RESULT) / 1e6;
+    }
+    this.pending.length = 0;
+    return disjoint ? null : ms;
   }
 
   checkErrors(when) {
@@ -753,6 +792,7 @@ export class Executor {
       gl.deleteRenderbuffer(f.colour);
       gl.deleteRenderbuffer(f.depth);
     }
+    this.pending.length = 0;  // the queries stay, for the next record
     this.record = null;
     this.programs = this.arrays = this.textures = this.frames = [];
     this.feedbacks = new Map();
@@ -764,22 +804,28 @@ export class Executor {
 
 /** A record of one pass over one element and its copy, ``repeats`` times, each its own
  *  stage: what the executor costs a pass when the pass itself costs nothing. */
-export function overheadRecord(repeats) {
+export function overheadRecord(repeats, n = 1, work = 0) {
   const vertex = `#version 300 es
 precision highp float;
 uniform highp sampler2D u_in;
 out float v_out;
-void main() { v_out = texelFetch(u_in, ivec2(0), 0).x + 1.0; }
+void main() {
+  float x = texelFetch(u_in, ivec2(0), 0).x + float(gl_VertexID);
+  for (int k = 0; k < ${work}; k++) x = sin(x) * 0.5 + cos(x * 1.3);
+  v_out = x + 1.0;
+}
 `;
   const one = { n: 1, components: 1, dtype: "f4", width: 1, height: 1 };
+  const many = { n, components: 1, dtype: "f4", width: Math.min(n, 2048),
+                 height: Math.ceil(n / 2048) };
   const zero = btoa("\0\0\0\0");
-  const pass = { op: "pass", program: 0, count: 1, inputs: { u_in: { array: 0 } }, outputs: [1],
+  const pass = { op: "pass", program: 0, count: n, inputs: { u_in: { array: 0 } }, outputs: [1],
                  uniforms: {} };
   const repetition = [{ op: "stage", name: "pass" }, pass, { op: "sync", array: 1 }];
   return {
     format: FORMAT, texWidth: 2048,
     programs: [{ vertex, fragment: null, varyings: ["v_out"], capture: "separate" }],
-    arrays: [{ ...one, label: "in" }, { ...one, label: "out" }],
+    arrays: [{ ...one, label: "in" }, { ...many, label: "out" }],
     textures: [], frames: [],
     setup: [{ op: "upload", array: 0, data: zero }],
     repetitions: Array.from({ length: repeats }, () => repetition),
@@ -799,6 +845,46 @@ export function measureOverhead(executor, warmup = 5, repeats = 40) {
       if (r >= warmup) samples.push(ms[0]);
     }
     return median(samples);
+  } finally {
+    executor.release();
+  }
+}
+
+/** Renderers that run on the CPU: their timer queries are not a GPU's clock (the native
+ *  side's rule, fluidbench/gl.py's clock_kind, names the same kind of renderer). */
+const SOFTWARE = ["swiftshader", "llvmpipe", "softpipe", "swrast", "lavapipe", "basic render"];
+
+/** Which clock this device's rows use, and why: ``{clock: "gpu" | "wall", why, ratio}``.
+ *  ``gpu`` only where EXT_disjoint_timer_query_webgl2 exists, the renderer is not a
+ *  software one (unless ``force``, which tests the path there), and a calibration pass
+ *  (a heavy pass over 512K elements, timed both ways) reads within a factor of four of the
+ *  wall clock, the native side's rule. */
+export async function chooseClock(executor, renderer, force = false, warmup = 2, repeats = 5) {
+  if (!executor.timer) return { clock: "wall", why: "no EXT_disjoint_timer_query_webgl2" };
+  const name = String(renderer).toLowerCase();
+  if (!force && SOFTWARE.some((soft) => name.includes(soft))) {
+    return { clock: "wall", why: "a software renderer (its timer is not a GPU's)" };
+  }
+  executor.load(overheadRecord(warmup + repeats, 1 << 19, 8));
+  try {
+    executor.setup();
+    const ratios = [];
+    for (let r = 0; r < warmup + repeats; r++) {
+      const wall = executor.run(r, true)[0];
+      let gpu = null;
+      for (let tries = 0; gpu === null && tries < 20; tries++) {
+        await new Promise((resolve) => setTimeout(resolve, tries ? 5 : 0));
+        gpu = executor.gpuTimes();
+      }
+      if (r >= warmup && gpu !== null && wall > 0) ratios.push(gpu[0] / wall);
+    }
+    if (ratios.length < repeats) {
+      return { clock: "wall", why: "the timer query gave no reading (or a disjoint one)" };
+    }
+    const ratio = median(ratios);
+    if (ratio > 0.25 && ratio < 4) return { clock: "gpu", why: "calibrated", ratio };
+    return { clock: "wall", why: `the timer query read x${ratio.toPrecision(3)} the wall `
+                                 + "clock on a calibration pass (outside x0.25 .. x4)", ratio };
   } finally {
     executor.release();
   }

@@ -1,11 +1,12 @@
 // The page: names this device, checks it meets the pipeline's limits, runs the server's jobs
 // in order through the executor and posts each job's rows to the server, which stores them
 // in the results CSVs.  ?autorun=1 presses Run; ?results=1 keeps each job's results arrays
-// for window.fluidbench.results(jobId) (a test compares them with the native pipeline's).
+// for window.fluidbench.results(jobId) (a test compares them with the native pipeline's);
+// ?gpuclock=force calibrates the GPU timer on a software renderer too (tests its path).
 
 import {
-  ContextLost, Executor, JobError, RecordError, deviceName, encode, measureOverhead, median,
-  renderer, shortfall,
+  ContextLost, Executor, JobError, RecordError, chooseClock, deviceName, encode, measureOverhead,
+  median, renderer, shortfall,
 } from "./executor.js";
 
 const $ = (id) => document.getElementById(id);
@@ -22,6 +23,7 @@ const state = {
   device: null, renderer: null, browser: null,
   jobs: 0, job: 0, repetition: 0, repetitions: 0,
   rows: 0, batches: 0, failed: 0, overhead_ms: null, error: null,
+  clock: "wall", clock_why: null, // the stages' clock and why (the GPU's where calibrated)
 };
 const kept = new Map();
 let lastKept = null;
@@ -105,6 +107,14 @@ async function start() {
     show("overhead", `Executor overhead: ${fmt(state.overhead_ms)} ms a pass (a one-element `
                      + "pass, its copy and a sync point, timed alone; median of 40).");
     say(`executor overhead ${fmt(state.overhead_ms)} ms a pass`);
+    const chosen = await chooseClock(executor, state.renderer, params.get("gpuclock") === "force");
+    state.clock = chosen.clock;
+    state.clock_why = chosen.why;
+    const clockText = `stages timed by the ${chosen.clock === "gpu" ? "GPU's timer queries"
+      : "wall clock between sync points"} (${chosen.why}`
+      + `${chosen.ratio ? `; timer / wall x${chosen.ratio.toPrecision(3)}` : ""})`;
+    show("clock", `Clock: ${clockText}.`);
+    say(`clock: ${clockText}`);
     const jobs = measured();
     pace.total = jobs.filter((j) => j.available && !j.done)
       .reduce((sum, j) => sum + j.warmup + j.repeats, 0);
@@ -224,18 +234,36 @@ async function measure(executor, job, run) {
     for (let r = 0; r < total; r++) {
       state.repetition = r + 1;
       progress(job, r, total);
-      const ms = executor.run(r);
+      const gpu = state.clock === "gpu";
+      const ms = executor.run(r, gpu);
+      const first = rows.length;
       if (r >= job.warmup) {
         const repeat = r - job.warmup;
         const timestamp = nowStamp();
         job.stages.forEach((stage, i) => {
           rows.push({ ...base, stage, repeat, ms: roundMs(ms[slots[i]]), timestamp });
         });
+        // the whole frame is the wall clock's on every device, as natively
         if (job.frame) rows.push({ ...base, stage: "frame", repeat, ms: roundMs(executor.total), timestamp });
       }
       pace.done += 1;
       await nextTask();
       if (gl.isContextLost()) throw new ContextLost();
+      if (gpu && r >= job.warmup) {
+        // the GPU's readings arrive after the event loop turns; a repetition without one
+        // keeps its wall-clock rows, each row saying which clock it has
+        let times = executor.gpuTimes();
+        for (let tries = 0; times === null && tries < 20; tries++) {
+          await sleep(5);
+          times = executor.gpuTimes();
+        }
+        if (times !== null) {
+          job.stages.forEach((stage, i) => {
+            rows[first + i].ms = roundMs(times[slots[i]]);
+            rows[first + i].clock = "gpu";
+          });
+        }
+      }
     }
     if (params.get("results") === "1") {
       const out = {};

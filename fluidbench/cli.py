@@ -90,9 +90,9 @@ def number(name: str, limit: float = FLOAT32_SAFE) -> Callable[[str], float]:
 
 def device_label(text: str) -> str:
     """A device label: a line of printable text (it names a figure's line and a CSV cell)."""
-    if not text.strip() or len(text) > 100 or not text.isprintable():
+    if not text.strip() or len(text) > 100 or not text.isprintable() or text != text.strip():
         raise argparse.ArgumentTypeError(f"--device-label {text!r}: must be 1..100 printable "
-                                         "characters on one line")
+                                         "characters on one line, without spaces around them")
     return text
 
 

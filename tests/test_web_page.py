@@ -242,10 +242,11 @@ def test_resume_skips_what_this_device_measured(page, tmp_path):
     source = FakeJobs()
     with Server(source, out, "quick", port=0, resume=True) as app:
         state = open_page(page, app)
-        assert state["phase"] == "done" and state["rows"] == 1  # the job with no time again
-        assert page.inner_text("#results").count("already measured here") == 2
+        # every job is done: the measured ones and the one posted with its note, no time
+        assert state["phase"] == "done" and state["rows"] == 0
+        assert page.inner_text("#results").count("already measured here") == 3
         assert [job for call, job in source.calls if call == "record"] == ["preview"]
-    assert len(results.read_one(out / "data" / "sorting.csv")) == 3 + 1
+    assert len(results.read_one(out / "data" / "sorting.csv")) == 3
 
 
 def serve(tmp_path, fake, *args):

@@ -108,7 +108,7 @@ def test_page_carries_a_fresh_token_and_loads_nothing_from_elsewhere(served, tmp
 ])
 def test_static_paths_outside_the_folder_are_refused(served, path):
     status, _, body = request(served, "GET", path)
-    assert status == 404, path
+    assert status in (400, 404), path  # a whole URL is refused before its path is read
     assert b"root:" not in body and b"import" not in body
     assert still_serving(served)
 
@@ -203,7 +203,7 @@ def test_a_post_without_the_token_is_403_and_writes_nothing(served, token):
 
 
 def test_an_oversized_post_is_413_before_its_body_is_read(served):
-    reply = raw_exchange(served, b"POST /results HTTP/1.1\r\nHost: x\r\n"
+    reply = raw_exchange(served, b"POST /results HTTP/1.1\r\nHost: 127.0.0.1\r\n"
                                  + f"Content-Length: {MAX_BODY + 1}\r\n\r\n".encode())
     assert reply.startswith("HTTP/1.0 413") and "at most" in reply
     assert stored(served) is None
@@ -213,7 +213,7 @@ def test_an_oversized_post_is_413_before_its_body_is_read(served):
 
 
 def test_a_post_without_a_length_is_refused(served):
-    reply = raw_exchange(served, b"POST /results HTTP/1.1\r\nHost: x\r\n"
+    reply = raw_exchange(served, b"POST /results HTTP/1.1\r\nHost: 127.0.0.1\r\n"
                                  b"Transfer-Encoding: chunked\r\n\r\n")
     assert reply.startswith("HTTP/1.0 411")
     assert still_serving(served)
@@ -374,13 +374,22 @@ def test_resume_marks_the_points_this_device_measured_completely(tmp_path):
         assert post(app, {"token": app.token, "batch": "b1", "rows": rows_of(app)})[0] == 200
         # a torn point: one repetition of two
         triangle = next(j for j in app.jobs if j["id"] == "triangle")
-        row = {**rows_of(app, 1)[0], "experiment": "frame", "variant": "report",
-               "point": triangle["point"], "stage": "render"}
+        row = {**rows_of(app, 1)[0], **triangle["columns"], "experiment": "frame",
+               "variant": "report", "point": triangle["point"], "stage": "render"}
         assert post(app, {"token": app.token, "batch": "b2", "rows": [row]})[0] == 200
     with Server(FakeJobs(), out, "quick", port=0, resume=True) as app:
         done = {j["id"]: j["done"] for j in
                 json.loads(request(app, "GET", "/api/jobs?device=SwiftShader")[2])["jobs"]}
         assert done == {"preview": False, "double": True, "compute": False, "triangle": False}
+        # the job this device cannot run, once posted with its note, is not posted again
+        compute = next(j for j in app.jobs if j["id"] == "compute")
+        noted = {**rows_of(app, 1)[0], "variant": "counting", "point": compute["point"],
+                 "ms": "", "note": compute["reason"]}
+        assert post(app, {"token": app.token, "batch": "b3", "rows": [noted]})[0] == 200
+    with Server(FakeJobs(), out, "quick", port=0, resume=True) as app:
+        done = {j["id"]: j["done"] for j in
+                json.loads(request(app, "GET", "/api/jobs?device=SwiftShader")[2])["jobs"]}
+        assert done == {"preview": False, "double": True, "compute": True, "triangle": False}
         other = json.loads(request(app, "GET", "/api/jobs?device=Adreno%20740")[2])["jobs"]
         assert not any(j["done"] for j in other)
     with Server(FakeJobs(), out, "full", port=0, resume=True) as app:  # another profile
@@ -389,7 +398,7 @@ def test_resume_marks_the_points_this_device_measured_completely(tmp_path):
     with Server(FakeJobs(), out, "quick", port=0, resume=True,
                 device_label="SwiftShader") as app:  # the label decides, not the page
         jobs = json.loads(request(app, "GET", "/api/jobs?device=other")[2])["jobs"]
-        assert [j["id"] for j in jobs if j["done"]] == ["double"]
+        assert [j["id"] for j in jobs if j["done"]] == ["double", "compute"]
 
 
 def test_the_preview_job_takes_no_rows(served):
@@ -428,6 +437,8 @@ def test_lan_addresses_and_the_qr_code():
     (["--profile", "huge"], ["--profile"]),
     (["--device-label", "a\tb"], ["--device-label"]),
     (["--headless", "--chromium", "/no/such/chromium"], ["--headless", "no Chromium"]),
+    (["--headless", "--chromium", "/bin/true"], ["--headless", "is not Chromium"]),
+    (["--device-label", "Pixel 7 "], ["--device-label", "without spaces around"]),
 ])
 def test_serve_bad_input_is_one_line_and_exit_2(tmp_path, args, words):
     result = subprocess.run(serve_argv("FakeJobs", *args), capture_output=True, text=True,
@@ -459,3 +470,62 @@ def test_serve_says_where_it_listens_and_stops_on_ctrl_c(tmp_path):
     assert process.returncode == 130
     assert "stored 0 rows in 0 batches" in out
     assert len(err.strip().splitlines()) == 1 and "interrupted" in err
+
+
+# --------------------------------------------------------------------------- whose rows
+
+
+def test_a_request_naming_the_server_by_another_name_is_refused(served):
+    """DNS rebinding: a site whose name was made to point at 127.0.0.1 gets neither the page
+    (its token) nor the jobs, and cannot post."""
+    for host in ("evil.example", f"evil.example:{served.port}", "127.0.0.1.evil.example"):
+        status, _, body = request(served, "GET", "/", headers={"Host": host})
+        assert status == 403 and served.token.encode() not in body, host
+        assert request(served, "GET", "/api/jobs", headers={"Host": host})[0] == 403
+    payload = {"token": served.token, "batch": "b1", "rows": rows_of(served)}
+    status, _, _ = request(served, "POST", "/results", json.dumps(payload).encode(),
+                           {"Host": "evil.example", "Content-Type": "application/json"})
+    assert status == 403 and stored(served) is None
+    for host in (f"127.0.0.1:{served.port}", f"localhost:{served.port}", "[::1]",
+                 "192.168.1.20:8000"):  # an address, as a phone on the network names it
+        status, _, body = request(served, "GET", "/", headers={"Host": host})
+        assert status == 200 and served.token.encode() in body, host
+    reply = raw_exchange(served, b"GET http://evil.example/ HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+                                 b"Connection: close\r\n\r\n")
+    assert reply.startswith("HTTP/1.0 400") and served.token not in reply
+
+
+def test_a_browser_cannot_take_the_name_of_the_folders_native_device(tmp_path):
+    """A browser on llvmpipe names itself llvmpipe: its rows would be read as the native
+    llvmpipe's newest run.  The page is told before it runs, a post is refused, a label
+    that clashes is refused at the start."""
+    out = tmp_path / "out"
+    native = results.csv_path(out, "sorting")
+    native.parent.mkdir(parents=True)
+    row = {c: "" for c in results.COLUMNS}
+    row.update(experiment="sorting", variant="counting", device="llvmpipe",
+               renderer="llvmpipe (LLVM 15.0.6, 256 bits)", N=1024, C=8, stage="sort",
+               repeat=0, ms=1.0, clock="wall", commit="abc", timestamp="2026-12-16T12:00:00",
+               profile="quick", point="p", run="r1")
+    results.append(native, [row])
+    with Server(FakeJobs(), out, "quick", port=0) as app:
+        status, _, body = request(app, "GET", "/api/jobs?device=llvmpipe")
+        assert status == 409 and "--device-label" in json.loads(body)["error"]
+        assert request(app, "GET", "/api/jobs?device=SwiftShader")[0] == 200
+        status, answer = post(app, {"token": app.token, "batch": "b1",
+                                    "rows": rows_of(app, device="llvmpipe")})
+        assert status == 409 and "already names the native rows" in answer["error"]
+        assert len(stored(app)) == 1  # the native row alone
+    with pytest.raises(InputError, match="already names native rows"):
+        Server(FakeJobs(), out, "quick", port=0, device_label="llvmpipe")
+    with Server(FakeJobs(), out, "quick", port=0, device_label="llvmpipe (WebGL2)") as app:
+        rows = rows_of(app, device="llvmpipe (WebGL2)")
+        assert post(app, {"token": app.token, "batch": "b1", "rows": rows})[0] == 200
+
+
+def test_a_row_cannot_claim_sizes_its_job_does_not_measure(served):
+    for column, value in (("N", N + 1), ("C", 99)):
+        status, answer = post(served, {"token": served.token, "batch": "b1",
+                                       "rows": rows_of(served, **{column: value})})
+        assert status == 400 and f"{column} = {value}" in answer["error"], answer
+    assert stored(served) is None

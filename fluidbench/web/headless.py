@@ -9,7 +9,9 @@ page's ``window.fluidbench.state`` says done or failed.
 
 from __future__ import annotations
 
+import functools
 import os
+import subprocess
 import tempfile
 import time
 from collections.abc import Callable
@@ -53,6 +55,20 @@ def unavailable(chromium: str = CHROMIUM) -> str | None:
         return "Playwright is not installed (pip install playwright)"
     if not (Path(chromium).is_file() and os.access(chromium, os.X_OK)):
         return f"no Chromium at {chromium} (apt-get install chromium)"
+    return _not_chromium(chromium)
+
+
+@functools.cache
+def _not_chromium(chromium: str) -> str | None:
+    """Why the program at ``chromium`` is not a Chromium (its --version says), or None."""
+    try:
+        said = subprocess.run([chromium, "--version"], capture_output=True, text=True,
+                              timeout=30).stdout.strip()
+    except (OSError, subprocess.SubprocessError) as exc:
+        return f"{chromium} --version failed ({one_line(str(exc))})"
+    if "chrom" not in said.lower():
+        first = said.splitlines()[0] if said else "nothing"
+        return f"{chromium} is not Chromium (its --version says {first[:80]!r})"
     return None
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 import concurrent.futures
 import contextlib
 import http.server
+import ipaddress
 import json
 import math
 import re
@@ -170,6 +171,10 @@ class Server:
         self.jobs = check_jobs(on_source_thread(source.jobs, profile))
         self.postable = {(j["experiment"], j["variant"], j["point"]): j
                          for j in self.jobs if j["id"] != PREVIEW}
+        self.native_devices = native_devices(self.out)
+        if device_label in self.native_devices:
+            raise InputError(f"--device-label {device_label!r} already names native rows in "
+                             f"{self.out / 'data'}: give this browser a name of its own")
         self.httpd = _HTTPServer((host, port), _Handler, self)
 
     # ------------------------------------------------------------------ running
@@ -229,6 +234,7 @@ class Server:
         device (the label, or the name the page reports) with this profile."""
         if device is not None and not _printable(device, 100):
             raise BadRequest(400, "device: must be 1..100 printable characters")
+        self.check_device(device, "device")
         jobs = [dict(job) for job in self.jobs]
         mine = self.device_label or device
         if self.resume and mine:
@@ -239,8 +245,35 @@ class Server:
                     path = results.csv_path(self.out, job["experiment"])
                     done[key] = results.measured_points(path, mine, self.profile, key[1], key[2])
                 job["done"] = job["done"] or job["point"] in done[key]
+            noted: dict[str, set[str]] = {}  # points already posted without a time, and why
+            for job in jobs:
+                if job["available"] or job["id"] == PREVIEW:
+                    continue
+                name = job["experiment"]
+                if name not in noted:
+                    noted[name] = self._noted_points(name, mine)
+                job["done"] = job["done"] or job["point"] in noted[name]
         return {"profile": self.profile, "device_label": self.device_label,
                 "resume": self.resume, "commit": self.commit, "jobs": jobs}
+
+    def _noted_points(self, experiment: str, device: str) -> set[str]:
+        """Points of ``experiment`` this device's rows (this profile) give a note and no
+        time: a resumed page does not post them again."""
+        path = results.csv_path(self.out, experiment)
+        if not path.exists():
+            return set()
+        rows = results.read_one(path)
+        mine = rows[(rows["device"].astype(str) == device)
+                    & (rows["profile"].astype(str) == self.profile) & rows["ms"].isna()]
+        return set(mine["point"].dropna().astype(str))
+
+    def check_device(self, device: object, where: str) -> None:
+        """A browser's device name must not be one the folder's native rows carry (a browser
+        on llvmpipe is llvmpipe too): its rows would be read as that device's newest run."""
+        if self.device_label is None and device in self.native_devices:
+            raise BadRequest(409, f"{where}: {device!r} already names the native rows in "
+                                  f"{self.out / 'data'}; serve with --device-label NAME "
+                                  f"for this browser (for example {device + ' (WebGL2)'!r})")
 
     def record(self, job_id: str) -> dict[str, Any]:
         if not any(job["id"] == job_id for job in self.jobs):
@@ -335,12 +368,32 @@ class Server:
         if self.device_label is not None and out["device"] != self.device_label:
             raise BadRequest(400, f"{where}: device {out['device']!r}, this server's label "
                                   f"is {self.device_label!r}")
+        self.check_device(out["device"], f"{where}: device")
+        for column, value in job.get("columns", {}).items():
+            # the sizes that describe the point are the job's (a row cannot claim others)
+            if column in ("N", "C", "S") and column in out and out[column] != value:
+                raise BadRequest(400, f"{where}: {column} = {out[column]!r}, job "
+                                      f"{job['id']} measures {column} = {value!r}")
         if out.get("ms") in (None, ""):
             if out.get("note") in (None, ""):
                 raise BadRequest(400, f"{where}: a row without ms needs a note saying why")
         elif out.get("clock") not in ("wall", "gpu"):
             raise BadRequest(400, f"{where}: clock must be 'wall' or 'gpu'")
         return out
+
+
+def native_devices(out: Path) -> set[str]:
+    """The devices of the native rows already in ``out/data`` (a renderer that is not a
+    browser's ``WebGL2 ...``)."""
+    devices: set[str] = set()
+    for path in sorted((Path(out) / "data").glob("*.csv")):
+        try:
+            rows = results.read_one(path)
+        except FluidbenchError:
+            continue  # a file the report would refuse names no device here
+        native = ~rows["renderer"].fillna("").astype(str).str.startswith("WebGL2 ")
+        devices.update(rows.loc[native, "device"].dropna().astype(str))
+    return devices
 
 
 def _cell(where: str, column: str, value: object) -> object:
@@ -423,7 +476,24 @@ class _Handler(http.server.BaseHTTPRequestHandler):
     def do_POST(self) -> None:
         self._answer(self._post)
 
+    def _host_checked(self) -> None:
+        """Requests name this server by an address (or localhost), never by another name: a
+        page of some other site whose name was made to point here (DNS rebinding) is refused
+        before it can read the token."""
+        host = self.headers.get("Host", "")
+        name = urllib.parse.urlsplit(f"//{host}").hostname or ""
+        if not self.path.startswith("/"):
+            raise BadRequest(400, "a request names a path, not a whole URL")
+        if name == "localhost":
+            return
+        try:
+            ipaddress.ip_address(name)
+        except ValueError:
+            raise BadRequest(403, f"Host {one_line(host[:100])!r} is not an address of this "
+                                  "server") from None
+
     def _get(self) -> tuple[int, bytes, str]:
+        self._host_checked()
         app = self.server.app
         url = urllib.parse.urlsplit(self.path)
         query = urllib.parse.parse_qs(url.query, max_num_fields=8)
@@ -441,6 +511,7 @@ class _Handler(http.server.BaseHTTPRequestHandler):
         return 200, body, kind
 
     def _post(self) -> tuple[int, bytes, str]:
+        self._host_checked()
         app = self.server.app
         if urllib.parse.urlsplit(self.path).path != "/results":
             raise BadRequest(404, "post rows to /results")

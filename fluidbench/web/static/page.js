@@ -125,9 +125,9 @@ async function start() {
     state.phase = "done";
     $("bar").value = 1;
     const failed = state.failed ? `, ${state.failed} jobs without a time (see their notes)` : "";
-    show("status", `Done: ${state.rows} rows stored in ${state.batches} batches${failed}.`);
+    show("status", `Done: ${plural(state.rows, "row")} stored in ${plural(state.batches, "batch")}${failed}.`);
     $("detail").textContent = "";
-    say(`done: ${state.rows} rows stored in ${state.batches} batches${failed}`);
+    say(`done: ${plural(state.rows, "row")} stored in ${plural(state.batches, "batch")}${failed}`);
   } catch (error) {
     fail(error);
   } finally {
@@ -206,7 +206,7 @@ async function runJob(executor, job, k, count, run) {
     item.sent.classList.add("failed");
     throw error;
   }
-  say(`job ${k + 1}/${count} ${what}: ${summary}; ${rows.length} rows stored`);
+  say(`job ${k + 1}/${count} ${what}: ${summary}; ${plural(rows.length, "row")} stored`);
 }
 
 /** The job's warm-ups and timed repetitions: rows for every timed repetition's stages. */
@@ -424,6 +424,10 @@ function newRunId() {
 /** The results CSV's timestamp: ISO 8601, UTC, to the second. */
 function nowStamp() {
   return `${new Date().toISOString().slice(0, 19)}+00:00`;
+}
+
+function plural(count, noun) {
+  return `${count} ${count === 1 ? noun : noun.endsWith("ch") ? `${noun}es` : `${noun}s`}`;
 }
 
 function roundMs(ms) {

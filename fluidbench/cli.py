@@ -218,13 +218,14 @@ def _cmd_device(args: argparse.Namespace) -> int:
 
 
 def _profile_arg(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--profile", choices=tuple(PROFILES), default="default",
-                   help="sweep sizes: " + "; ".join(f"{c.name}, {c.help}"
-                                                    for c in PROFILES.values())
-                        + " (default: %(default)s)")
+    one = p.add_mutually_exclusive_group()  # --profile default --quick is a contradiction
+    one.add_argument("--profile", choices=tuple(PROFILES), default="default",
+                     help="sweep sizes: " + "; ".join(f"{c.name}, {c.help}"
+                                                      for c in PROFILES.values())
+                          + " (default: %(default)s)")
     for name in ("quick", "full"):
-        p.add_argument(f"--{name}", dest="profile", action="store_const", const=name,
-                       help=f"the same as --profile {name}")
+        one.add_argument(f"--{name}", dest="profile", action="store_const", const=name,
+                         help=f"the same as --profile {name}")
 
 
 def _args_list(p: argparse.ArgumentParser) -> None:

@@ -340,6 +340,8 @@ def test_every_experiment_has_three_profiles_and_valid_checks():
     (["run", "sorting", "--variants", "nope"], "not a variant"),
     (["run", "sorting", "--shard", "5/2"], "--shard"),
     (["run", "sorting", "--profile", "huge"], "invalid choice"),
+    (["run", "sorting", "--profile", "full", "--quick"], "--quick: not allowed with"),
+    (["reproduce", "--quick", "--full"], "--full: not allowed with argument --quick"),
     (["plot", "missing.csv"], "no such results CSV"),
 ])
 def test_cli_errors_exit_2(argv, message, capsys, tmp_path):

@@ -257,6 +257,8 @@ def _bad_rows(app):
         ("device on two lines", one(device="Pixel\n7")),
         ("device too long", one(device="x" * 1001)),
         ("note with a control character", one(note="a\x1bb")),
+        ("note a spreadsheet formula", one(note='=HYPERLINK("http://x","y")')),
+        ("renderer a spreadsheet formula", one(renderer="@SUM(1)")),
         ("point of no job", one(point="variant=bitonic N=1")),
         ("another profile", one(profile="full")),
         ("coverage not finite", one(coverage="Infinity")),

@@ -421,7 +421,14 @@ def _cell(where: str, column: str, value: object) -> object:
     if not isinstance(value, str) or not _printable(value, MAX_CELL):
         raise BadRequest(400, f"{where}: {column} must be text of at most {MAX_CELL} "
                               "printable characters")
+    if value[0] in _FORMULA:
+        # a spreadsheet that opens the CSV would run it (=HYPERLINK(...), @SUM(...))
+        raise BadRequest(400, f"{where}: {column} must not start with {value[0]!r}")
     return value
+
+
+#: What a spreadsheet reads as the start of a formula in a text cell.
+_FORMULA = ("=", "+", "@")
 
 
 def _printable(text: str, limit: int) -> bool:

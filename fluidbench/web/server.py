@@ -29,6 +29,7 @@ import socket
 import threading
 import urllib.parse
 from collections.abc import Callable, Iterator, Mapping, Sequence
+from datetime import datetime
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -369,6 +370,16 @@ class Server:
             raise BadRequest(400, f"{where}: device {out['device']!r}, this server's label "
                                   f"is {self.device_label!r}")
         self.check_device(out["device"], f"{where}: device")
+        if out.get("commit") != self.commit:
+            raise BadRequest(400, f"{where}: commit {out.get('commit')!r}, this server's is "
+                                  f"{self.commit!r} (the page of another server or version)")
+        if not _RUN_ID.fullmatch(str(out.get("run", ""))):
+            raise BadRequest(400, f"{where}: run must be a run id like "
+                                  "20261216T141329.123456Z-3fa9c1")
+        try:
+            datetime.fromisoformat(str(out.get("timestamp", "")))
+        except ValueError:
+            raise BadRequest(400, f"{where}: timestamp must be an ISO 8601 time") from None
         for column, value in job.get("columns", {}).items():
             # the sizes that describe the point are the job's (a row cannot claim others)
             if column in ("N", "C", "S") and column in out and out[column] != value:
@@ -427,6 +438,8 @@ def _cell(where: str, column: str, value: object) -> object:
     return value
 
 
+#: A run id as :func:`fluidbench.bench.results.new_run_id` and the page make them.
+_RUN_ID = re.compile(r"\d{8}T\d{6}\.\d{6}Z-[0-9a-f]{6}")
 #: What a spreadsheet reads as the start of a formula in a text cell.
 _FORMULA = ("=", "+", "@")
 

@@ -463,3 +463,23 @@ def test_incremental_target_is_judged_at_the_largest_coherent_dam_break(largest,
     assert f"N = {largest}" in outcome.measured and "x20" in outcome.measured
     assert (outcome.status == "met") == at_target
     assert ("full profile only" in outcome.measured) != at_target
+
+
+def test_best_is_judged_stage_by_stage_against_the_report():
+    """The worst stage of best, over every frame point both variants measured, decides."""
+    from fluidbench.bench import targets
+
+    def frame(sort_best, field_best):
+        parts = [_timed_rows("frame", stage, {("report", 16000, 64): [report] * 3,
+                                              ("best", 16000, 64): [best] * 3,
+                                              ("report", 65536, 64): [4 * report] * 3,
+                                              ("best", 65536, 64): [4 * best] * 3})
+                 for stage, report, best in (("sort", 20.0, sort_best),
+                                             ("field", 50.0, field_best))]
+        return pd.concat(parts, ignore_index=True)
+
+    (outcome,) = targets.best_every_stage(frame(2.0, 30.0))
+    assert outcome.status == "met" and "x0.6 of its time (field at N = 16000" in outcome.measured
+    (outcome,) = targets.best_every_stage(frame(2.0, 60.0))
+    assert outcome.status == "**not met**" and "x1.2" in outcome.measured
+    assert targets.best_every_stage(frame(2.0, 30.0).iloc[0:0]) == []

@@ -105,6 +105,30 @@ def frame(rows: pd.DataFrame) -> list[Outcome]:
     return _ratio(table, "report", "best", 3.0, "64K dam-break, S = 64")
 
 
+def best_every_stage(rows: pd.DataFrame) -> list[Outcome]:
+    """``best`` against the report's method stage by stage, at every frame point both
+    measured on a device: the slowest stage of best, relative to the report's."""
+    out = []
+    timed = rows[rows["ms"].notna() & rows["variant"].isin(["best", "report"])]
+    stages = [s for s in ("sort", "index", "density", "force", "field", "mesh", "render")
+              if s in set(timed["stage"])]
+    for device, mine in timed.groupby(timed["device"].astype(str)):
+        worst: tuple[float, str] | None = None
+        for stage in stages:
+            table = summary(mine, stage, ["N", "S"])
+            wide = table.pivot_table(index=["N", "S"], columns="variant", values="median")
+            if not {"best", "report"} <= set(wide.columns):
+                continue
+            for (n, samples), ratio in (wide["best"] / wide["report"]).dropna().items():
+                if worst is None or ratio > worst[0]:
+                    worst = (float(ratio), f"{stage} at N = {int(n)}, S = {int(samples)}")
+        if worst is not None:
+            out.append(Outcome(device, f"best's slowest stage against the report's: "
+                               f"x{worst[0]:.3g} of its time ({worst[1]})",
+                               MET if worst[0] <= 1.0 else NOT_MET))
+    return out
+
+
 def step_against_splishsplash(rows: pd.DataFrame) -> list[Outcome]:
     table = _medians(rows, "step", lambda r: r["N"] == 65536)
     return _ratio(table, "splishsplash-wcsph", "fluidbench-best", 1.0, "N = 65536")
@@ -145,6 +169,10 @@ TARGETS: list[tuple[str, str, str, Callable[[pd.DataFrame], list[Outcome]], str]
     ("whole 64K dam-break frame, best variants >= 3x faster than the report's",
      "what an engineer gains by taking the variants over the report's pipeline: x3 turns the "
      "report's 10 frames a second into 30", "frame", frame, _NO_ROWS),
+    ("best no slower than the report's method in any stage, every frame point",
+     "best is what this device's measurement chose; a stage where it loses to the report's "
+     "own pass means the choice is wrong for that stage on this device (the choice is one for "
+     "the whole frame)", "frame", best_every_stage, _NO_ROWS),
     ("best 64K step no slower than SPlisHSPlasH WCSPH, same machine",
      "SPlisHSPlasH is the reference SPH library (multi-threaded C++ on the CPU): a GPU pipeline "
      "slower than it on the same machine gives no reason to use it", "peers_step",

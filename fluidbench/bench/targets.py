@@ -16,6 +16,7 @@ from typing import Any
 import pandas as pd
 
 from fluidbench.bench.markdown import markdown_table
+from fluidbench.bench.plots import PIPELINE
 from fluidbench.bench.stats import summary
 from fluidbench.scene import Scene
 
@@ -110,8 +111,7 @@ def best_every_stage(rows: pd.DataFrame) -> list[Outcome]:
     measured on a device: the slowest stage of best, relative to the report's."""
     out = []
     timed = rows[rows["ms"].notna() & rows["variant"].isin(["best", "report"])]
-    stages = [s for s in ("sort", "index", "density", "force", "field", "mesh", "render")
-              if s in set(timed["stage"])]
+    stages = [s for s in PIPELINE if s in set(timed["stage"])]
     for device, mine in timed.groupby(timed["device"].astype(str)):
         worst: tuple[float, str] | None = None
         for stage in stages:

@@ -147,7 +147,8 @@ export class Executor {
     // the GPU's own clock, where the browser has it: one TIME_ELAPSED query a stage
     this.timer = gl.getExtension("EXT_disjoint_timer_query_webgl2");
     this.queries = [];  // made at load, as many as a repetition's stages; reused
-    this.pending = [];  // [slot, query] of the last timed repetition
+    this.pendingSlots = new Int32Array(0);  // the stage of each query of the last timed
+    this.pending = 0;                         // repetition, and how many it used
     this.record = null;
   }
 
@@ -191,6 +192,7 @@ export class Executor {
         const most = Math.max(0, ...this.repetitionOps.map(
           (ops) => ops.filter((op) => op.run === undefined && op.stage >= 0).length));
         while (this.queries.length < most) this.queries.push(gl.createQuery());
+        if (this.pendingSlots.length < most) this.pendingSlots = new Int32Array(most);
       }
       this.resultArrays = Object.entries(record.results ?? {}).map(
         ([name, index]) => [name, this.array(index, `results.${name}`)]);
@@ -699,7 +701,7 @@ export class Executor {
     const ms = this.ms;
     const timer = gpu ? this.timer : null;
     ms.fill(0);
-    this.pending.length = 0;
+    this.pending = 0;
     this.finish();
     const start = performance.now();
     let slot = -1;
@@ -717,9 +719,8 @@ export class Executor {
           if (slot >= 0) ms[slot] += now - since;
           since = now;
           if (timer && op.stage >= 0) {
-            const query = this.queries[this.pending.length];
-            this.pending.push([op.stage, query]);
-            gl.beginQuery(timer.TIME_ELAPSED_EXT, query);
+            this.pendingSlots[this.pending] = op.stage;
+            gl.beginQuery(timer.TIME_ELAPSED_EXT, this.queries[this.pending++]);
           }
         }
         slot = op.stage;
@@ -741,16 +742,28 @@ export class Executor {
   gpuTimes() {
     const gl = this.gl;
     const timer = this.timer;
-    if (!timer || this.pending.length === 0) return null;
+    if (!timer || this.pending === 0) return null;
     const disjoint = gl.getParameter(timer.GPU_DISJOINT_EXT);
     const ms = this.gpuMs;
     ms.fill(0);
-    for (const [slot, query] of this.pending) {
+    for (let k = 0; k < this.pending; k++) {
+      const query = this.queries[k];
       if (!gl.getQueryParameter(query, gl.QUERY_RESULT_AVAILABLE)) return null;
-      ms[slot] += gl.getQueryParameter(query, gl.QUERY_RESULT) / 1e6;
+      ms[this.pendingSlots[k]] += gl.getQueryParameter(query, gl.QUERY_RESULT) / 1e6;
     }
-    this.pending.length = 0;
+    this.pending = 0;
     return disjoint ? null : ms;
+  }
+
+  /** :meth:`gpuTimes`, waiting up to about 100 ms for the readings to arrive (the event
+   *  loop turns in between); null where none came. */
+  async gpuTimesSoon() {
+    let times = this.gpuTimes();
+    for (let tries = 0; times === null && this.pending > 0 && tries < 20; tries++) {
+      await new Promise((resolve) => setTimeout(resolve, tries ? 5 : 0));
+      times = this.gpuTimes();
+    }
+    return times;
   }
 
   checkErrors(when) {
@@ -792,7 +805,7 @@ export class Executor {
       gl.deleteRenderbuffer(f.colour);
       gl.deleteRenderbuffer(f.depth);
     }
-    this.pending.length = 0;  // the queries stay, for the next record
+    this.pending = 0;  // the queries stay, for the next record
     this.record = null;
     this.programs = this.arrays = this.textures = this.frames = [];
     this.feedbacks = new Map();
@@ -871,11 +884,7 @@ export async function chooseClock(executor, renderer, force = false, warmup = 2,
     const ratios = [];
     for (let r = 0; r < warmup + repeats; r++) {
       const wall = executor.run(r, true)[0];
-      let gpu = null;
-      for (let tries = 0; gpu === null && tries < 20; tries++) {
-        await new Promise((resolve) => setTimeout(resolve, tries ? 5 : 0));
-        gpu = executor.gpuTimes();
-      }
+      const gpu = await executor.gpuTimesSoon();
       if (r >= warmup && gpu !== null && wall > 0) ratios.push(gpu[0] / wall);
     }
     if (ratios.length < repeats) {

@@ -252,11 +252,7 @@ async function measure(executor, job, run) {
       if (gpu && r >= job.warmup) {
         // the GPU's readings arrive after the event loop turns; a repetition without one
         // keeps its wall-clock rows, each row saying which clock it has
-        let times = executor.gpuTimes();
-        for (let tries = 0; times === null && tries < 20; tries++) {
-          await sleep(5);
-          times = executor.gpuTimes();
-        }
+        const times = await executor.gpuTimesSoon();
         if (times !== null) {
           job.stages.forEach((stage, i) => {
             rows[first + i].ms = roundMs(times[slots[i]]);

@@ -179,6 +179,11 @@ def summed_magnitudes(scene, positions, velocities):
                                       minlength=len(x))
 
 
+def held_f32(values):
+    """``values`` as the GPU holds them once uploaded: rounded to float32, read as float64."""
+    return np.asarray(values, dtype=np.float32).astype(np.float64)
+
+
 def assert_step_matches_reference(scene):
     """One GPU step against the float64 step: positions within 1e-5 of the domain size;
     velocities within 1e-5 of the largest, or 16 float32 steps of the summed magnitude of a
@@ -186,13 +191,17 @@ def assert_step_matches_reference(scene):
     with Simulation(scene) as sim:
         sim.step(1)
         got = sim.state()
-    local = scene.positions - scene.domain.lo
-    ref = step_reference(scene, local, scene.velocities)
+    # the reference steps from the float32 inputs the GPU was given: two random particles a
+    # few float32 steps apart push each other hard, and the upload's rounding of their offset
+    # would move that push by more than the pass's own rounding
+    local = held_f32(scene.positions - scene.domain.lo)
+    velocities = held_f32(scene.velocities)
+    ref = step_reference(scene, local, velocities)
     size = float(np.max(scene.domain.extent))
     np.testing.assert_allclose(got["position"], ref["position"] + scene.domain.lo, rtol=0,
                                atol=1e-5 * size)
     vscale = max(1.0, float(np.abs(ref["velocity"]).max()))
-    rounding = 16 * np.finfo(np.float32).eps * summed_magnitudes(scene, local, scene.velocities)
+    rounding = 16 * np.finfo(np.float32).eps * summed_magnitudes(scene, local, velocities)
     error = np.abs(got["velocity"] - ref["velocity"])
     np.testing.assert_array_less(error, np.broadcast_to(1e-5 * vscale + rounding[:, None],
                                                         error.shape))

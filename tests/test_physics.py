@@ -6,7 +6,13 @@ import math
 
 import numpy as np
 import pytest
-from conftest import assert_step_matches_reference, density_checked, particles_scene, scene_dict
+from conftest import (
+    assert_step_matches_reference,
+    density_checked,
+    held_f32,
+    particles_scene,
+    scene_dict,
+)
 
 from fluidbench import accuracy, kernels, registry
 from fluidbench.errors import SceneError
@@ -32,7 +38,8 @@ def assert_step_close(scene, tolerance):
     with Simulation(scene) as sim:
         sim.step(1)
         got = sim.state()
-    ref = step_reference(scene, scene.positions - scene.domain.lo, scene.velocities)
+    ref = step_reference(scene, held_f32(scene.positions - scene.domain.lo),
+                         held_f32(scene.velocities))
     vscale = max(1.0, float(np.abs(ref["velocity"]).max()))
     np.testing.assert_allclose(got["velocity"], ref["velocity"], rtol=0, atol=tolerance * vscale)
     np.testing.assert_allclose(got["position"], ref["position"] + scene.domain.lo, rtol=0,

@@ -31,6 +31,8 @@ from fluidbench.errors import DeviceError
 from fluidbench.glsl import TEX_WIDTH
 
 _DTYPES = {"f4": np.float32, "i4": np.int32, "u4": np.uint32}
+#: GL's half-float internal formats by component count (R16F, RG16F, RGB16F, RGBA16F)
+HALF_FORMATS = {1: 0x822D, 2: 0x822F, 3: 0x881B, 4: 0x881A}
 
 
 # --------------------------------------------------------------------------- context
@@ -71,6 +73,37 @@ def context() -> moderngl.Context:
 def renderer(ctx: moderngl.Context | None = None) -> str:
     ctx = ctx or context()
     return str(ctx.info["GL_RENDERER"])
+
+
+@cache
+def half_rounding(components: int) -> str:
+    """How this device rounds float32 to half floats when a buffer is copied into a half
+    texture of ``components`` channels (GL leaves it to the implementation, and Mesa's
+    llvmpipe rounds RGBA16F toward zero, R16F, RG16F and RGB16F to nearest): one of
+    ``kernels.HALF_ROUNDINGS``, measured on four values a quarter of a half step either side
+    of a representable one."""
+    ctx = context()
+    step = 2.0**-10  # a half float's step at 1
+    probe = np.array([1 + 0.75 * step, -(1 + 0.75 * step), 1 + 0.25 * step,
+                      -(1 + 0.25 * step)], dtype=np.float32)
+    texture = ctx.texture((4, 1), components, dtype="f4",
+                          internal_format=HALF_FORMATS[components])
+    buffer = ctx.buffer(np.repeat(probe, components).tobytes())
+    try:
+        texture.write(buffer)
+        raw = np.frombuffer(texture.read(), dtype=np.float32)
+        got = raw.reshape(4, components)[:, 0].astype(np.float64)
+    finally:
+        texture.release()
+        buffer.release()
+    up = 1 + step
+    seen = (bool(got[0] == up), bool(got[1] == -up), bool(got[2] == up), bool(got[3] == -up))
+    modes = {(True, True, False, False): "nearest", (False, False, False, False): "toward zero",
+             (False, True, False, True): "down", (True, False, True, False): "up"}
+    if seen not in modes:
+        raise DeviceError(f"this device's half-float conversion rounds 1 + 3/4 and 1 + 1/4 of "
+                          f"a half step to {got.tolist()}: no rounding mode the reference knows")
+    return modes[seen]
 
 
 def max_elements(ctx: moderngl.Context | None = None) -> int:
@@ -139,10 +172,15 @@ class Program:
             if kind == "varying":
                 captured.append(array)
             elif kind == "texture":
-                (array.texture if isinstance(array, GpuArray) else array).use(slot)
+                if isinstance(array, GpuArray):
+                    array = array.exact_texture if "exact" in decl.options else array.texture
+                array.use(slot)
                 if name in self.glsl:
                     self.glsl[name].value = slot
             elif kind == "image":
+                if array.half:
+                    raise DeviceError(f"{self.name}: {name} is stored in half floats, which "
+                                      "the compute passes' rgba32f images cannot read")
                 array.texture.bind_to_image(slot, read=True, write=False)
             else:
                 (array.buffer if isinstance(array, GpuArray) else array).bind_to_storage_buffer(
@@ -179,13 +217,22 @@ class GpuArray:
 
     Element i lives at texel (i % TEX_WIDTH, i / TEX_WIDTH); an array of at most TEX_WIDTH
     elements is one row of n texels.
+
+    ``storage = "f16"``: the texture holds half floats (the copy from the float32 buffer
+    rounds, as the device's pixel unpack does), so every pass that gathers the array reads
+    half the bytes; ``exact``: a float32 texture of the same buffer too, for the passes that
+    must read what was written (a declaration's ``exact`` option: the integrator's own state,
+    the reorder's gather).  Without half storage the exact texture is the texture.
     """
 
     n: int
     components: int
     dtype: str = "f4"
+    storage: str = "f32"
+    exact: bool = False
     buffer: moderngl.Buffer = field(init=False)
     texture: moderngl.Texture = field(init=False)
+    exact_texture: moderngl.Texture = field(init=False)
 
     def __post_init__(self) -> None:
         ctx = context()
@@ -196,15 +243,38 @@ class GpuArray:
         rows = max(1, -(-self.n // TEX_WIDTH))
         # an array of one row is only as wide as it is long: texel(i) is (i, 0) either way
         width = TEX_WIDTH if rows > 1 else max(1, self.n)
+        if self.storage not in ("f32", "f16"):
+            raise ValueError(f"storage must be f32 or f16, got {self.storage!r}")
+        if self.storage == "f16" and self.dtype != "f4":
+            raise ValueError(f"half storage is for float arrays, not {self.dtype}")
         self.buffer = ctx.buffer(reserve=width * rows * self.components * 4)
-        self.texture = ctx.texture((width, rows), self.components, dtype=self.dtype)
+        if self.half:
+            # uploads stay GL_FLOAT (moderngl's f4): the driver converts into the half texture
+            self.texture = ctx.texture((width, rows), self.components, dtype="f4",
+                                       internal_format=HALF_FORMATS[self.components])
+        else:
+            self.texture = ctx.texture((width, rows), self.components, dtype=self.dtype)
         self.texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self.exact_texture = self.texture
+        if self.half and self.exact:
+            self.exact_texture = ctx.texture((width, rows), self.components, dtype="f4")
+            self.exact_texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
         if _recorder is not None:
             _recorder.array(self, fresh=True)
 
     @property
+    def half(self) -> bool:
+        return self.storage == "f16"
+
+    def _textures(self) -> list[moderngl.Texture]:
+        return [self.texture] + ([self.exact_texture] if self.exact_texture is not self.texture
+                                 else [])
+
+    @property
     def nbytes(self) -> int:
-        return self.buffer.size + self.texture.width * self.texture.height * self.components * 4
+        texels = self.texture.width * self.texture.height * self.components
+        return (self.buffer.size + texels * (2 if self.half else 4)
+                + (texels * 4 if self.exact_texture is not self.texture else 0))
 
     def upload(self, values: np.ndarray) -> None:
         flat = self._write(values)
@@ -224,14 +294,24 @@ class GpuArray:
         if flat.size != self.n * self.components:
             raise ValueError(f"expected {self.n}x{self.components} values, got {flat.size}")
         self.buffer.write(flat.tobytes())
-        self.texture.write(self.buffer)
+        for texture in self._textures():
+            texture.write(self.buffer)
         return flat
 
     def sync(self) -> None:
-        """Copy the buffer (what the last pass wrote) into the texture (what passes read)."""
-        self.texture.write(self.buffer)
+        """Copy the buffer (what the last pass wrote) into the texture (what passes read):
+        into both, with an exact texture beside a half one."""
+        for texture in self._textures():
+            texture.write(self.buffer)
         if _recorder is not None:
             _recorder.sync(self)
+
+    def read_texture(self) -> np.ndarray:
+        """What the passes that gather the array read: the texture's values (half floats
+        widened back, where the storage is f16), in element order."""
+        raw = np.frombuffer(self.texture.read(), dtype=_DTYPES[self.dtype])
+        flat = raw[: self.n * self.components]
+        return flat.reshape(self.n, self.components) if self.components > 1 else flat.copy()
 
     def read(self) -> np.ndarray:
         raw = np.frombuffer(self.buffer.read(size=self.n * self.components * 4),
@@ -240,7 +320,8 @@ class GpuArray:
 
     def release(self) -> None:
         self.buffer.release()
-        self.texture.release()
+        for texture in self._textures():
+            texture.release()
 
 
 @dataclass
@@ -251,8 +332,10 @@ class PingPong:
     back: GpuArray
 
     @classmethod
-    def like(cls, n: int, components: int, dtype: str = "f4") -> PingPong:
-        return cls(GpuArray(n, components, dtype), GpuArray(n, components, dtype))
+    def like(cls, n: int, components: int, dtype: str = "f4", storage: str = "f32",
+             exact: bool = False) -> PingPong:
+        return cls(GpuArray(n, components, dtype, storage, exact),
+                   GpuArray(n, components, dtype, storage, exact))
 
     def swap(self) -> None:
         self.front, self.back = self.back, self.front
@@ -665,6 +748,9 @@ class Recorder:
     def array(self, array: GpuArray, fresh: bool = False, label: str | None = None) -> int:
         """The array's number; ``fresh``: made now (empty, as the page makes it) or about to
         be written whole, so nothing of what it holds is uploaded."""
+        if array.half:
+            raise NotRecordable("an array in half storage (gpu.storage = \"f16\"): the page "
+                                "makes float32 textures only")
         index, new = self._numbered(array, self.arrays, lambda: {
             "n": array.n, "components": array.components, "dtype": array.dtype,
             "width": array.texture.width, "height": array.texture.height, "label": None})

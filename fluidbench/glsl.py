@@ -15,7 +15,10 @@ A pass declares the arrays it reads and writes once, in its file, one line each:
 and each line becomes that backend's declaration (the vertex backend's samplers and
 transform-feedback varyings; the compute backend's ``layout(binding = ...)`` buffers, images
 for ``fetch``, samplers for ``texture``), with ``store_<name>(i, value)`` for every output, so
-one body writes either.  ``vertex`` or ``compute`` limits a line to one backend.  Bindings,
+one body writes either.  ``vertex`` or ``compute`` limits a line to one backend; ``exact``
+reads an array stored in half floats at float32 all the same (the vertex backend binds its
+float32 texture: :class:`fluidbench.gl.GpuArray`), for a pass that must see what was
+written, such as the integrator reading its own particle's state.  Bindings,
 units and varyings are numbered here in declaration order; :mod:`fluidbench.gl` binds arrays
 by these names, so no binding index or varying name is written twice.
 
@@ -47,7 +50,12 @@ STAGE_DEFINES = {
     "compute": "COMPUTE_SHADER",
 }
 ROLES = ("input", "output", "buffer")
-OPTIONS = ("fetch", "texture", "vertex", "compute")
+#: The float precision of the surface passes, the scalar field and marching cubes
+#: (``precision SURFACE_PRECISION float;``): the scene's ``gpu.precision``.  mediump is fp16
+#: on Mali, Adreno and Apple GPUs, and on llvmpipe (Mesa lowers it to 16-bit arithmetic);
+#: the particle passes stay highp (registry.PRECISIONS says why).
+PRECISIONS = ("highp", "mediump")
+OPTIONS = ("fetch", "texture", "vertex", "compute", "exact")
 
 _INCLUDE = re.compile(r'^\s*#include\s+"([^"]+)"\s*$')
 _PRAGMA = re.compile(r"^\s*#pragma\s+(input|output|buffer)\b(.*?)(//.*)?$")
@@ -232,6 +240,8 @@ def _declaration(match: re.Match[str], where: str) -> Declared:
     if unknown:
         raise ShaderError(f"shaders/{where}: unknown option {sorted(unknown)[0]} (options: "
                           f"{', '.join(OPTIONS)})")
+    if "exact" in options and role != "input":
+        raise ShaderError(f"shaders/{where}: exact is for inputs")
     if "fetch" in options and (role != "input" or type_ != "vec4"):
         raise ShaderError(f"shaders/{where}: fetch (an rgba32f image) is for vec4 inputs")
     return Declared(role, type_, name, frozenset(options), where)
@@ -257,9 +267,15 @@ def source(name: str, stage: str, defines: Mapping[str, object] | None = None,
     interface written for the stage's backend."""
     program = load(name)
     backend = "compute" if stage == "compute" else "vertex"
+    defines = dict(defines or {})
+    precision = defines.pop("SURFACE_PRECISION", "highp")
+    if precision not in PRECISIONS:
+        raise ShaderError(f"SURFACE_PRECISION must be one of {', '.join(PRECISIONS)}, got "
+                          f"{precision!r}")
     head = [f"#version {version(name, target)}", f"#define {STAGE_DEFINES[stage]} 1",
-            f"#define TEX_WIDTH {TEX_WIDTH}", f"#define TEX_SHIFT {TEX_SHIFT}"]
-    head += [f"#define {key} {literal(value)}" for key, value in (defines or {}).items()]
+            f"#define TEX_WIDTH {TEX_WIDTH}", f"#define TEX_SHIFT {TEX_SHIFT}",
+            f"#define SURFACE_PRECISION {precision}"]
+    head += [f"#define {key} {literal(value)}" for key, value in defines.items()]
     body: list[str] = []
     current = (-1, -1)  # (file, next line) the compiler believes it is at
     for number, k, text in program.lines:

@@ -290,6 +290,36 @@ def _float32_at_most(values: np.ndarray) -> np.ndarray:
     return out.astype(np.float64)
 
 
+#: How a device rounds float32 to half floats in a pixel unpack (GL leaves it to the
+#: implementation: Mesa truncates): :func:`fluidbench.gl.half_rounding` measures it.
+HALF_ROUNDINGS = ("nearest", "toward zero", "down", "up")
+
+
+def to_half(values: np.ndarray, rounding: str = "nearest") -> np.ndarray:
+    """``values`` (float32 or float64) rounded to half floats as a device with ``rounding``
+    does, returned as float64: the float64 reference of an array held in half storage."""
+    x = np.asarray(values, dtype=np.float32).astype(np.float64)
+    with np.errstate(over="ignore"):
+        h = x.astype(np.float16)
+    wide = h.astype(np.float64)
+    if rounding == "nearest":
+        return wide
+    if rounding not in HALF_ROUNDINGS:
+        raise ValueError(f"rounding must be one of {', '.join(HALF_ROUNDINGS)}, got {rounding!r}")
+    finite = np.isfinite(x)
+    if rounding == "toward zero":
+        step = finite & (np.abs(wide) > np.abs(x))
+        target = np.zeros_like(h)
+    elif rounding == "down":
+        step = finite & (wide > x)
+        target = np.full_like(h, -np.inf)
+    else:
+        step = finite & (wide < x)
+        target = np.full_like(h, np.inf)
+    h = np.where(step, np.nextafter(h, target), h)
+    return h.astype(np.float64)
+
+
 def shader_defines(scene: Scene) -> dict[str, object]:
     """The scene's physics as GLSL ``#define``s.
 
@@ -335,5 +365,8 @@ def shader_defines(scene: Scene) -> dict[str, object]:
         "WALL_NO_SLIP": int(sph.wall_condition == "no-slip"),
         "DENSITY_NORM": density_norm,
         "GRADIENT_NORM": gradient_norm,
+        "SURFACE_PRECISION": scene.gpu.precision,
     }
+    if scene.gpu.storage == "f16":
+        defines["STORAGE_F16"] = 1
     return defines

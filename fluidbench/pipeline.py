@@ -29,7 +29,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from fluidbench import kernels, registry
+from fluidbench import gl, kernels, registry
 from fluidbench.errors import DeviceError, DivergedError, SceneError
 from fluidbench.gl import GpuArray, PingPong, StageTimer, max_elements
 from fluidbench.grid import GridSpec
@@ -63,12 +63,23 @@ def check_capacity(n: int, n_keys: int = 1) -> None:
                           f"of {limit - 1} (cell_start holds one entry per key plus one)")
 
 
+def half_roundings() -> dict[str, str]:
+    """How this device rounds each particle array into its half texture (``gpu.storage =
+    "f16"``): what :func:`fluidbench.stages.force.step_reference` takes as ``half``."""
+    return {"position": gl.half_rounding(4), "velocity": gl.half_rounding(4),
+            "density": gl.half_rounding(2)}
+
+
 def allocate_state(scene: Scene, n_keys: int, neighbour_list: bool, bounds: bool) -> State:
     """The particle arrays of a scene on the GPU (the surface adds its own)."""
-    n = scene.n
-    return State(n=n, pairs=PingPong.like(next_pow2(n), 2, "u4"), position=PingPong.like(n, 4),
-                 velocity=PingPong.like(n, 4), ids=PingPong.like(n, 1, "i4"),
-                 cell_start=GpuArray(n_keys + 1, 1, "i4"), density=GpuArray(n, 2),
+    n, storage = scene.n, scene.gpu.storage
+    # gpu.storage: the gathered arrays' textures; positions and velocities keep a float32
+    # texture beside a half one, for the integrator and the reorder (exact declarations)
+    return State(n=n, pairs=PingPong.like(next_pow2(n), 2, "u4"),
+                 position=PingPong.like(n, 4, storage=storage, exact=True),
+                 velocity=PingPong.like(n, 4, storage=storage, exact=True),
+                 ids=PingPong.like(n, 1, "i4"), cell_start=GpuArray(n_keys + 1, 1, "i4"),
+                 density=GpuArray(n, 2, storage=storage),
                  neighbours=NeighbourList(n) if neighbour_list else None,
                  clock=PingPong.like(1, 4), bounds=GpuArray(2, 4) if bounds else None)
 

@@ -164,6 +164,22 @@ WALL_TERMS = _table(
            webgl2=True),
     Choice("all", "every wall's terms evaluated", webgl2=True),
 )
+PRECISIONS = _table(
+    Choice("highp", "float32 arithmetic in every pass", webgl2=True),
+    # the particle passes stay highp: the spiky gradient's coefficient (5.6e6 at h = 0.04)
+    # and a pair's pressure force leave fp16's range (65504), and Tait's (rho / rho0)^7 turns
+    # fp16's 1e-3 steps of density into 400 Pa steps of pressure (measured on llvmpipe, which
+    # lowers mediump to fp16: 1400 Pa in one density pass, inf forces in the first step)
+    Choice("mediump", "the scalar field and marching cubes at mediump: fp16 on Mali, Adreno "
+                      "and Apple GPUs, and on llvmpipe; sample positions and the particle "
+                      "passes stay highp", webgl2=True),
+)
+STORAGES = _table(
+    Choice("f32", "every array the passes read holds float32", webgl2=True),
+    Choice("f16", "positions, velocities, densities and the field are read from half-float "
+                  "textures (half the bytes a neighbour gather loads); the integrator keeps "
+                  "its own state at float32. The vertex backend's", webgl2=True),
+)
 PROFILES = _table(
     Choice("quick", "tiny sizes: every experiment in about two minutes, the browser's "
                     "included (the tests' profile)"),

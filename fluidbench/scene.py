@@ -142,6 +142,15 @@ class Surface:
 
 
 @dataclass(frozen=True)
+class Gpu:
+    """How the passes hold and compute their numbers: ``precision`` of the neighbour sums'
+    arithmetic, ``storage`` of the arrays they gather (registry.PRECISIONS, STORAGES)."""
+
+    precision: str = "highp"
+    storage: str = "f32"
+
+
+@dataclass(frozen=True)
 class Camera:
     eye: tuple[float, float, float]
     target: tuple[float, float, float]
@@ -167,6 +176,7 @@ class Scene:
     backend: str
     raw: Mapping[str, Any]
     source: str
+    gpu: Gpu = Gpu()
 
     @property
     def n(self) -> int:
@@ -446,6 +456,13 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
         )
         u.finish()
 
+    q = top.table("gpu")
+    gpu = Gpu(precision=q.choice("precision", names(registry.PRECISIONS), "highp"),
+              storage=q.choice("storage", names(registry.STORAGES), "f32"))
+    if gpu.storage == "f16":
+        _check_half_storage(q, backend, domain, sph, surface)
+    q.finish()
+
     c = top.table("camera")
     centre = (domain.lo + 0.5 * domain.extent).tolist()
     radius = float(np.linalg.norm(domain.extent))
@@ -472,7 +489,8 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
     scene = Scene(name=name, domain=domain, sph=sph, grid=grid, fluid=tuple(boxes),
                   positions=pos_all, velocities=vel_all,
                   particle_mass=sph.rest_density * spacing**3, spacing=spacing,
-                  surface=surface, camera=camera, backend=backend, raw=raw, source=source)
+                  surface=surface, camera=camera, backend=backend, raw=raw, source=source,
+                  gpu=gpu)
     _check_shader_constants(s, spacings[0][0], scene)
     _warn_coverage(scene)
     return scene
@@ -520,6 +538,50 @@ def _check_shader_constants(s: Table, particles: Table, scene: Scene) -> None:
 def _sph_value(sph: SPH, key: str) -> str:
     value = getattr(sph, key)
     return repr(value) if isinstance(value, str) else f"{value:g}"
+
+
+#: Half floats' largest finite value, and a position's step in half floats relative to its
+#: magnitude (10 stored mantissa bits).
+HALF_MAX = 65504.0
+HALF_STEP = 2.0**-10
+#: The finest position step of half storage, relative to h: a neighbour's distance is
+#: resolved to a tenth of h or the scene is refused.
+HALF_POSITION = 0.1
+#: The density above rest whose Tait pressure half storage must still hold (weakly
+#: compressible SPH keeps density within about 1 % of rest; 10 % is a shock's reach).
+HALF_COMPRESSION = 1.1
+
+
+def half_position_step(domain: Domain) -> float:
+    """The coarsest spacing of half floats over domain-local positions: that of the largest
+    extent (positions lie in 0 .. extent)."""
+    top = float(np.max(domain.extent))
+    return 2.0 ** math.floor(math.log2(top)) * HALF_STEP
+
+
+def _check_half_storage(q: Table, backend: str, domain: Domain, sph: SPH,
+                        surface: Surface | None) -> None:
+    """``storage = "f16"``: the arrays the passes gather are half-float textures, which only
+    the vertex passes read; a scene half floats cannot represent is refused."""
+    if backend != "vertex":
+        raise q.fail("storage", f'= "f16" needs backend = "vertex", got {backend!r} (the '
+                     "compute twins read float32 storage buffers and rgba32f images)")
+    if surface is not None and surface.reuse > 0.0:
+        raise q.fail("storage", '= "f16" needs surface.reuse = 0 (field reuse is a compute '
+                     "pass over float32 buffers)")
+    step = half_position_step(domain)
+    h = sph.smoothing_length
+    if step > HALF_POSITION * h:
+        raise q.fail("storage", f'= "f16" cannot hold this scene: half floats resolve '
+                     f"positions up to the largest extent {float(np.max(domain.extent)):g} in "
+                     f"steps of {step:.3g}, coarser than a tenth of h = {h:g} (use f32, or a "
+                     "smaller domain)")
+    pressure = kernels.tait_pressure(HALF_COMPRESSION * sph.rest_density, sph.rest_density,
+                                     sph.speed_of_sound)
+    if max(pressure, HALF_COMPRESSION * sph.rest_density) > HALF_MAX:
+        raise q.fail("storage", f'= "f16" cannot hold this scene: a density 10 % above '
+                     f"rest gives a pressure of {pressure:.3g} Pa, beyond half floats' "
+                     f"{HALF_MAX:g} (use f32, or a lower sph.speed_of_sound or rest_density)")
 
 
 def _check_float32_sph(s: Table, sph: SPH, domain: Domain) -> None:

@@ -60,7 +60,8 @@ class Surface:
         self._iso = surface.iso
         state.grid = SampleGrid.of_domain(scene.domain, surface.samples)
         # (phi, grad phi), or phi alone with normals = "differences"
-        state.field = GpuArray(state.grid.n, field_components(scene))
+        state.field = GpuArray(state.grid.n, field_components(scene),
+                               storage=scene.gpu.storage)
 
     @property
     def iso(self) -> float:

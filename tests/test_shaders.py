@@ -44,11 +44,17 @@ def defines_for(name):
     return defines
 
 
-def layouts(name):
+def layouts(name, backend="vertex"):
     """The field layouts a program is built for: (phi, grad phi), and phi alone where it
-    reads or writes that (PHI_ONLY, [surface] normals = "differences")."""
+    reads or writes that (PHI_ONLY, [surface] normals = "differences"); and the scene's
+    gpu settings where it reads them: mediump surface passes, half storage (vertex only)."""
     text = "\n".join(line for _, _, line in glsl.load(name).lines)
-    return [{}, {"PHI_ONLY": 1}] if "PHI_ONLY" in text else [{}]
+    out = [{}, {"PHI_ONLY": 1}] if "PHI_ONLY" in text else [{}]
+    if "SURFACE_PRECISION" in text:
+        out.append({"SURFACE_PRECISION": "mediump"})
+    if "STORAGE_F16" in text and backend == "vertex":
+        out.append({"STORAGE_F16": 1})
+    return out
 
 
 def backends(name):
@@ -68,7 +74,7 @@ def test_every_program_file_leaves_the_version_to_the_loader():
 @pytest.mark.parametrize("name", PROGRAMS)
 def test_program_compiles_from_its_declaration_on_every_backend(ctx, name):
     for backend in backends(name):
-        for layout in layouts(name):
+        for layout in layouts(name, backend):
             defines = {**defines_for(name), **layout}
             if backend == "compute":
                 defines.setdefault("LOCAL_SIZE", gl.LOCAL_SIZE)
@@ -91,7 +97,7 @@ def validate(tmp_path, name, stage, defines, target):
 @pytest.mark.parametrize("name", PROGRAMS)
 def test_program_validates_for_es(tmp_path, name):
     for stage in glsl.load(name).stages:
-        for layout in layouts(name):
+        for layout in layouts(name, "compute" if stage == "compute" else "vertex"):
             defines = {**defines_for(name), **layout}
             validate(tmp_path, name, stage, defines, "native")
             if stage != "compute" and name not in NOT_WEBGL2:

@@ -76,7 +76,10 @@ FAMILIES: dict[str, Family] = {f.name: f for f in [
         "report": speed_accuracy.setting(None),
         "geometry": speed_accuracy.setting({"surface.method": "geometry"}),
         # the physics that holds still water still, on the report's pipeline
-        "still-water": speed_accuracy.setting(kernels.STILL_WATER)}),
+        "still-water": speed_accuracy.setting(kernels.STILL_WATER),
+        # half precision: the phone's own trade (mediump is float32 on desktop drivers)
+        "f16": speed_accuracy.setting({"gpu.storage": "f16"}),
+        "mediump": speed_accuracy.setting({"gpu.precision": "mediump"})}),
     _with(scene_cost.FAMILY, {name: scene_cost.variant(values)
                               for name, values in scene_cost.VARIANTS.items()}),
     _with(validation.FAMILY, {

@@ -52,6 +52,10 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "physics": {**_WALLS, "surface": None},
     "mirror": {**_WALLS, "surface": None, "sph.wall_model": "mirror"},
     "still-water": {**_WALLS, "surface": None, **kernels.STILL_WATER},
+    # half-float textures for what the passes gather: half the bytes a neighbour loads,
+    # a float32 texture kept beside the positions' and velocities' for the integrator
+    "f16": {**_ALL, "gpu.storage": "f16"},
+    "mediump": {**_ALL, "gpu.precision": "mediump"},
 }
 
 FAMILY = workloads.Family(

@@ -20,7 +20,9 @@
 #else
 #define SAMPLE vec4
 #endif
-precision highp float;
+// the field at the scene's gpu.precision (mediump: fp16 on phone GPUs, and on llvmpipe);
+// sample positions stay highp, so a sample's cells are the ones its query names
+precision SURFACE_PRECISION float;
 precision highp int;
 #include "common_inc.glsl"
 #include "grid_inc.glsl"
@@ -40,13 +42,13 @@ precision highp int;
 uniform int u_count;
 #endif
 uniform int u_samples;
-uniform vec3 u_spacing;
+uniform highp vec3 u_spacing;
 #include "query_inc.glsl"
 
 SAMPLE field_at_sample(int sample_index) {
     int s = u_samples;
     ivec3 node = ivec3(sample_index % s, (sample_index / s) % s, sample_index / (s * s));
-    vec3 x = vec3(node) * u_spacing;
+    highp vec3 x = vec3(node) * u_spacing;
 #if FLUID_BOUNDS
     // bounds = "fluid": a sample beyond h of the particles' box (fluid_bounds.glsl) has no
     // particle within h, so its phi and gradient are exactly 0 and its query is skipped; the
@@ -73,11 +75,14 @@ SAMPLE field_at_sample(int sample_index) {
 #endif
         }
     }
-    // the constants are applied once, outside the loop: fewer roundings, same as the reference
+    // the constants are applied once, outside the loop: fewer roundings, same as the reference;
+    // at highp, since m times the poly6 coefficient (5e10 at h = 0.04) is beyond fp16's range
+    highp float phi_sum = phi;
 #if PHI_ONLY
-    return MASS * POLY6_COEF * phi;
+    return MASS * POLY6_COEF * phi_sum;
 #else
-    return vec4(MASS * POLY6_COEF * phi, (-6.0 * MASS * POLY6_COEF / (H * H)) * grad);
+    highp vec3 grad_sum = grad;
+    return vec4(MASS * POLY6_COEF * phi_sum, (-6.0 * MASS * POLY6_COEF / (H * H)) * grad_sum);
 #endif
 }
 

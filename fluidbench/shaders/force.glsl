@@ -25,6 +25,13 @@ precision highp int;
 #if ADAPTIVE_DT
 #pragma input vec4 u_clock  // (dt, ...): dt = "cfl", chosen on the GPU (step_clock.glsl)
 #endif
+#if defined STORAGE_F16
+// gpu.storage = "f16": the pair terms read the half-float textures above, the integrator its
+// own particle's state at float32 (a step's displacement v dt is below a half float's
+// resolution of a position)
+#pragma input vec4 u_state_position vertex exact
+#pragma input vec4 u_state_velocity vertex exact
+#endif
 #pragma output vec4 position
 #pragma output vec4 velocity  // w: the speed before a wall took its normal component
 #if defined COMPUTE_SHADER
@@ -32,7 +39,7 @@ precision highp int;
 uniform int u_count;
 #endif
 #if !ADAPTIVE_DT
-uniform float u_dt;
+uniform highp float u_dt;
 #endif
 #include "query_inc.glsl"
 #include "kernels_inc.glsl"
@@ -130,10 +137,10 @@ void add_mirror_pairs(vec3 p, vec3 v, vec2 rp, inout vec3 f_pressure, inout vec3
 
 void main() {
     ELEMENT_INDEX(i, u_count);
-    vec4 xi = FETCH(u_position, i);
-    vec4 vi = FETCH(u_velocity, i);
-    vec3 p = xi.xyz;
-    vec3 v = vi.xyz;
+    highp vec4 xi = FETCH(u_position, i);
+    highp vec4 vi = FETCH(u_velocity, i);
+    highp vec3 p = xi.xyz;
+    highp vec3 v = vi.xyz;
     vec2 rp = DENSITY_PRESSURE(i, xi, vi);
     vec3 f_pressure = vec3(0.0);
     vec3 f_viscosity = vec3(0.0);
@@ -174,16 +181,20 @@ void main() {
     a += GRAVITY;
 #endif
 #if ADAPTIVE_DT
-    float dt = AT(u_clock, 0).x;
+    highp float dt = AT(u_clock, 0).x;
 #else
-    float dt = u_dt;
+    highp float dt = u_dt;
+#endif
+#if defined STORAGE_F16
+    p = AT(u_state_position, i).xyz;
+    v = AT(u_state_velocity, i).xyz;
 #endif
     v += dt * a;
     p += dt * v;
     // the speed before a wall takes the normal velocity away: the step check reads it from w,
     // so a particle that jumps a wall in one step cannot hide that the step was too long
-    float speed = length(v);
-    vec3 clamped = clamp(p, vec3(0.0), EXTENT);
+    highp float speed = length(v);
+    highp vec3 clamped = clamp(p, vec3(0.0), EXTENT);
     bvec3 low = lessThan(p, vec3(0.0));
     bvec3 high = greaterThan(p, EXTENT);
     for (int axis = 0; axis < 3; ++axis) {

@@ -6,8 +6,8 @@ precision highp float;
 precision highp int;
 #include "common_inc.glsl"
 #pragma input uvec2 u_pairs     // sorted (cell key, slot)
-#pragma input vec4 u_position   // in the order of the last sort
-#pragma input vec4 u_velocity
+#pragma input vec4 u_position exact  // in the order of the last sort: the state, at float32
+#pragma input vec4 u_velocity exact
 #pragma input int u_ids         // particle id of each slot
 #pragma output vec4 position    // in sorted order
 #pragma output vec4 velocity

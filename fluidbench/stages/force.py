@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -40,12 +41,16 @@ class ForceIntegrate:
         self.program = Kernel("force", defines) if self.kernel else Pass("force", defines)
         self.pack = Kernel("pack_density") if self.kernel else None
         self.dt, self.adaptive = scene.sph.dt, scene.sph.adaptive_dt
+        self.half = "STORAGE_F16" in defines
 
     def run(self, state: State) -> None:
         position, velocity = state.position, state.velocity
         arrays = {"u_position": position.front, "u_velocity": velocity.front,
                   "u_cell_start": state.cell_start, "position": position.back,
                   "velocity": velocity.back}
+        if self.half:
+            arrays["u_state_position"] = position.front
+            arrays["u_state_velocity"] = velocity.front
         if self.pack is not None:
             neighbours = state.neighbours
             if neighbours is None or neighbours.n < state.n:
@@ -131,13 +136,32 @@ def acceleration_reference(scene: Scene, positions: np.ndarray, velocities: np.n
 
 
 def step_reference(scene: Scene, positions: np.ndarray, velocities: np.ndarray,
-                   dt: float | None = None) -> dict[str, np.ndarray]:
-    """One full step in float64 at domain-local positions: density, forces, integrate, walls."""
+                   dt: float | None = None, half: Mapping[str, str] | None = None,
+                   density: tuple[np.ndarray, np.ndarray] | None = None
+                   ) -> dict[str, np.ndarray]:
+    """One full step in float64 at domain-local positions: density, forces, integrate, walls.
+
+    ``half``: the step of ``gpu.storage = "f16"`` on a device that rounds each array to half
+    floats as it says (``{"position": ..., "velocity": ..., "density": ...}``, each one of
+    :data:`kernels.HALF_ROUNDINGS`: :func:`fluidbench.gl.half_rounding`): the density and the
+    pair terms see positions, velocities, densities and pressures rounded to half floats, the
+    integrator its own state unrounded.  ``density``: the (rho, p) the pair terms read in
+    place of the reference's own (a GPU's float32 density, so that its rounding to half floats
+    is the GPU's: a float64 pressure a hair across a half step rounds the other way)."""
     dt = scene.sph.dt if dt is None else dt
     positions = np.asarray(positions, dtype=np.float64)
     velocities = np.asarray(velocities, dtype=np.float64)
-    rho, pressure = density_reference(scene, positions)
-    v = velocities + dt * acceleration_reference(scene, positions, velocities, rho, pressure)
+    gathered_x, gathered_v = positions, velocities
+    if half is not None:
+        gathered_x = kernels.to_half(positions, half["position"])
+        gathered_v = kernels.to_half(velocities, half["velocity"])
+    rho, pressure = density_reference(scene, gathered_x)
+    rho_g, p_g = (rho, pressure) if density is None else density
+    if half is not None:
+        # the GPU's float32 density and pressure, as the half texture holds them
+        rho_g = kernels.to_half(rho_g, half["density"])
+        p_g = kernels.to_half(p_g, half["density"])
+    v = velocities + dt * acceleration_reference(scene, gathered_x, gathered_v, rho_g, p_g)
     x = positions + dt * v
     extent = scene.domain.extent
     outward = ((x < 0) & (v < 0)) | ((x > extent) & (v > 0))

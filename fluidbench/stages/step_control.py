@@ -160,6 +160,12 @@ def bounds_reference(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def diverged_message(scene: Scene, step: int, speed: float) -> str:
     """One line naming the step, the speed, the bound and the way out."""
     sph = scene.sph
+    if (speed < 0 or not math.isfinite(speed)) and scene.gpu.storage == "f16":
+        # a pressure past half floats' largest value turns to inf in its half texture
+        return (f"diverged at step {step}: a particle's speed is not finite (NaN or inf); "
+                f"gpu.storage = \"f16\" holds pressures up to 65504 Pa, which an impact "
+                f"exceeds at c = {sph.speed_of_sound:g} m/s: use storage = \"f32\", or a "
+                "lower sph.speed_of_sound")
     if speed < 0 or not math.isfinite(speed):
         return (f"diverged at step {step}: a particle's speed is not finite (NaN or inf); "
                 f"lower sph.dt (now {sph.dt:g} s) or use dt = \"cfl\"")

@@ -3,8 +3,9 @@ one line on stderr and exit code 2 (never a traceback).
 
 Each subcommand is a pair: ``_args_<name>(parser)`` declares its arguments and ``_cmd_<name>(args)``
 runs it; :data:`COMMANDS` lists them in the order ``--help`` shows.  A command imports the
-library inside its own function, so ``--help`` or a bad argument answers without loading GL,
-pandas or matplotlib (the CLI is the top of the package: nothing imports it).
+library inside its own function, so ``--help`` or a bad argument answers without making a GL
+context or loading pandas or matplotlib (the CLI is the top of the package: nothing imports
+it).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from fluidbench import outputs
 from fluidbench.errors import DivergedError, FluidbenchError, InputError, Interrupted, one_line
 from fluidbench.limits import FLOAT32_SAFE, MAX_FRAME
 from fluidbench.outputs import output_file, output_folder
-from fluidbench.registry import PROFILES
+from fluidbench.registry import MESH_METHODS, PROFILES
 
 
 class _Help(argparse.HelpFormatter):
@@ -460,9 +461,9 @@ def _tune_first(profile: str, out: Path) -> None:
 
 
 def _method(text: str) -> str:
-    if text not in _mesh_methods():
+    if text not in tuple(MESH_METHODS):
         raise argparse.ArgumentTypeError(f"--method {text!r} is not one of "
-                                         f"{', '.join(_mesh_methods())}")
+                                         f"{', '.join(tuple(MESH_METHODS))}")
     return text
 
 
@@ -573,18 +574,12 @@ def _args_mesh(p: argparse.ArgumentParser) -> None:
                    help="with --field: where samples (0,0,0) and (S-1,S-1,S-1) lie (default: "
                         "the FIELD.npz's, or the unit cube for a .npy)")
     p.add_argument("--method", type=_method, default=None,
-                   help=f"{' | '.join(_mesh_methods())} (default: the scene's, or classic)")
+                   help=f"{' | '.join(tuple(MESH_METHODS))} (default: the scene's, or classic)")
     p.add_argument("--open", action="store_true",
                    help="plain marching cubes, open where the fluid meets the field's border "
                         "(default: closed there, as a scene's surface is, every edge shared "
                         "by two triangles)")
     p.add_argument("--out", required=True, help="MESH.ply to write")
-
-
-def _mesh_methods() -> tuple[str, ...]:
-    from fluidbench.registry import MESH_METHODS
-
-    return tuple(MESH_METHODS)
 
 
 def _cmd_mesh(args: argparse.Namespace) -> int:
@@ -774,18 +769,22 @@ def _args_serve(p: argparse.ArgumentParser) -> None:
     p.add_argument("--headless", action="store_true",
                    help="this machine's headless Chromium runs the page; exits once every row "
                         "is stored")
-    p.add_argument("--chromium", default="/usr/bin/chromium",
+    p.add_argument("--chromium", default=None,
                    help="with --headless: the Chromium to drive (default /usr/bin/chromium)")
+
+
+#: Progress lines of the long-running commands, flushed as they are said.
+say = functools.partial(print, flush=True)
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
     from fluidbench.web import headless, server
 
-    say = functools.partial(print, flush=True)
-    if args.headless and (why := headless.unavailable(args.chromium)):
+    chromium = args.chromium or headless.CHROMIUM
+    if args.headless and (why := headless.unavailable(chromium)):
         raise InputError(f"--headless: {why}")
     if args.headless:
-        _serve_headless(args.out, args.profile, args.chromium, args.device_label, args.resume,
+        _serve_headless(args.out, args.profile, chromium, args.device_label, args.resume,
                         args.host, args.port)
         return 0
     app = server.Server(server.native_source(), args.out, args.profile, args.host, args.port,
@@ -814,15 +813,15 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
 def _say_jobs(app: Any, profile: str) -> None:
     """What the page will run: the jobs, those without a time and why, the browser cap."""
+    from fluidbench.web import jobs as records
     from fluidbench.web import server
 
-    say = functools.partial(print, flush=True)
     jobs = [job for job in app.jobs if job["id"] != server.PREVIEW]
-    webgl2 = sum(job["reason"].startswith("not available in WebGL2") for job in jobs)
+    webgl2 = sum(job["reason"].startswith(records.UNAVAILABLE) for job in jobs)
     others = sum(not job["available"] for job in jobs) - webgl2
     notes = []
     if webgl2:
-        notes.append(f"{webgl2} not available in WebGL2")
+        notes.append(f"{webgl2} {records.UNAVAILABLE}")
     if others:
         notes.append(f"{others} not run for another reason (see their notes)")
     say(f"{len(jobs)} jobs of profile {profile}"
@@ -838,7 +837,6 @@ def _serve_headless(out: str, profile: str, chromium: str, device_label: str | N
     """The server and this machine's headless Chromium running its page to the end."""
     from fluidbench.web import headless, server
 
-    say = functools.partial(print, flush=True)
     app = server.Server(server.native_source(), out, profile, host, port, device_label, resume,
                         log=None)
     _say_jobs(app, profile)
@@ -862,8 +860,7 @@ def _serve_headless(out: str, profile: str, chromium: str, device_label: str | N
 def _args_tune(p: argparse.ArgumentParser) -> None:
     p.add_argument("scene", nargs="?", default="dam-break",
                    help="scene TOML file or shipped scene (default dam-break)")
-    p.add_argument("--particles", type=positive_int("--particles", 1), default=None,
-                   help="scale the scene to about N particles (default: as shipped)")
+    _particles_arg(p)
     p.add_argument("--samples", type=positive_int("--samples", 2), default=None,
                    help="S field samples per axis (default: the scene's)")
     p.add_argument("--steps", type=positive_int("--steps", 1), default=5,
@@ -875,13 +872,9 @@ def _args_tune(p: argparse.ArgumentParser) -> None:
 
 def _cmd_tune(args: argparse.Namespace) -> int:
     from fluidbench import gl, tune
-    from fluidbench.scene import Scene
     from fluidbench.surface import surface_scene
 
-    scene = Scene.load(args.scene)
-    if args.particles is not None:
-        scene = scene.scaled(args.particles)
-    scene = surface_scene(scene, args.samples)
+    scene = surface_scene(_load_scene(args), args.samples)
     out = output_file(args.out, suffix=".toml") if args.out else None
     cache = tune.cache_path()
     combos = len(tune.combinations())

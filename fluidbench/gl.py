@@ -26,9 +26,10 @@ from typing import Any
 import moderngl
 import numpy as np
 
-from fluidbench import glsl
+from fluidbench import glsl, kernels
 from fluidbench.errors import DeviceError
 from fluidbench.glsl import TEX_WIDTH
+from fluidbench.limits import HALF_STEP
 
 _DTYPES = {"f4": np.float32, "i4": np.int32, "u4": np.uint32}
 #: GL's half-float internal formats by component count (R16F, RG16F, RGB16F, RGBA16F)
@@ -79,31 +80,24 @@ def renderer(ctx: moderngl.Context | None = None) -> str:
 def half_rounding(components: int) -> str:
     """How this device rounds float32 to half floats when a buffer is copied into a half
     texture of ``components`` channels (GL leaves it to the implementation, and Mesa's
-    llvmpipe rounds RGBA16F toward zero, R16F, RG16F and RGB16F to nearest): one of
-    ``kernels.HALF_ROUNDINGS``, measured on four values a quarter of a half step either side
-    of a representable one."""
-    ctx = context()
-    step = 2.0**-10  # a half float's step at 1
+    llvmpipe rounds RGBA16F toward zero, R16F, RG16F and RGB16F to nearest): the one of
+    ``kernels.HALF_ROUNDINGS`` whose rounding of four values a quarter of a half step either
+    side of a representable one is the device's."""
+    step = HALF_STEP
     probe = np.array([1 + 0.75 * step, -(1 + 0.75 * step), 1 + 0.25 * step,
                       -(1 + 0.25 * step)], dtype=np.float32)
-    texture = ctx.texture((4, 1), components, dtype="f4",
-                          internal_format=HALF_FORMATS[components])
-    buffer = ctx.buffer(np.repeat(probe, components).tobytes())
-    try:
-        texture.write(buffer)
-        raw = np.frombuffer(texture.read(), dtype=np.float32)
-        got = raw.reshape(4, components)[:, 0].astype(np.float64)
-    finally:
-        texture.release()
-        buffer.release()
-    up = 1 + step
-    seen = (bool(got[0] == up), bool(got[1] == -up), bool(got[2] == up), bool(got[3] == -up))
-    modes = {(True, True, False, False): "nearest", (False, False, False, False): "toward zero",
-             (False, True, False, True): "down", (True, False, True, False): "up"}
-    if seen not in modes:
-        raise DeviceError(f"this device's half-float conversion rounds 1 + 3/4 and 1 + 1/4 of "
-                          f"a half step to {got.tolist()}: no rounding mode the reference knows")
-    return modes[seen]
+    with unrecorded():  # the device's own probe, never a page's
+        array = GpuArray(len(probe), components, storage="f16")
+        try:
+            array.upload(np.repeat(probe, components))
+            got = array.read_texture().reshape(len(probe), components)[:, 0]
+        finally:
+            array.release()
+    for mode in kernels.HALF_ROUNDINGS:
+        if np.array_equal(kernels.to_half(probe, mode), got):
+            return mode
+    raise DeviceError(f"this device's half-float conversion rounds 1 + 3/4 and 1 + 1/4 of a "
+                      f"half step to {got.tolist()}: no rounding mode the reference knows")
 
 
 def max_elements(ctx: moderngl.Context | None = None) -> int:
@@ -173,6 +167,10 @@ class Program:
                 captured.append(array)
             elif kind == "texture":
                 if isinstance(array, GpuArray):
+                    if "exact" in decl.options and array.half and not array.exact:
+                        raise DeviceError(f"{self.name}: {name} reads at float32 an array "
+                                          "in half storage made without its float32 texture "
+                                          "(GpuArray exact=True)")
                     array = array.exact_texture if "exact" in decl.options else array.texture
                 array.use(slot)
                 if name in self.glsl:
@@ -273,8 +271,9 @@ class GpuArray:
     @property
     def nbytes(self) -> int:
         texels = self.texture.width * self.texture.height * self.components
-        return (self.buffer.size + texels * (2 if self.half else 4)
-                + (texels * 4 if self.exact_texture is not self.texture else 0))
+        return self.buffer.size + sum(
+            texels * (2 if texture is self.texture and self.half else 4)
+            for texture in self._textures())
 
     def upload(self, values: np.ndarray) -> None:
         flat = self._write(values)
@@ -294,15 +293,17 @@ class GpuArray:
         if flat.size != self.n * self.components:
             raise ValueError(f"expected {self.n}x{self.components} values, got {flat.size}")
         self.buffer.write(flat.tobytes())
+        self._copy()
+        return flat
+
+    def _copy(self) -> None:
         for texture in self._textures():
             texture.write(self.buffer)
-        return flat
 
     def sync(self) -> None:
         """Copy the buffer (what the last pass wrote) into the texture (what passes read):
         into both, with an exact texture beside a half one."""
-        for texture in self._textures():
-            texture.write(self.buffer)
+        self._copy()
         if _recorder is not None:
             _recorder.sync(self)
 

@@ -50,11 +50,6 @@ STAGE_DEFINES = {
     "compute": "COMPUTE_SHADER",
 }
 ROLES = ("input", "output", "buffer")
-#: The float precision of the surface passes, the scalar field and marching cubes
-#: (``precision SURFACE_PRECISION float;``): the scene's ``gpu.precision``.  mediump is fp16
-#: on Mali, Adreno and Apple GPUs, and on llvmpipe (Mesa lowers it to 16-bit arithmetic);
-#: the particle passes stay highp (registry.PRECISIONS says why).
-PRECISIONS = ("highp", "mediump")
 OPTIONS = ("fetch", "texture", "vertex", "compute", "exact")
 
 _INCLUDE = re.compile(r'^\s*#include\s+"([^"]+)"\s*$')
@@ -267,15 +262,9 @@ def source(name: str, stage: str, defines: Mapping[str, object] | None = None,
     interface written for the stage's backend."""
     program = load(name)
     backend = "compute" if stage == "compute" else "vertex"
-    defines = dict(defines or {})
-    precision = defines.pop("SURFACE_PRECISION", "highp")
-    if precision not in PRECISIONS:
-        raise ShaderError(f"SURFACE_PRECISION must be one of {', '.join(PRECISIONS)}, got "
-                          f"{precision!r}")
     head = [f"#version {version(name, target)}", f"#define {STAGE_DEFINES[stage]} 1",
-            f"#define TEX_WIDTH {TEX_WIDTH}", f"#define TEX_SHIFT {TEX_SHIFT}",
-            f"#define SURFACE_PRECISION {precision}"]
-    head += [f"#define {key} {literal(value)}" for key, value in defines.items()]
+            f"#define TEX_WIDTH {TEX_WIDTH}", f"#define TEX_SHIFT {TEX_SHIFT}"]
+    head += [f"#define {key} {literal(value)}" for key, value in (defines or {}).items()]
     body: list[str] = []
     current = (-1, -1)  # (file, next line) the compiler believes it is at
     for number, k, text in program.lines:

@@ -365,8 +365,9 @@ def shader_defines(scene: Scene) -> dict[str, object]:
         "WALL_NO_SLIP": int(sph.wall_condition == "no-slip"),
         "DENSITY_NORM": density_norm,
         "GRADIENT_NORM": gradient_norm,
-        "SURFACE_PRECISION": scene.gpu.precision,
     }
+    if scene.gpu.precision != "highp":  # surface_precision_inc.glsl: highp where undefined
+        defines["SURFACE_PRECISION"] = scene.gpu.precision
     if scene.gpu.storage == "f16":
         defines["STORAGE_F16"] = 1
     return defines

@@ -14,6 +14,10 @@ MAX_PARTICLES = 1 << 25
 #: shaders keep it finite and normal, with room for the products a pass forms (float32 spans
 #: 1.2e-38 .. 3.4e38).
 FLOAT32_SAFE = 1e30
+#: Half floats' largest finite value, and their step relative to a value's magnitude (10
+#: stored mantissa bits): what ``gpu.storage = "f16"`` can hold.
+HALF_MAX = 65504.0
+HALF_STEP = 2.0**-10
 #: Sweep points one experiment run may have (each is at least one GPU setup; a sweep this
 #: large is a typo in --set, or a job for shards).
 MAX_POINTS = 20_000

@@ -29,7 +29,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from fluidbench import gl, kernels, registry
+from fluidbench import kernels, registry
 from fluidbench.errors import DeviceError, DivergedError, SceneError
 from fluidbench.gl import GpuArray, PingPong, StageTimer, max_elements
 from fluidbench.grid import GridSpec
@@ -61,13 +61,6 @@ def check_capacity(n: int, n_keys: int = 1) -> None:
     if n_keys + 1 > limit:
         raise DeviceError(f"grid.cells gives {n_keys} cell keys, more than this device's limit "
                           f"of {limit - 1} (cell_start holds one entry per key plus one)")
-
-
-def half_roundings() -> dict[str, str]:
-    """How this device rounds each particle array into its half texture (``gpu.storage =
-    "f16"``): what :func:`fluidbench.stages.force.step_reference` takes as ``half``."""
-    return {"position": gl.half_rounding(4), "velocity": gl.half_rounding(4),
-            "density": gl.half_rounding(2)}
 
 
 def allocate_state(scene: Scene, n_keys: int, neighbour_list: bool, bounds: bool) -> State:

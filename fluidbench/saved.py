@@ -127,13 +127,13 @@ def load_field(path: str | Path) -> FieldFile:
     ``.npy``; S >= 2, finite values."""
     try:
         loaded = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise InputError(f"--field {path}: cannot read a .npy or .npz array "
                          f"({exc or 'the file is empty'})") from exc
     bounds, iso = None, None
     if isinstance(loaded, np.lib.npyio.NpzFile):
-        with loaded:
-            data = {key: loaded[key] for key in loaded.files}
+        loaded.close()
+        data = _load_npz(path, "--field")  # an .npz's arrays are read (and may fail) here
         if "phi" not in data:
             raise InputError(f"--field {path}: an .npz field needs the array phi (and lo, hi, "
                              f"iso); it has {', '.join(data) or 'nothing'}")

@@ -21,7 +21,15 @@ import numpy as np
 
 from fluidbench import kernels, registry
 from fluidbench.errors import SceneError
-from fluidbench.limits import FLOAT32_SAFE, MAX_CELLS, MAX_FRAME, MAX_PARTICLES, MAX_SAMPLES
+from fluidbench.limits import (
+    FLOAT32_SAFE,
+    HALF_MAX,
+    HALF_STEP,
+    MAX_CELLS,
+    MAX_FRAME,
+    MAX_PARTICLES,
+    MAX_SAMPLES,
+)
 from fluidbench.registry import names
 from fluidbench.shipped import SCENE_DIR
 from fluidbench.tables import Table, read_toml
@@ -540,10 +548,6 @@ def _sph_value(sph: SPH, key: str) -> str:
     return repr(value) if isinstance(value, str) else f"{value:g}"
 
 
-#: Half floats' largest finite value, and a position's step in half floats relative to its
-#: magnitude (10 stored mantissa bits).
-HALF_MAX = 65504.0
-HALF_STEP = 2.0**-10
 #: The finest position step of half storage, relative to h: a neighbour's distance is
 #: resolved to a tenth of h or the scene is refused.
 HALF_POSITION = 0.1

@@ -27,15 +27,15 @@ import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
-from fluidbench import gl, outputs
+from fluidbench import __version__, gl, outputs
 from fluidbench.errors import FluidbenchError, InputError
 from fluidbench.pipeline import Simulation
 from fluidbench.scene import Scene
 from fluidbench.tables import read_toml
+from fluidbench.tables import to_toml as toml_text
 
 #: The knobs the tuner turns, each over implementations that compute the same thing.
 KNOBS: dict[str, tuple[str, ...]] = {
@@ -47,13 +47,6 @@ KNOBS: dict[str, tuple[str, ...]] = {
 #: measured: compute backend, counting sort, compacted marching cubes).
 DEFAULT = {"backend": "compute", "grid.sort": "counting", "surface.method": "compact"}
 STAGES = ("sort", "index", "density", "force", "field", "mesh", "render")
-
-
-def package_version() -> str:
-    try:
-        return version("fluidbench")
-    except PackageNotFoundError:
-        return "unknown"
 
 
 def cache_path() -> Path:
@@ -138,7 +131,7 @@ def tune(scene: Scene, steps: int = 5, warmup: int = 2,
     if not ran:
         raise InputError(f"tune: no combination ran on this device ({trials[0].error})")
     best = min(ran, key=lambda t: t.frame)
-    return Tuning(gl.renderer(), package_version(), scene.name, scene.n,
+    return Tuning(gl.renderer(), __version__, scene.name, scene.n,
                   scene.surface.samples, best.config, trials,
                   datetime.now(UTC).isoformat(timespec="seconds"))
 
@@ -147,22 +140,17 @@ def tune(scene: Scene, steps: int = 5, warmup: int = 2,
 
 
 def to_toml(tuning: Tuning) -> str:
-    def q(text: object) -> str:
-        return '"' + str(text).replace("\\", "\\\\").replace('"', '\\"') + '"'
+    def trial(t: Trial) -> dict[str, Any]:
+        if t.error:
+            return {"config": describe(t.config), "error": t.error}
+        return {"config": describe(t.config), "frame_ms": float(f"{t.frame:.6g}"),
+                **{f"{stage}_ms": float(f"{ms:.6g}") for stage, ms in t.stages.items()}}
 
-    lines = ["# fluidbench tune: the fastest whole frame's implementations on one device",
-             f"renderer = {q(tuning.renderer)}", f"version = {q(tuning.version)}",
-             f"measured = {q(tuning.measured)}", f"scene = {q(tuning.scene)}",
-             f"particles = {tuning.n}", f"samples = {tuning.samples}", "", "[choice]"]
-    lines += [f"{q(k)} = {q(v)}" for k, v in tuning.choice.items()]
-    for trial in tuning.trials:
-        lines += ["", "[[trial]]", f"config = {q(describe(trial.config))}"]
-        if trial.error:
-            lines.append(f"error = {q(trial.error)}")
-        else:
-            lines.append(f"frame_ms = {trial.frame:.6g}")
-            lines += [f"{stage}_ms = {ms:.6g}" for stage, ms in trial.stages.items()]
-    return "\n".join(lines) + "\n"
+    raw = {"renderer": tuning.renderer, "version": tuning.version, "measured": tuning.measured,
+           "scene": tuning.scene, "particles": tuning.n, "samples": tuning.samples,
+           "choice": dict(tuning.choice), "trial": [trial(t) for t in tuning.trials]}
+    return ("# fluidbench tune: the fastest whole frame's implementations on one device\n"
+            + toml_text(raw))
 
 
 def write(tuning: Tuning, path: Path) -> Path:
@@ -194,5 +182,5 @@ def read_choice(path: Path, renderer: str, package: str) -> dict[str, str] | Non
 def best(path: Path | None = None) -> tuple[dict[str, str], str]:
     """The ``best`` pipeline on this device: the tuned choice, or :data:`DEFAULT`; with where
     it comes from (``tuned`` or ``default``)."""
-    choice = read_choice(path or cache_path(), gl.renderer(), package_version())
+    choice = read_choice(path or cache_path(), gl.renderer(), __version__)
     return (choice, "tuned") if choice is not None else (dict(DEFAULT), "default")

@@ -5,6 +5,7 @@ Timing is never asserted; what is checked is that the numbers are bookkept corre
 import csv
 import itertools
 import os
+import re
 import subprocess
 import sys
 
@@ -372,7 +373,8 @@ def test_reproduce_quick(reproduced):
         assert (out / "data" / f"{exp.name}.csv").exists()
         assert f"`{exp.name}`" in text
     assert "test-device" in text
-    assert any(word in text for word in ("reproduced", "partly", "not measured"))
+    # a verdict cell of the summary table (the rules' prose names every verdict too)
+    assert re.search(r"\| \*\*(reproduced|not reproduced|partly|not measured)\*\* \|", text)
     assert (out / "tuned.toml").exists()  # best was tuned first, and the tuning kept
     why = headless.unavailable()
     if why is None:

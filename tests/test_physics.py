@@ -295,7 +295,7 @@ def test_validation_section_states_the_convergence_rate(tmp_path):
     runs = validation._runs(pd.DataFrame(rows))
     slope, last = validation.convergence(runs, "column", "hydro_error")
     assert slope == pytest.approx(-1 / 3) and last == pytest.approx(0.025)
-    ctx = report.Context(pd.DataFrame(rows), {}, tmp_path, [])
+    ctx = report.Context(pd.DataFrame(rows), {}, tmp_path)
     (tmp_path / "figures").mkdir()
     text = validation.section(ctx)
     assert "error ~ N^-0.33" in text and "interior 1.000 / 10.00%" in text

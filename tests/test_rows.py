@@ -313,11 +313,11 @@ def test_points_a_device_has_no_time_for_are_listed_with_their_reason(tmp_path):
         row("browser", "bitonic", "p3", float("nan"), "past this profile's browser cap"),
         # a point with a time and a row without one (a stage it lacks) is measured
         row("browser", "bitonic", "p4", 2.0), row("browser", "bitonic", "p4", float("nan"))])
-    ctx = Context(rows, {"sorting": experiment.load("sorting")}, tmp_path, [])
+    ctx = Context(rows, {"sorting": experiment.load("sorting")}, tmp_path)
     text = unmeasured_section(ctx)
     lines = [line for line in text.splitlines() if line.startswith("| browser")]
     assert lines == [
         "| browser | sorting | bitonic | 1 | past this profile's browser cap |",
         "| browser | sorting | counting | 2 | not available in WebGL2: compute |"]
-    assert unmeasured_section(Context(rows[rows["ms"].notna()], ctx.experiments, tmp_path,
-                                      [])) is None
+    assert unmeasured_section(Context(rows[rows["ms"].notna()], ctx.experiments,
+                                      tmp_path)) is None

@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from fluidbench import gl, tune
+from fluidbench import __version__, gl, tune
 from fluidbench.bench import catalog, experiment
 from fluidbench.cli import main
 from fluidbench.scene import Scene
@@ -32,6 +32,7 @@ def test_the_choice_is_the_fastest_frame_it_measured_and_every_stage_is_timed(ct
     assert tuning.choice == fastest.config
     assert tuning.renderer == gl.renderer() and tuning.n == small_drop().n
     per_stage = tuning.fastest_per_stage()
+    assert set(per_stage) == set(tune.STAGES)
     for stage, (config, ms) in per_stage.items():
         assert ms == min(t.stages[stage] for t in tuning.trials)
         assert config in {tune.describe(t.config) for t in tuning.trials}
@@ -54,12 +55,12 @@ def test_a_combination_that_cannot_run_is_a_trial_with_its_reason(ctx, monkeypat
 
 def test_the_file_is_read_for_this_device_only(ctx, cache, recwarn):
     assert tune.best() == (tune.DEFAULT, "default")
-    tuning = tune.Tuning(gl.renderer(), tune.package_version(), "drop", 800, 12,
+    tuning = tune.Tuning(gl.renderer(), __version__, "drop", 800, 12,
                          {"backend": "vertex", "grid.sort": "counting",
                           "surface.method": "compact"})
     tune.write(tuning, cache)
     assert tune.best() == (tuning.choice, "tuned")
-    other = tune.Tuning("Mali-G710", tune.package_version(), "drop", 800, 12, tuning.choice)
+    other = tune.Tuning("Mali-G710", __version__, "drop", 800, 12, tuning.choice)
     tune.write(other, cache)
     with pytest.warns(UserWarning, match="tuned for 'Mali-G710'.*ignored: run fluidbench tune"):
         assert tune.best() == (tune.DEFAULT, "default")
@@ -71,7 +72,7 @@ def test_the_file_is_read_for_this_device_only(ctx, cache, recwarn):
 
 def test_best_frames_run_the_tuned_choice_and_say_so(ctx, cache):
     choice = {"backend": "vertex", "grid.sort": "counting", "surface.method": "classic"}
-    tune.write(tune.Tuning(gl.renderer(), tune.package_version(), "drop", 800, 12, choice),
+    tune.write(tune.Tuning(gl.renderer(), __version__, "drop", 800, 12, choice),
                cache)
     exp = experiment.load("frame")
     point = exp.points("quick", {"N": 800, "S": 12}, ["best"])[0]

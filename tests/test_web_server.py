@@ -108,7 +108,8 @@ def test_page_carries_a_fresh_token_and_loads_nothing_from_elsewhere(served, tmp
 ])
 def test_static_paths_outside_the_folder_are_refused(served, path):
     status, _, body = request(served, "GET", path)
-    assert status in (400, 404), path  # a whole URL is refused before its path is read
+    # a whole URL is refused before its path is read; every other path is not found
+    assert status == (400 if path.startswith("http") else 404), path
     assert b"root:" not in body and b"import" not in body
     assert still_serving(served)
 

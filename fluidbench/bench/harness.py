@@ -23,18 +23,21 @@ from fluidbench.bench.experiment import Experiment, Point
 from fluidbench.errors import DeviceError, DivergedError, InputError, PointError
 
 
-def measure(workload: workloads.Workload, warmup: int, repeats: int) -> list[dict[str, float]]:
+def measure(workload: workloads.Workload, warmup: int, repeats: int,
+            before: Callable[[], None] | None = None) -> list[dict[str, float]]:
     """``warmup`` discarded runs (shader compilation, driver caches), then ``repeats`` kept
-    ones; every run gets fresh inputs from ``setup()`` first."""
+    ones; every run gets fresh inputs from ``setup()`` first (and ``before()`` before that:
+    a record marks where each repetition starts)."""
     if repeats < 1 or warmup < 0:
         raise InputError(f"repeats = {repeats} must be >= 1 and warmup = {warmup} >= 0")
-    for _ in range(warmup):
-        workload.setup()
-        workload.run()
     samples = []
-    for _ in range(repeats):
+    for k in range(warmup + repeats):
+        if before is not None:
+            before()
         workload.setup()
-        samples.append(dict(workload.run()))
+        timings = workload.run()
+        if k >= warmup:
+            samples.append(dict(timings))
     return samples
 
 

@@ -15,14 +15,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from fluidbench import outputs  # noqa: E402
-from fluidbench.bench.results import STAGES  # noqa: E402
+from fluidbench.bench.results import PIPELINE  # noqa: E402
 from fluidbench.bench.stats import summary  # noqa: E402
 
 if TYPE_CHECKING:
     from fluidbench.bench.experiment import Experiment
 
 FORMATS = ("png", "svg")
-PIPELINE = tuple(s for s in STAGES if s != "frame")
 
 
 #: Unchanged data give byte-identical files: SVG ids from a fixed salt, no dates stamped in.

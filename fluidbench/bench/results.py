@@ -63,6 +63,8 @@ REQUIRED = COLUMNS[:COLUMNS.index("point") + 1]
 #: The timed stages in pipeline order, and the whole frame; ``grid`` (sort + index) and ``step``
 #: (one whole particle update) are the peers experiment's units of work.
 STAGES = ("sort", "index", "density", "force", "field", "mesh", "render", "frame", "grid", "step")
+#: The stages a pipeline runs, in its order: every stage but the whole frame.
+PIPELINE = tuple(s for s in STAGES if s != "frame")
 
 #: Columns that hold counts: empty, or an integer >= 0.
 INTEGERS = ("N", "C", "S", "repeat", "triangles", "passes", "threads", "memory", "moved",

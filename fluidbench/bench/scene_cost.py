@@ -84,10 +84,7 @@ class SceneCostWorkload(workloads.SimulationWorkload):
         return {"frame": ms / self.period}
 
     def info(self) -> dict[str, Any]:
-        self.sim.check()
-        return {"N": self.scene.n, "C": self.params["C"], "S": self.params["S"],
-                "scene": self.params["scene"], "query": self.params["query"],
-                "memory": sum(self.sim.memory().values())}
+        return {**super().info(), "memory": sum(self.sim.memory().values())}
 
 
 def variant(values: Mapping[str, Any]) -> workloads.Factory:

@@ -30,7 +30,7 @@ import numpy as np
 import pandas as pd
 
 from fluidbench import accuracy
-from fluidbench.bench import plots, workloads
+from fluidbench.bench import workloads
 from fluidbench.bench.markdown import markdown_table
 from fluidbench.bench.stats import summary
 from fluidbench.scene import Scene
@@ -157,6 +157,8 @@ def fastest_within(table: pd.DataFrame, budget: Mapping[str, float]) -> pd.Serie
 
 
 def plot(table: pd.DataFrame, out: Path) -> list[Path]:
+    from fluidbench.bench import plots  # matplotlib: loaded by what draws, not by a run
+
     metrics = [m for m in METRICS if m in table.columns and table[m].notna().any()]
     fig, axes = plots.plt.subplots(1, len(metrics), figsize=(3.6 * len(metrics), 3.6),
                                    squeeze=False)

@@ -16,7 +16,7 @@ from typing import Any
 import pandas as pd
 
 from fluidbench.bench.markdown import markdown_table
-from fluidbench.bench.plots import PIPELINE
+from fluidbench.bench.results import PIPELINE
 from fluidbench.bench.stats import summary
 from fluidbench.scene import Scene
 

@@ -29,7 +29,6 @@ column as "x y" pairs separated by ";", so the figure is drawn from the CSV alon
 from __future__ import annotations
 
 import math
-import os
 import time
 from collections.abc import Mapping
 from typing import Any
@@ -38,9 +37,9 @@ import numpy as np
 import pandas as pd
 
 from fluidbench import accuracy, kernels
-from fluidbench.bench import plots, results, workloads
+from fluidbench.bench import workloads
 from fluidbench.bench.markdown import markdown_table
-from fluidbench.bench.peers import TOOLS, PeerProcess, PeerUnavailable
+from fluidbench.bench.peers.families import PeerWorkload
 from fluidbench.scene import Scene
 
 NAME = "validation"
@@ -211,65 +210,33 @@ class RelaxedColumnWorkload(_WholeRun):
                               curve=_curve(column.depth, column.pressure_head))
 
 
-class SPlisHSPlasHWorkload:
+class SPlisHSPlasHWorkload(PeerWorkload):
     """SPlisHSPlasH WCSPH on the same validation scene, in its own subprocess (the ``peers``
     extra, :class:`fluidbench.bench.peers.splishsplash.SPlisHSPlasHRun`), measured by the same
     metrics.  Where it cannot run, the row has no time and says why in ``note``, as the
     peers experiment's rows do."""
 
     def __init__(self, scene: Scene, kind: str, duration: float) -> None:
-        self.scene, self.kind, self.note = scene, kind, ""
-        self.peer: Any = None
-        self.last: dict[str, Any] = {}
-        self.unavailable = PeerUnavailable
-        tool = TOOLS["splishsplash-wcsph"]
-        threads = os.cpu_count() or 1
+        self.scene, self.kind = scene, kind
         params = {"scene": dict(scene.raw), "kind": kind, "time": duration, "sample": 0.01,
-                  "hold": HOLD, "N": scene.n, "threads": threads}
-        why = tool.missing()
-        if why:
-            self.note = why
-            return
-        try:
-            self.peer = PeerProcess("fluidbench.bench.peers.splishsplash", "splishsplash-run",
-                                    params, tool.env(threads), timeout=900.0,
-                                    start_timeout=900.0)
-        except PeerUnavailable as exc:
-            self.note = str(exc)
+                  "hold": HOLD, "N": scene.n}
+        super().__init__("splishsplash-wcsph", params, timeout=900.0,
+                         entry="splishsplash-run")
 
     def setup(self) -> None:
         """Each run starts from SPlisHSPlasH's initial state (one run a process)."""
 
-    def run(self) -> dict[str, float]:
-        if self.peer is not None:
-            try:
-                return self.peer.run()
-            except self.unavailable as exc:
-                self.note, self.peer = str(exc), None
-        return {"step": math.nan}
-
     def info(self) -> dict[str, Any]:
-        if self.peer is not None:
-            try:
-                self.last = self.peer.info()
-            except self.unavailable as exc:
-                self.note, self.peer = str(exc), None
         info = {"N": self.scene.n, "scene": self.scene.name, "query": "",
                 "dt": self.scene.sph.dt, "renderer": "SPlisHSPlasH WCSPH (not run)",
-                **self.last}
+                **self.latest_info()}
         if self.kind == "front" and "fronts" in info:
             box = self.scene.fluid[0]
             a_in = (box.max[0] - box.min[0]) / 0.0254
             own = [abs(float(e)) for a, _, e in parse_table(info["fronts"])
                    if math.isclose(float(a), a_in, rel_tol=1e-3)]
             info["front_error"] = round(max(own), 4) if own else ""
-        if self.note:
-            info["note"] = self.note
-        return {k: v for k, v in info.items() if k in results.COLUMNS}
-
-    def close(self) -> None:
-        if self.peer is not None:
-            self.peer.close()
+        return self.row(info)
 
 
 def column(values: Mapping[str, Any] | None = None, cfl_dt: bool = False) -> workloads.Factory:
@@ -323,6 +290,8 @@ def convergence(runs: pd.DataFrame, variant: str, metric: str) -> tuple[float, f
 
 
 def plot(runs: pd.DataFrame, out: Any) -> list[Any]:
+    from fluidbench.bench import plots  # matplotlib: loaded by what draws, not by a run
+
     fig, (front_ax, column_ax, conv_ax) = plots.plt.subplots(1, 3, figsize=(15, 4.2))
     mm = accuracy.martin_moyce()
     for a_in, marker in zip(sorted(set(mm["a_in"])), ("o", "s"), strict=False):

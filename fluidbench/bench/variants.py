@@ -87,6 +87,11 @@ def warm_state(params: Mapping[str, Any], time: float) -> dict[str, np.ndarray]:
     return _WARM[key]
 
 
+def coherent_dt(params: Mapping[str, Any]) -> float:
+    """The coherent sort's time step: ``dt_scale`` times the scaled scene's."""
+    return scaled_scene(params).sph.dt * float(params["dt_scale"])
+
+
 class CoherentSortWorkload(SimulationWorkload):
     """Steps of a scaled scene at ``dt`` times its time step; only the sort stage is recorded.
     The fluid first runs ``warm_time`` simulated seconds at the scene's own dt (untimed, see
@@ -96,8 +101,8 @@ class CoherentSortWorkload(SimulationWorkload):
     ``moved`` is the median of the keys the repetitions' sorts found changed."""
 
     def __init__(self, params: Mapping[str, Any], sort: str, backend: str) -> None:
-        dt = scaled_scene(params).sph.dt * float(params["dt_scale"])
-        scene = scaled_scene(params, {"grid.sort": sort, "backend": backend, "sph.dt": dt})
+        scene = scaled_scene(params, {"grid.sort": sort, "backend": backend,
+                                      "sph.dt": coherent_dt(params)})
         warm_time = float(params.get("warm_time", 0.0))
         if warm_time > 0.0:
             state = warm_state(params, warm_time)

@@ -24,7 +24,7 @@ uniform int u_count;
 #include "walls_inc.glsl"
 void main() {
     ELEMENT_INDEX(i, u_count);
-    highp vec3 p = FETCH(u_position, i).xyz;
+    vec3 p = FETCH(u_position, i).xyz;
     float sum = 0.0;
 #if defined COMPUTE_SHADER
     int list = i * (NEAR_CAP + 1);

@@ -20,9 +20,8 @@
 #else
 #define SAMPLE vec4
 #endif
-// the field at the scene's gpu.precision (mediump: fp16 on phone GPUs, and on llvmpipe);
 // sample positions stay highp, so a sample's cells are the ones its query names
-precision SURFACE_PRECISION float;
+#include "surface_precision_inc.glsl"
 precision highp int;
 #include "common_inc.glsl"
 #include "grid_inc.glsl"

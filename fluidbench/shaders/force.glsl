@@ -39,7 +39,7 @@ precision highp int;
 uniform int u_count;
 #endif
 #if !ADAPTIVE_DT
-uniform highp float u_dt;
+uniform float u_dt;
 #endif
 #include "query_inc.glsl"
 #include "kernels_inc.glsl"
@@ -137,10 +137,10 @@ void add_mirror_pairs(vec3 p, vec3 v, vec2 rp, inout vec3 f_pressure, inout vec3
 
 void main() {
     ELEMENT_INDEX(i, u_count);
-    highp vec4 xi = FETCH(u_position, i);
-    highp vec4 vi = FETCH(u_velocity, i);
-    highp vec3 p = xi.xyz;
-    highp vec3 v = vi.xyz;
+    vec4 xi = FETCH(u_position, i);
+    vec4 vi = FETCH(u_velocity, i);
+    vec3 p = xi.xyz;
+    vec3 v = vi.xyz;
     vec2 rp = DENSITY_PRESSURE(i, xi, vi);
     vec3 f_pressure = vec3(0.0);
     vec3 f_viscosity = vec3(0.0);
@@ -181,9 +181,9 @@ void main() {
     a += GRAVITY;
 #endif
 #if ADAPTIVE_DT
-    highp float dt = AT(u_clock, 0).x;
+    float dt = AT(u_clock, 0).x;
 #else
-    highp float dt = u_dt;
+    float dt = u_dt;
 #endif
 #if defined STORAGE_F16
     p = AT(u_state_position, i).xyz;
@@ -193,8 +193,8 @@ void main() {
     p += dt * v;
     // the speed before a wall takes the normal velocity away: the step check reads it from w,
     // so a particle that jumps a wall in one step cannot hide that the step was too long
-    highp float speed = length(v);
-    highp vec3 clamped = clamp(p, vec3(0.0), EXTENT);
+    float speed = length(v);
+    vec3 clamped = clamp(p, vec3(0.0), EXTENT);
     bvec3 low = lessThan(p, vec3(0.0));
     bvec3 high = greaterThan(p, EXTENT);
     for (int axis = 0; axis < 3; ++axis) {

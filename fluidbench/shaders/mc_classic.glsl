@@ -3,7 +3,7 @@
 // names, or a degenerate vertex where the case has fewer than s / 3 + 1 triangles: all three
 // vertices of such a triangle coincide, so it covers no pixel.
 #if defined VERTEX_SHADER
-precision SURFACE_PRECISION float;  // the scene's gpu.precision
+#include "surface_precision_inc.glsl"
 precision highp int;
 #include "common_inc.glsl"
 #include "mc_inc.glsl"

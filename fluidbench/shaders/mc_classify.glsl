@@ -1,7 +1,7 @@
 // Classic marching cubes, pass 1 (report section 2.4): one invocation per cell ((S-1)^3 in all)
 // computes the cell's 8-bit cube index.
 #if defined VERTEX_SHADER
-precision SURFACE_PRECISION float;  // the scene's gpu.precision
+#include "surface_precision_inc.glsl"
 precision highp int;
 #include "common_inc.glsl"
 #include "mc_inc.glsl"

@@ -19,6 +19,7 @@ import numpy as np
 from fluidbench import kernels
 from fluidbench.errors import DivergedError
 from fluidbench.gl import GpuArray, Kernel, Pass, PingPong, recorder
+from fluidbench.limits import HALF_MAX
 from fluidbench.stages import State
 
 if TYPE_CHECKING:
@@ -163,7 +164,7 @@ def diverged_message(scene: Scene, step: int, speed: float) -> str:
     if (speed < 0 or not math.isfinite(speed)) and scene.gpu.storage == "f16":
         # a pressure past half floats' largest value turns to inf in its half texture
         return (f"diverged at step {step}: a particle's speed is not finite (NaN or inf); "
-                f"gpu.storage = \"f16\" holds pressures up to 65504 Pa, which an impact "
+                f"gpu.storage = \"f16\" holds pressures up to {HALF_MAX:g} Pa, which an impact "
                 f"exceeds at c = {sph.speed_of_sound:g} m/s: use storage = \"f32\", or a "
                 "lower sph.speed_of_sound")
     if speed < 0 or not math.isfinite(speed):

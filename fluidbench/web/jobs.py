@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from fluidbench import gl
-from fluidbench.bench import catalog, results, workloads
+from fluidbench.bench import catalog, harness, results, variants, workloads
 from fluidbench.bench import experiment as experiments
 from fluidbench.bench.experiment import Experiment, Point
 from fluidbench.errors import InputError, PointError
@@ -142,8 +142,8 @@ def _job(job_id: str, exp: Experiment, point: Point, settings: experiments.Profi
     reason = ""
     if point.variant not in WEBGL2_VARIANTS[exp.workload]:
         reason = f"{UNAVAILABLE}: needs {NEEDS.get(point.variant, 'compute shaders')}"
-    elif cap is not None and cap.why_not(exp.name, point.values):
-        reason = cap.why_not(exp.name, point.values)
+    elif cap is not None and (why := cap.why_not(exp.name, point.values)):
+        reason = why
     else:
         try:
             columns.update(known_columns(exp, point.values))
@@ -159,18 +159,16 @@ def _job(job_id: str, exp: Experiment, point: Point, settings: experiments.Profi
 
 
 def known_columns(exp: Experiment, values: Mapping[str, Any]) -> dict[str, Any]:
-    """The columns that describe a point before it runs, as the native rows have them: N and
-    C of a sort; of a simulation its actual N, h, neighbours and coverage
+    """The columns that describe a point before it runs, as the native rows have them, beyond
+    its sweep values: of a simulation its actual N, h, neighbours and coverage
     (:func:`fluidbench.bench.workloads.point_columns`), and a coherent sort's dt (its
     neighbours and coverage are of the fluid in motion, known only after its warm run)."""
     if exp.workload in ("sort", "index"):
-        return {"N": int(values["N"]), "C": int(values["C"])}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", QueryCoverageWarning)
-        scene = workloads.scaled_scene(values)
+        return {}  # N and C are the sweep's
+    scene = workloads.scaled_scene(values)
     if exp.workload == "coherent_sort":
         return {"N": scene.n, "h": scene.sph.smoothing_length,
-                "dt": scene.sph.dt * float(values["dt_scale"])}
+                "dt": variants.coherent_dt(values)}
     return workloads.point_columns(values, scene)
 
 
@@ -192,10 +190,7 @@ def point_record(exp: Experiment, point: Point, warmup: int, repeats: int) -> di
         workload = catalog.make(exp.workload, point.variant, point.values)
     try:
         with gl.recording(recorder):
-            for _ in range(warmup + repeats):
-                recorder.repetition()
-                workload.setup()
-                workload.run()
+            harness.measure(workload, warmup, repeats, before=recorder.repetition)
         workload.info()  # the harness's check that no repetition broke the CFL bound
     finally:
         workload.close()
@@ -236,7 +231,7 @@ def simulation_record(scene: Scene, repetitions: int, steps: int = 1
             array = getattr(sim.gpu, name)
             front = array.front if isinstance(array, gl.PingPong) else array
             recorder.result(name, front)
-            native[name] = front.buffer.read(size=front.n * front.components * 4)
+            native[name] = front.read().tobytes()
     finally:
         sim.release()
     return envelope(recorder), native

@@ -105,14 +105,15 @@ def tools_for(work: str) -> list[Tool]:
 
 
 def start(name: str, params: Mapping[str, Any], threads: int | None = None,
-          timeout: float = 300.0) -> PeerProcess:
+          timeout: float = 300.0, entry: str | None = None) -> PeerProcess:
     """A running peer for one point: raises :class:`PeerMissing` at once (without a subprocess)
-    when its package is absent, :class:`PeerCrashed` if its process dies."""
+    when its package is absent, :class:`PeerCrashed` if its process dies.  ``entry``: the
+    work its module runs, when not the tool's own (SPlisHSPlasH's validation run)."""
     tool = TOOLS[name]
     threads = threads or os.cpu_count() or 1
     why = tool.missing()
     if why:
         raise PeerMissing(why)
-    return PeerProcess(f"fluidbench.bench.peers.{tool.family}", name,
+    return PeerProcess(f"fluidbench.bench.peers.{tool.family}", entry or name,
                        {**params, "threads": threads}, tool.env(threads), timeout,
                        start_timeout=max(timeout, START_TIMEOUT_S))

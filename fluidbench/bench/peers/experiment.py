@@ -21,7 +21,7 @@ from typing import Any
 from fluidbench.bench import experiment as experiments
 from fluidbench.bench import harness, results
 from fluidbench.bench.peers import TOOLS, tools_for
-from fluidbench.bench.peers.families import SIZE, STAGE, family_name
+from fluidbench.bench.peers.families import SIZE, family_name
 from fluidbench.bench.peers.work import WORKS
 from fluidbench.errors import InputError
 from fluidbench.tables import read_toml
@@ -48,8 +48,8 @@ def load(path: Path = DEFINITION) -> dict[str, experiments.Experiment]:
         sub = {"name": family_name(work), "title": table.get("title", work), "section": "peers",
                "claim": raw.get("claim", ""), "workload": family_name(work),
                "variants": table.get("variants", [t.name for t in tools_for(work)]),
-               "stages": [STAGE[work]], "profiles": table["profiles"],
-               "figure": {"x": size, "y": STAGE[work], "logx": True, "logy": True,
+               "stages": [work], "profiles": table["profiles"],
+               "figure": {"x": size, "y": work, "logx": True, "logy": True,
                           "xlabel": table.get("xlabel", size)}}
         out[work] = experiments.parse(sub, f"{path} [{work}]")
     return out

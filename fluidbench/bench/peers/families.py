@@ -8,7 +8,7 @@ rows, with an empty ``ms`` and the reason in ``note``, so the report can say why
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from fluidbench.bench import results, workloads
@@ -16,7 +16,6 @@ from fluidbench.bench.peers import TOOLS, PeerProcess, PeerUnavailable, start, t
 from fluidbench.bench.peers.work import WORKS
 from fluidbench.limits import MAX_SAMPLES
 
-STAGE = {"grid": "grid", "step": "step", "mesh": "mesh"}
 SIZE = {"grid": "N", "step": "N", "mesh": "S"}
 RUN_TIMEOUT_S = 300.0
 
@@ -36,15 +35,16 @@ class PeerWorkload:
     recorded fact, never a failed sweep.
     """
 
-    def __init__(self, tool: str, params: Mapping[str, Any]) -> None:
+    def __init__(self, tool: str, params: Mapping[str, Any], timeout: float = RUN_TIMEOUT_S,
+                 entry: str | None = None) -> None:
         self.tool = TOOLS[tool]
         self.params = dict(params)
-        self.stage = STAGE[self.tool.work]
+        self.stage = self.tool.work  # each work times one stage of its own name
         self.note = ""
         self.last_info: dict[str, Any] = {}
         self.peer: PeerProcess | None = None
         try:
-            self.peer = start(tool, self.params, timeout=RUN_TIMEOUT_S)
+            self.peer = start(tool, self.params, timeout=timeout, entry=entry)
         except PeerUnavailable as exc:
             self.note = str(exc)
 
@@ -69,17 +69,24 @@ class PeerWorkload:
                 self._lost(exc)
         return {self.stage: math.nan}
 
-    def info(self) -> dict[str, Any]:
+    def latest_info(self, read: Callable[[Mapping[str, Any]], dict[str, Any]] = dict
+                    ) -> dict[str, Any]:
+        """The peer's last info, as ``read`` turns it into columns (empty if it never ran)."""
         if self.peer is not None:
             try:
-                self.last_info = schema_info(self.peer.info())
+                self.last_info = read(self.peer.info())
             except PeerUnavailable as exc:
                 self._lost(exc)
-        info = dict(self.last_info) or {**self.params, "renderer": f"{self.tool.label} "
-                                                                   "(not run)", "clock": "wall"}
-        if self.note:
-            info["note"] = self.note
+        return dict(self.last_info)
+
+    def row(self, info: Mapping[str, Any]) -> dict[str, Any]:
+        """``info`` with the note of why the tool did not run, cut to the CSV's columns."""
+        info = {**info, **({"note": self.note} if self.note else {})}
         return {k: v for k, v in info.items() if k in results.COLUMNS}
+
+    def info(self) -> dict[str, Any]:
+        return self.row(self.latest_info(schema_info) or {
+            **self.params, "renderer": f"{self.tool.label} (not run)", "clock": "wall"})
 
     def close(self) -> None:
         if self.peer is not None:
@@ -112,7 +119,7 @@ def families() -> list[workloads.Family]:
         power = 3 if size == "S" else 1
         tools = tools_for(work)
         out.append(workloads.Family(
-            family_name(work), helps[work], {size: sizes[size]}, (STAGE[work],),
+            family_name(work), helps[work], {size: sizes[size]}, (work,),
             lambda p, size=size, power=power: float(p[size]) ** power, tools[0].name,
             {tool.name: (lambda params, name=tool.name: PeerWorkload(name, params))
              for tool in tools}))

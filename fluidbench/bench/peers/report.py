@@ -32,11 +32,11 @@ import pandas as pd  # noqa: E402
 
 from fluidbench import outputs  # noqa: E402
 from fluidbench.bench.peers import TOOLS  # noqa: E402
+from fluidbench.bench.peers.families import SIZE, family_name  # noqa: E402
 from fluidbench.bench.peers.work import WORKS, same_mesh  # noqa: E402
 from fluidbench.bench.plots import save  # noqa: E402
 
-EXPERIMENTS = {work: f"peers_{work}" for work in WORKS}
-SIZE = {"grid": "N", "step": "N", "mesh": "S"}
+EXPERIMENTS = {work: family_name(work) for work in WORKS}
 TITLES = {"grid": "neighbour grid build", "step": "one SPH step (dam-break)",
           "mesh": "marching cubes"}
 REPORT_METHOD = {"grid": "fluidbench-bitonic", "step": "fluidbench-report",

@@ -205,9 +205,12 @@ def index_stage(scene: Scene, sort: Stage) -> Stage:
 
 
 def field_stage(scene: Scene, defines: Mapping[str, object]) -> Stage:
-    """``reuse`` when ``[surface] reuse`` > 0, else the full field of the scene's backend."""
-    mode = "reuse" if scene.surface is not None and scene.surface.reuse > 0.0 else "full"
-    return FIELD_MODES[mode].on(scene.backend)(scene, dict(defines))
+    """``reuse`` when ``[surface] reuse`` > 0, else the full field on ``[surface] backend``
+    (the scene's backend unless given: the field reads what either backend's passes wrote)."""
+    surface = scene.surface
+    mode = "reuse" if surface is not None and surface.reuse > 0.0 else "full"
+    backend = surface.backend if surface is not None else scene.backend
+    return FIELD_MODES[mode].on(backend)(scene, dict(defines))
 
 
 def mesh_stage(scene: Scene, defines: Mapping[str, object] | None = None,

@@ -147,6 +147,7 @@ class Surface:
     bounds: str
     every: int
     normals: str = "gradient"
+    backend: str = "vertex"  # the field's passes: the scene's backend unless given
 
 
 @dataclass(frozen=True)
@@ -461,6 +462,7 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
             bounds=u.choice("bounds", names(registry.SURFACE_BOUNDS), "domain"),
             every=u.integer("every", 1, ge=1),
             normals=u.choice("normals", names(registry.SURFACE_NORMALS), "gradient"),
+            backend=u.choice("backend", names(registry.BACKENDS), backend),
         )
         u.finish()
 
@@ -570,6 +572,9 @@ def _check_half_storage(q: Table, backend: str, domain: Domain, sph: SPH,
     if backend != "vertex":
         raise q.fail("storage", f'= "f16" needs backend = "vertex", got {backend!r} (the '
                      "compute twins read float32 storage buffers and rgba32f images)")
+    if surface is not None and surface.backend != "vertex":
+        raise q.fail("storage", f'= "f16" needs surface.backend = "vertex", got '
+                     f"{surface.backend!r} (the compute field reads float32 storage buffers)")
     if surface is not None and surface.reuse > 0.0:
         raise q.fail("storage", '= "f16" needs surface.reuse = 0 (field reuse is a compute '
                      "pass over float32 buffers)")

@@ -42,10 +42,13 @@ KNOBS: dict[str, tuple[str, ...]] = {
     "backend": ("vertex", "compute"),
     "grid.sort": ("bitonic", "counting", "incremental"),
     "surface.method": ("classic", "geometry", "compact"),
+    # the field's own backend: which is faster differs by host apart from the particle passes'
+    "surface.backend": ("vertex", "compute"),
 }
 #: The fixed choice where no tuning exists for this device (the fastest on the first host
-#: measured: compute backend, counting sort, compacted marching cubes).
-DEFAULT = {"backend": "compute", "grid.sort": "counting", "surface.method": "compact"}
+#: measured: compute backend, counting sort, compacted marching cubes, the compute field).
+DEFAULT = {"backend": "compute", "grid.sort": "counting", "surface.method": "compact",
+           "surface.backend": "compute"}
 STAGES = ("sort", "index", "density", "force", "field", "mesh", "render")
 
 

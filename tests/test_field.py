@@ -96,6 +96,31 @@ def test_pipeline_field_matches_reference_after_steps(ctx):
     sim.release()
 
 
+@pytest.mark.parametrize("backend, field_backend, bounds", [
+    ("compute", "vertex", "fluid"), ("vertex", "compute", "fluid"), ("compute", "vertex", "domain")])
+def test_the_field_on_the_other_backend_reads_what_the_particle_passes_wrote(
+        ctx, backend, field_backend, bounds):
+    """[surface] backend apart from the scene's: the field's passes read the positions, the
+    densities, the index and the fluid's box that the other backend's passes left (storage
+    buffers or their textures), and give the reference field of that state and the same
+    field as the scene's own backend would."""
+    raw = scene_dict(**{"surface.samples": 18, "surface.bounds": bounds, "backend": backend})
+    mixed = Scene.from_dict({**raw, "surface": {**raw["surface"], "backend": field_backend}})
+    assert Scene.from_dict(raw).surface.backend == backend  # the default follows the scene's
+    runs = []
+    for scene in (mixed, Scene.from_dict(raw)):
+        with Simulation(scene) as sim:
+            sim.step(3)
+            sim.prepare()
+            runs.append((sim.gpu.field.read(), sim.local_state(),
+                         sim.surface.field_stage.kernel))
+    (field, state, kernel), (own, _, own_kernel) = runs
+    assert (kernel, own_kernel) == (field_backend == "compute", backend == "compute")
+    want = field_reference(mixed, state["position"], state["density"][:, 0], 18)
+    assert_field_close(field, want)
+    np.testing.assert_allclose(field, own, rtol=0, atol=1e-6 * np.abs(own).max())
+
+
 def test_surface_every_and_absent(ctx):
     scene = Scene.from_dict(scene_dict(**{"surface.samples": 8, "surface.every": 2}))
     sim = Simulation(scene)

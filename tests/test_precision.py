@@ -200,6 +200,8 @@ def test_mediump_surface_stays_within_fp16_of_highp(ctx):
 @pytest.mark.parametrize("overrides, message", [
     ({"backend": "compute"}, r'gpu.storage = "f16" needs backend = "vertex"'),
     ({"surface": {"samples": 16, "reuse": 0.1}}, r"needs surface.reuse = 0"),
+    ({"surface": {"samples": 16, "backend": "compute"}},
+     r'gpu.storage = "f16" needs surface.backend = "vertex"'),
     ({"domain.max": [40.0, 1.0, 1.0]}, r"gpu.storage.*steps of 0.0312, coarser than a tenth "
                                        r"of h = 0.1"),
     ({"sph.speed_of_sound": 25.0}, r"gpu.storage.*a pressure of 8.47e\+04 Pa, beyond half "

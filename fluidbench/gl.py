@@ -749,12 +749,11 @@ class Recorder:
     def array(self, array: GpuArray, fresh: bool = False, label: str | None = None) -> int:
         """The array's number; ``fresh``: made now (empty, as the page makes it) or about to
         be written whole, so nothing of what it holds is uploaded."""
-        if array.half:
-            raise NotRecordable("an array in half storage (gpu.storage = \"f16\"): the page "
-                                "makes float32 textures only")
         index, new = self._numbered(array, self.arrays, lambda: {
             "n": array.n, "components": array.components, "dtype": array.dtype,
-            "width": array.texture.width, "height": array.texture.height, "label": None})
+            "width": array.texture.width, "height": array.texture.height,
+            "storage": array.storage,
+            "exact": array.exact_texture is not array.texture, "label": None})
         if new and not fresh:
             data = array.buffer.read(size=array.n * array.components * 4)
             self.setup.append({"op": "upload", "array": index, "data": _base64(data)})
@@ -851,6 +850,8 @@ class Recorder:
                 continue
             if isinstance(value, GpuArray):
                 inputs[name] = {"array": self.array(value, label=name)}
+                if "exact" in program.declared[name].options and value.half:
+                    inputs[name]["exact"] = True  # its float32 texture, not the half one
             elif isinstance(value, moderngl.Texture):
                 inputs[name] = {"texture": self.texture(value)}
             else:

@@ -176,10 +176,9 @@ PRECISIONS = _table(
 )
 STORAGES = _table(
     Choice("f32", "every array the passes read holds float32", webgl2=True),
-    # not in the page yet: its executor makes float32 textures only (gl.Recorder refuses)
     Choice("f16", "positions, velocities, densities and the field are read from half-float "
                   "textures (half the bytes a neighbour gather loads); the integrator keeps "
-                  "its own state at float32. The vertex backend's"),
+                  "its own state at float32. The vertex backend's", webgl2=True),
 )
 PROFILES = _table(
     Choice("quick", "tiny sizes: every experiment in about two minutes, the browser's "

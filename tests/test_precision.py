@@ -224,8 +224,28 @@ def test_precision_and_storage_default_to_float32():
     assert defines["STORAGE_F16"] == 1 and defines["SURFACE_PRECISION"] == "mediump"
 
 
-def test_half_storage_is_refused_by_the_page_record_not_made_float32(ctx, rng):
-    """The page makes float32 textures only: a record of a half-storage scene is refused,
-    rather than replayed at float32 under the f16 name."""
-    with gl.recording(gl.Recorder()), pytest.raises(gl.NotRecordable, match="half storage"):
-        Simulation(jittered_column(rng))
+def test_a_page_record_of_half_storage_says_which_texture_each_pass_reads(ctx, rng):
+    """The record names each array's storage, and which arrays keep a float32 texture beside
+    the half one; a pass input reads it (``exact``) exactly where the native pass does: the
+    integrator's own state and the reorder's gather, while the neighbour passes read halves."""
+    from fluidbench.web import jobs
+
+    record, _ = jobs.simulation_record(jittered_column(rng), 1, 1)
+    arrays = record["arrays"]
+    reads: dict[tuple[str, str], set[tuple[str, bool]]] = {}
+    for op in (op for ops in record["repetitions"] for op in ops if op["op"] == "pass"):
+        program = record["programs"][op["program"]]["name"]
+        for name, source in op["inputs"].items():
+            array = arrays[source["array"]]
+            reads.setdefault((program, name), set()).add((array["storage"], array["exact"],
+                                                         bool(source.get("exact"))))
+    # (the array's storage, whether it has a float32 texture, whether this input reads it)
+    assert reads["reorder", "u_position"] == reads["reorder", "u_velocity"] == {
+        ("f16", True, True)}
+    assert reads["force", "u_state_position"] == reads["force", "u_state_velocity"] == {
+        ("f16", True, True)}
+    assert reads["force", "u_position"] == reads["density", "u_position"] == {
+        ("f16", True, False)}
+    assert reads["force", "u_density"] == {("f16", False, False)}
+    assert reads["density", "u_cell_start"] == {("f32", False, False)}
+    assert {a["storage"] for a in arrays if a["dtype"] != "f4"} == {"f32"}

@@ -205,6 +205,52 @@ def test_the_page_computes_what_the_native_pipeline_computed(ctx, page, tmp_path
 
 
 @needs_browser
+def test_the_page_steps_half_storage_as_its_float64_reference_says(ctx, rng, page, tmp_path):
+    """gpu.storage = "f16" in the page: half-float textures filled from the float32 buffers,
+    and beside the positions' and velocities' their float32 twins, which the integrator and
+    the reorder read (the record's exact inputs).  How a driver rounds into half floats is
+    its own (the page measures it, as gl.half_rounding does natively): one step of a jittered
+    column agrees with the float64 step of exactly that rounding, within the native run's
+    tolerance, and is far from the float32 step."""
+    from conftest import held_f32
+    from test_precision import jittered_column
+
+    from fluidbench.stages.force import step_reference
+
+    scene = jittered_column(rng)
+    record, raw = jobs.simulation_record(scene, 1, 1)
+    assert {a["storage"] for a in record["arrays"]} == {"f32", "f16"}
+    exact = {name for ops in record["repetitions"] for op in ops if op["op"] == "pass"
+             for name, source in op["inputs"].items() if source.get("exact")}
+    assert {"u_position", "u_velocity"} <= exact
+    native = by_id({name: decode(raw[name], record["arrays"][index])
+                    for name, index in record["results"].items()})
+    got = by_id(replayed(page, tmp_path, {"f16": record})["f16"])
+    modes = {int(c): mode for c, mode in
+             page.evaluate("() => window.fluidbench.state.half_rounding").items()}
+    assert set(modes) == {1, 2, 4} and "unknown" not in modes.values(), modes
+    half = {"position": modes[4], "velocity": modes[4], "density": modes[2]}
+    local, velocities = held_f32(scene.positions - scene.domain.lo), held_f32(scene.velocities)
+    ref = step_reference(scene, local, velocities, half=half,
+                         density=(got["density"][:, 0], got["density"][:, 1]))
+    np.testing.assert_allclose(got["density"][:, 0], ref["density"], rtol=1e-5)
+    vscale = max(1.0, float(np.abs(ref["velocity"]).max()))
+    np.testing.assert_allclose(got["velocity"][:, :3], ref["velocity"], rtol=0,
+                               atol=2e-6 * vscale)
+    np.testing.assert_allclose(got["position"][:, :3], ref["position"], rtol=0, atol=1e-6)
+    full = step_reference(scene, local, velocities)
+    assert np.abs(got["velocity"][:, :3] - full["velocity"]).max() > 100 * 2e-6 * vscale
+    # and the rounding the page measured is the one it did: another is far off too
+    other = "toward zero" if modes[4] == "nearest" else "nearest"
+    wrong = step_reference(scene, local, velocities, density=(got["density"][:, 0],
+                           got["density"][:, 1]), half={**half, "position": other})
+    assert np.abs(got["velocity"][:, :3] - wrong["velocity"]).max() > 10 * 2e-6 * vscale
+    if all(modes[c] == gl.half_rounding(c) for c in modes):  # the same rounding natively
+        np.testing.assert_allclose(got["velocity"], native["velocity"], rtol=0,
+                                   atol=2e-6 * vscale)
+
+
+@needs_browser
 def test_classic_marching_cubes_finds_the_same_triangles_on_the_same_field(ctx, page,
                                                                           tmp_path):
     """The field of a dam-break step, uploaded to both sides: the classify pass's cube index

@@ -69,6 +69,9 @@ FAMILIES: dict[str, Family] = {f.name: f for f in [
         "compact": scene_with("mesh", {"surface.method": "compact"})}),
     _with(workloads.FRAME, {
         "report": scene_with("frame"),
+        # the report's pipeline at half precision: the trade a phone's browser measures
+        "report-f16": scene_with("frame", {"gpu.storage": "f16"}),
+        "report-mediump": scene_with("frame", {"gpu.precision": "mediump"}),
         "best": variants.best_frame(),
         "best-reuse": variants.best_frame(reuse=True)}),
     # the trades and the physics

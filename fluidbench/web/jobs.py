@@ -36,7 +36,8 @@ EXPERIMENTS = ("sorting", "index_search", "update_vs_cells", "update_vs_particle
 #: refuses such work too, so this table cannot promise a job the page could not replay.
 WEBGL2_VARIANTS: dict[str, tuple[str, ...]] = {
     "sort": ("bitonic",), "index": ("binary-search",), "update": ("vertex",),
-    "field": ("full",), "mesh": ("classic",), "frame": ("report",),
+    "field": ("full",), "mesh": ("classic",),
+    "frame": ("report", "report-f16", "report-mediump"),
     "coherent_sort": ("bitonic",),
     # both field_reuse variants measure their error against a field the compute twin makes
     "field_reuse": (),

@@ -20,7 +20,9 @@ Format (JSON; ``"format": "fluidbench-record/1"``)::
       ],
       "arrays": [                        # a buffer (what a pass writes) + a texture (what
         {"n": 16384, "components": 1 | 2 | 4, "dtype": "f4" | "i4" | "u4",   #  passes read)
-         "width": 2048, "height": 8, "label": "position.front"}
+         "width": 2048, "height": 8, "label": "position.front",
+         "storage": "f32" | "f16",       # f16: the texture holds half floats (gpu.storage)
+         "exact": false}                 # true: a float32 texture of the buffer beside it
       ],
       "textures": [                      # constant textures (the marching-cubes case table)
         {"width": 16, "height": 256, "components": 1, "dtype": "i4", "data": "<base64>"}
@@ -43,13 +45,14 @@ Ops (each an object with ``"op"``):
               clock from a sync point (all earlier GL work finished) to the next.  ``null``
               is untimed work.
 ``pass``      ``{"program": p, "count": n, "inputs": {"u_pairs": {"array": i} |
-              {"texture": t}}, "outputs": [i, ...], "uniforms": {"u_k": ["int", 4]}}``:
-              rasteriser off, each input's texture on a unit and its sampler uniform set to
-              that unit, uniforms set, the outputs' buffers bound as transform-feedback
+              {"array": i, "exact": true} | {"texture": t}}, "outputs": [i, ...],
+              "uniforms": {"u_k": ["int", 4]}}``:
+              rasteriser off, each input's texture (``exact``: the array's float32 one)
+              on a unit and its sampler uniform set to that unit, uniforms set, the outputs' buffers bound as transform-feedback
               buffers (separate: one each, in order; interleaved: the first), then
               ``drawArrays(POINTS, 0, count)``.
 ``sync``      ``{"array": i}``: the array's buffer copied into its texture (a pixel-unpack
-              copy), as after every pass that wrote it.
+              copy; into both, where it has an exact one), as after every pass that wrote it.
 ``clear``     ``{"frame": f, "colour": [r, g, b, a]}``: colour and depth (1.0) cleared.
 ``draw``      ``{"program": p, "frame": f, "mode": "TRIANGLES" | "POINTS", "count": n,
               "inputs": {...}, "uniforms": {...}}``: like ``pass`` with the rasteriser on,
@@ -68,7 +71,9 @@ numbers (the box's reduction) are replayed as any pass is.
 
 Uniform values are ``[type, value]`` with type one of ``int``, ``uint``, ``float``, ``bool``,
 ``vec3``, ``ivec3``, ``mat4`` (16 floats, column-major).  Texture formats follow the array:
-f4 -> R32F / RG32F / RGBA32F, i4 -> R32I ..., u4 -> R32UI ...; filtering NEAREST.
+f4 -> R32F / RG32F / RGBA32F (R16F / RG16F / RGBA16F in f16 storage, filled from the float32
+buffer: the driver rounds, each its own way, which the page measures and reports as
+``halfRounding``), i4 -> R32I ..., u4 -> R32UI ...; filtering NEAREST.
 """
 
 FORMAT = "fluidbench-record/1"

@@ -88,11 +88,13 @@ export function shortfall(gl) {
   return null;
 }
 
-function textureFormat(gl, dtype, components) {
+/** An array's texture format; ``half``: half floats (gpu.storage = "f16"), still filled from
+ *  float32 values (the driver converts, with its own rounding: halfRounding). */
+function textureFormat(gl, dtype, components, half = false) {
   const bits = { 1: ["R", gl.RED, gl.RED_INTEGER], 2: ["RG", gl.RG, gl.RG_INTEGER],
                  4: ["RGBA", gl.RGBA, gl.RGBA_INTEGER] }[components];
   const kinds = {
-    f4: ["32F", gl.FLOAT, false, "sampler2D", "float"],
+    f4: [half ? "16F" : "32F", gl.FLOAT, false, "sampler2D", "float"],
     i4: ["32I", gl.INT, true, "isampler2D", "int"],
     u4: ["32UI", gl.UNSIGNED_INT, true, "usampler2D", "uint"],
   };
@@ -115,6 +117,21 @@ uniform highp ${sampler} u_source;
 out float v_fence;
 void main() { v_fence = float(${scalar}(texelFetch(u_source, ivec2(0), 0).x)); }
 `;
+
+// How a half texture's texels are read back for halfRounding: one invocation a texel.
+const HALF_PROBE_VERTEX = `#version 300 es
+precision highp float;
+uniform highp sampler2D u_source;
+out float v_value;
+void main() { v_value = texelFetch(u_source, ivec2(gl_VertexID, 0), 0).x; }
+`;
+// gl.half_rounding's probe: 1 + 3/4 and 1 + 1/4 of a half float's step there, either sign;
+// and kernels.HALF_ROUNDINGS, each as the half steps above 1 it rounds the four to
+const HALF_STEP = 2 ** -10;
+const HALF_PROBE = [1 + 0.75 * HALF_STEP, -(1 + 0.75 * HALF_STEP), 1 + 0.25 * HALF_STEP,
+                    -(1 + 0.25 * HALF_STEP)];
+const HALF_ROUNDINGS = { "nearest": [1, 1, 0, 0], "toward zero": [0, 0, 0, 0],
+                         "down": [0, 1, 0, 1], "up": [1, 0, 1, 0] };
 
 const UNIFORM_TYPES = ["int", "uint", "float", "bool", "vec3", "ivec3", "mat4"];
 const MODES = ["TRIANGLES", "LINES", "POINTS"];
@@ -248,8 +265,15 @@ export class Executor {
     const gl = this.gl;
     const where = `arrays[${index}]`;
     const { n, components, dtype, width, height } = spec ?? {};
+    const storage = spec?.storage ?? "f32";
+    const exact = spec?.exact ?? false;
     if (![1, 2, 4].includes(components) || !["f4", "i4", "u4"].includes(dtype)) {
       throw new RecordError(`${where}: components ${components}, dtype ${dtype}`);
+    }
+    if (!["f32", "f16"].includes(storage) || (storage === "f16" && dtype !== "f4")
+        || typeof exact !== "boolean" || (exact && storage !== "f16")) {
+      throw new RecordError(`${where}: storage ${JSON.stringify(storage)}, exact `
+                            + `${JSON.stringify(exact)} for ${dtype}`);
     }
     if (!isCount(n) || !isCount(width) || !isCount(height) || width * height < n || width < 1
         || height < 1) {
@@ -258,15 +282,20 @@ export class Executor {
     if (height > 1 && texWidth !== undefined && width !== texWidth) {
       throw new RecordError(`${where}: ${width} wide, the record's arrays are ${texWidth}`);
     }
-    const format = textureFormat(gl, dtype, components);
+    const half = storage === "f16";
+    const format = textureFormat(gl, dtype, components, half);
     const buffer = gl.createBuffer();
     gl.bindBuffer(gl.COPY_WRITE_BUFFER, buffer);
     // the whole texture's bytes: the copy into the texture reads every texel of its rows
     gl.bufferData(gl.COPY_WRITE_BUFFER, width * height * components * 4, gl.DYNAMIC_COPY);
     gl.bindBuffer(gl.COPY_WRITE_BUFFER, null);
     const texture = this.makeTextureObject(format, width, height);
+    // beside a half texture, a float32 one for the passes that read what was written
+    const exactTexture = exact
+      ? this.makeTextureObject(textureFormat(gl, dtype, components), width, height) : null;
     const array = { index, n, components, dtype, width, height, format, buffer, texture,
-                    label: String(spec.label ?? where), bytes: n * components * 4, staging: null };
+                    exactTexture, label: String(spec.label ?? where), bytes: n * components * 4,
+                    staging: null };
     array.bufferFence = { wait: () => this.readBuffer(buffer) };
     array.textureFence = { wait: () => this.fenceTexture(array) };
     return array;
@@ -519,8 +548,11 @@ export class Executor {
     const gl = this.gl;
     const inputs = Object.entries(op.inputs ?? {}).map(([name, input], unit) => {
       let texture;
-      if (input && "array" in input) texture = this.array(input.array, `${where}.inputs.${name}`).texture;
-      else if (input && "texture" in input) texture = this.textureOf(input.texture, `${where}.inputs.${name}`).texture;
+      if (input && "array" in input) {
+        const array = this.array(input.array, `${where}.inputs.${name}`);
+        texture = input.exact ? array.exactTexture : array.texture;
+        if (!texture) throw new RecordError(`${where}: input ${name} reads ${array.label}'s float32 texture, which it has not`);
+      } else if (input && "texture" in input) texture = this.textureOf(input.texture, `${where}.inputs.${name}`).texture;
       else throw new RecordError(`${where}: input ${name} names neither an array nor a texture`);
       return { unit, texture, location: this.location(program, name) };
     });
@@ -627,6 +659,10 @@ export class Executor {
     gl.activeTexture(gl.TEXTURE0);
     gl.bindTexture(gl.TEXTURE_2D, array.texture);
     gl.texSubImage2D(gl.TEXTURE_2D, 0, 0, 0, array.width, array.height, f.format, f.type, 0);
+    if (array.exactTexture) {
+      gl.bindTexture(gl.TEXTURE_2D, array.exactTexture);
+      gl.texSubImage2D(gl.TEXTURE_2D, 0, 0, 0, array.width, array.height, f.format, f.type, 0);
+    }
     gl.bindBuffer(gl.PIXEL_UNPACK_BUFFER, null);
     this.last = array.textureFence;
   }
@@ -793,12 +829,73 @@ export class Executor {
   }
 
   /** Every GL object of the loaded record deleted (the executor's own sync point stays). */
+  deleteArray(array) {
+    const gl = this.gl;
+    gl.deleteBuffer(array.buffer);
+    gl.deleteTexture(array.texture);
+    if (array.exactTexture) gl.deleteTexture(array.exactTexture);
+  }
+
+  /** How this device rounds float32 to half floats when a buffer is copied into a half
+   *  texture, for 1, 2 and 4 channels (gl.half_rounding's probe, through the same copy as
+   *  a sync op): {1: "nearest", ...}, or "unknown" for a rounding the reference does not
+   *  know.  The float64 reference of a half-storage step needs it. */
+  halfRounding() {
+    const gl = this.gl;
+    const probe = this.probe ??= this.compile({ vertex: HALF_PROBE_VERTEX, fragment: null,
+                                                varyings: ["v_value"], capture: "separate" },
+                                              "the half-float probe");
+    const out = gl.createBuffer();
+    gl.bindBuffer(gl.COPY_WRITE_BUFFER, out);
+    gl.bufferData(gl.COPY_WRITE_BUFFER, 4 * HALF_PROBE.length, gl.DYNAMIC_READ);
+    gl.bindBuffer(gl.COPY_WRITE_BUFFER, null);
+    const feedback = gl.createTransformFeedback();
+    gl.bindTransformFeedback(gl.TRANSFORM_FEEDBACK, feedback);
+    gl.bindBufferBase(gl.TRANSFORM_FEEDBACK_BUFFER, 0, out);
+    gl.bindTransformFeedback(gl.TRANSFORM_FEEDBACK, null);
+    const got = new Float32Array(HALF_PROBE.length);
+    const modes = {};
+    for (const components of [1, 2, 4]) {
+      const array = this.makeArray({ n: HALF_PROBE.length, components, dtype: "f4",
+                                     width: HALF_PROBE.length, height: 1, storage: "f16" },
+                                   -1);
+      const values = new Float32Array(HALF_PROBE.length * components);
+      HALF_PROBE.forEach((v, k) => values.fill(v, k * components, (k + 1) * components));
+      gl.bindBuffer(gl.COPY_WRITE_BUFFER, array.buffer);
+      gl.bufferSubData(gl.COPY_WRITE_BUFFER, 0, values);
+      gl.bindBuffer(gl.COPY_WRITE_BUFFER, null);
+      this.copy(array);
+      gl.useProgram(probe.program);
+      gl.activeTexture(gl.TEXTURE0);
+      gl.bindTexture(gl.TEXTURE_2D, array.texture);
+      gl.uniform1i(this.location(probe, "u_source"), 0);
+      gl.enable(gl.RASTERIZER_DISCARD);
+      gl.bindTransformFeedback(gl.TRANSFORM_FEEDBACK, feedback);
+      gl.beginTransformFeedback(gl.POINTS);
+      gl.drawArrays(gl.POINTS, 0, HALF_PROBE.length);
+      gl.endTransformFeedback();
+      gl.bindTransformFeedback(gl.TRANSFORM_FEEDBACK, null);
+      gl.disable(gl.RASTERIZER_DISCARD);
+      gl.bindBuffer(gl.COPY_READ_BUFFER, out);
+      gl.getBufferSubData(gl.COPY_READ_BUFFER, 0, got);
+      gl.bindBuffer(gl.COPY_READ_BUFFER, null);
+      this.deleteArray(array);
+      const matches = ([, steps]) => steps.every(
+        (k, i) => got[i] === Math.sign(HALF_PROBE[i]) * (1 + k * HALF_STEP));
+      modes[components] = Object.entries(HALF_ROUNDINGS).find(matches)?.[0] ?? "unknown";
+    }
+    this.last = null;
+    gl.deleteTransformFeedback(feedback);
+    gl.deleteBuffer(out);
+    return modes;
+  }
+
   release() {
     const gl = this.gl;
     if (this.record === null) return;
     for (const feedback of this.feedbacks.values()) gl.deleteTransformFeedback(feedback);
     for (const p of this.programs) gl.deleteProgram(p.program);
-    for (const a of this.arrays) { gl.deleteBuffer(a.buffer); gl.deleteTexture(a.texture); }
+    for (const a of this.arrays) this.deleteArray(a);
     for (const t of this.textures) gl.deleteTexture(t.texture);
     for (const f of this.frames) {
       gl.deleteFramebuffer(f.framebuffer);

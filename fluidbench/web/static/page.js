@@ -24,6 +24,7 @@ const state = {
   jobs: 0, job: 0, repetition: 0, repetitions: 0,
   rows: 0, batches: 0, failed: 0, overhead_ms: null, error: null,
   clock: "wall", clock_why: null, // the stages' clock and why (the GPU's where calibrated)
+  half_rounding: null, // {channels: mode} of a float32 -> half-float texture copy here
 };
 const kept = new Map();
 let lastKept = null;
@@ -103,6 +104,10 @@ async function start() {
   const run = newRunId();
   try {
     const executor = new Executor(gl);
+    // how this device fills half-float textures (gpu.storage = "f16" jobs round so)
+    state.half_rounding = executor.halfRounding();
+    say(`half floats round: ${Object.entries(state.half_rounding)
+      .map(([c, mode]) => `${c} channel${c > 1 ? "s" : ""} ${mode}`).join(", ")}`);
     state.overhead_ms = measureOverhead(executor);
     show("overhead", `Executor overhead: ${fmt(state.overhead_ms)} ms a pass (a one-element `
                      + "pass, its copy and a sync point, timed alone; median of 40).");

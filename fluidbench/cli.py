@@ -878,8 +878,10 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     out = output_file(args.out, suffix=".toml") if args.out else None
     cache = tune.cache_path()
     combos = len(tune.combinations())
-    print(f"timing {combos} pipelines, {args.steps} frames each, of {scene.name} "
-          f"(N = {scene.n}, S = {scene.surface.samples}) on {gl.renderer()}")
+    layouts = sum(len(values) - 1 for values in tune.LAYOUTS.values())
+    print(f"timing {combos} pipelines, then {layouts} layouts on the fastest, {args.steps} "
+          f"frames each, of {scene.name} (N = {scene.n}, S = {scene.surface.samples}) on "
+          f"{gl.renderer()}")
 
     def said(trial: tune.Trial) -> None:
         text = trial.error or f"{trial.frame:9.2f} ms a frame"

@@ -5,10 +5,10 @@ Which implementation of a stage is fastest differs between devices: on one llvmp
 compute-shader field is 1.25-3x faster than the report's vertex-shader field, on another it is
 1.3-4.4x slower, and a phone's browser has no compute shaders at all.  A fixed ``best`` is one
 host's answer.  :func:`tune` times the whole frames of every combination of the knobs below on
-a short run of a scene (each stage timed, medians after warm-up) and keeps the combination of
-the fastest frame.  Every knob is an implementation choice that gives the same result to
-float32 rounding (the same sorted pairs, the same field, the same triangles): the tuner never
-trades accuracy.  Settings that do (the query, field reuse's tolerance, the time step) are the
+a short run of a scene (each stage timed, medians after warm-up), then tries each of the
+:data:`LAYOUTS` one at a time on the fastest, and keeps the combination of the fastest frame.
+Every knob is an implementation choice that gives the same result to float32 rounding (the
+same sorted pairs, the same field, the same triangles): the tuner never trades accuracy.  Settings that do (the query, field reuse's tolerance, the time step) are the
 user's, in the scene, and stay as given.
 
 The choice is stored per renderer and package version in the user's cache
@@ -30,7 +30,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from fluidbench import __version__, gl, outputs
+from fluidbench import __version__, gl, outputs, registry
 from fluidbench.errors import FluidbenchError, InputError
 from fluidbench.pipeline import Simulation
 from fluidbench.scene import Scene
@@ -49,7 +49,19 @@ KNOBS: dict[str, tuple[str, ...]] = {
 #: measured: compute backend, counting sort, compacted marching cubes, the compute field).
 DEFAULT = {"backend": "compute", "grid.sort": "counting", "surface.method": "compact",
            "surface.backend": "compute"}
+#: Knobs that lay out the same work differently rather than choose an implementation (the
+#: particles' order, the samples the field skips), tried one at a time on the fastest
+#: combination of KNOBS: crossing them too would quadruple the trials, and what they change
+#: (memory order, skipped samples) does not depend on which implementation reads it.
+LAYOUTS: dict[str, tuple[str, ...]] = {
+    "grid.keys": ("linear", "morton"),
+    "surface.bounds": ("domain", "fluid"),
+}
 STAGES = ("sort", "index", "density", "force", "field", "mesh", "render")
+#: Where each knob's names live in the registry (which says what a browser's WebGL2 runs).
+_TABLES = {"backend": registry.BACKENDS, "grid.sort": registry.SORTS,
+           "surface.method": registry.MESH_METHODS, "surface.backend": registry.BACKENDS,
+           "grid.keys": registry.KEYS, "surface.bounds": registry.SURFACE_BOUNDS}
 
 
 def cache_path() -> Path:
@@ -119,23 +131,52 @@ def time_frames(scene: Scene, config: Mapping[str, str], steps: int, warmup: int
     return Trial(dict(config), {s: statistics.median(v) for s, v in samples.items()})
 
 
+def webgl2_knobs() -> dict[str, tuple[str, ...]]:
+    """The values of the knobs and layouts that a browser's WebGL2 runs (the registry's
+    ``webgl2``): today one implementation of each stage and both values of each layout, so
+    the page times every combination (four), where the native tuner crosses the knobs and
+    tries the layouts on the fastest."""
+    return {knob: tuple(v for v in values if _TABLES[knob][v].webgl2)
+            for knob, values in {**KNOBS, **LAYOUTS}.items()}
+
+
+def layout_of(scene: Scene) -> dict[str, str]:
+    """The scene's own value of each of the :data:`LAYOUTS`."""
+    return {"grid.keys": scene.grid.keys, "surface.bounds": scene.surface.bounds}
+
+
 def tune(scene: Scene, steps: int = 5, warmup: int = 2,
-         knobs: Mapping[str, Sequence[str]] | None = None, progress: Any = None) -> Tuning:
-    """Every combination of ``knobs`` on ``scene`` (which needs a [surface]); the choice is the
-    fastest whole frame."""
+         knobs: Mapping[str, Sequence[str]] | None = None,
+         layouts: Mapping[str, Sequence[str]] | None = None, progress: Any = None) -> Tuning:
+    """Every combination of ``knobs`` on ``scene`` (which needs a [surface]), then every other
+    value of each of the ``layouts`` on the fastest so far; the choice is the fastest whole
+    frame, with the layouts' values (the scene's where no other was faster)."""
     if scene.surface is None:
         raise InputError(f"{scene.source}: tune times whole frames; the scene has no [surface]")
+    layouts = LAYOUTS if layouts is None else layouts
     trials = []
-    for config in combinations(knobs):
+
+    def trial(config: dict[str, str]) -> Trial:
         trials.append(time_frames(scene, config, steps, warmup))
         if progress is not None:
             progress(trials[-1])
+        return trials[-1]
+
+    for config in combinations(knobs):
+        trial(config)
     ran = [t for t in trials if not t.error]
     if not ran:
         raise InputError(f"tune: no combination ran on this device ({trials[0].error})")
     best = min(ran, key=lambda t: t.frame)
+    layout = {k: v for k, v in layout_of(scene).items() if k in layouts}
+    for knob, values in layouts.items():
+        for value in values:
+            if value != layout[knob]:
+                tried = trial({**best.config, **layout, knob: value})
+                if tried.frame < best.frame:
+                    best, layout = tried, {**layout, knob: value}
     return Tuning(gl.renderer(), __version__, scene.name, scene.n,
-                  scene.surface.samples, best.config, trials,
+                  scene.surface.samples, {**best.config, **layout}, trials,
                   datetime.now(UTC).isoformat(timespec="seconds"))
 
 
@@ -174,9 +215,10 @@ def read_choice(path: Path, renderer: str, package: str) -> dict[str, str] | Non
                       "ignored: run fluidbench tune", stacklevel=2)
         return None
     choice = raw.get("choice")
-    if not isinstance(choice, dict) or set(choice) - set(KNOBS) or any(
-            choice[k] not in KNOBS[k] for k in choice):
-        warnings.warn(f"{path}: [choice] is not a choice of {', '.join(KNOBS)}; ignored",
+    known = {**KNOBS, **LAYOUTS}
+    if not isinstance(choice, dict) or set(choice) - set(known) or any(
+            choice[k] not in known[k] for k in choice):
+        warnings.warn(f"{path}: [choice] is not a choice of {', '.join(known)}; ignored",
                       stacklevel=2)
         return None
     return {k: str(v) for k, v in choice.items()}

@@ -26,10 +26,17 @@ def small_drop():
 
 def test_the_choice_is_the_fastest_frame_it_measured_and_every_stage_is_timed(ctx):
     tuning = tune.tune(small_drop(), steps=2, warmup=1, knobs=SMALL)
-    assert [t.config for t in tuning.trials] == tune.combinations(SMALL)
+    combos = tune.combinations(SMALL)
+    assert [t.config for t in tuning.trials[:len(combos)]] == combos
+    # then each layout's other value, one at a time, on the fastest so far
+    layouts = [t.config for t in tuning.trials[len(combos):]]
+    assert [{k: c[k] for k in tune.LAYOUTS} for c in layouts] == [
+        {"grid.keys": "morton", "surface.bounds": "domain"},
+        {"grid.keys": layouts[1]["grid.keys"], "surface.bounds": "fluid"}]
     assert all(not t.error and set(t.stages) == set(tune.STAGES) for t in tuning.trials)
     fastest = min(tuning.trials, key=lambda t: t.frame)
-    assert tuning.choice == fastest.config
+    assert {k: tuning.choice[k] for k in fastest.config} == fastest.config
+    assert set(tuning.choice) == set(SMALL) | set(tune.LAYOUTS)
     assert tuning.renderer == gl.renderer() and tuning.n == small_drop().n
     per_stage = tuning.fastest_per_stage()
     assert set(per_stage) == set(tune.STAGES)
@@ -48,8 +55,9 @@ def test_a_combination_that_cannot_run_is_a_trial_with_its_reason(ctx, monkeypat
     monkeypatch.setattr(tune, "time_frames", refuse)
     tuning = tune.tune(small_drop(), knobs=SMALL)
     assert tuning.choice == {"backend": "vertex", "grid.sort": "counting",
-                             "surface.method": "classic"}
-    assert math.isinf(tuning.trials[-1].frame)
+                             "surface.method": "classic", "grid.keys": "linear",
+                             "surface.bounds": "domain"}  # no layout was faster
+    assert math.isinf(tuning.trials[len(tune.combinations(SMALL)) - 1].frame)
     assert "no compute shaders" in tune.to_toml(tuning)
 
 

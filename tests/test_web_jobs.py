@@ -57,6 +57,15 @@ def test_every_browser_experiment_is_listed_with_what_the_page_needs():
                 assert job["reason"].startswith("not available in WebGL2: needs ")
     by = {(j["experiment"], j["variant"]) for j in measured if j["available"]}
     assert ("marching_cubes", "classic") in by and ("marching_cubes", "geometry") not in by
+    # the page's own tuning comes before the frame jobs whose best runs its choice
+    tuning = [j for j in measured if j["experiment"] == jobs.TUNE]
+    frame = [j for j in measured if j["experiment"] == "frame"]
+    assert len(tuning) == 4 and measured.index(tuning[-1]) < measured.index(frame[0])
+    assert all(j["available"] and not j["tuned"] for j in tuning)
+    assert {j["point"].replace(f"variant={j['variant']} ", "variant=report ")
+            for j in tuning} == {frame[0]["point"]}  # the frame's first point, its own name
+    assert [j["variant"] for j in frame if j["tuned"]] == ["best"]
+    assert any(j["variant"] == "best-reuse" and not j["available"] for j in frame)
     geometry = next(j for j in measured if j["variant"] == "geometry")
     assert geometry["reason"] == "not available in WebGL2: needs geometry shaders"
     update = next(j for j in measured if j["experiment"] == "update_vs_cells" and j["available"])
@@ -323,6 +332,30 @@ def test_serve_headless_runs_every_browser_job_from_the_native_pipeline(served):
         webgl2 = jobs.WEBGL2_VARIANTS[experiments.load(name).workload]
         assert set(timed["variant"]) == set(webgl2)
         assert (timed["ms"] > 0).all()
+
+
+@needs_browser
+def test_the_page_tunes_its_own_pipeline_and_its_best_runs_the_fastest(served):
+    """Every combination of what WebGL2 runs is timed (experiment tune), and the frame
+    experiment's best rows ran the one whose median frame was fastest, saying so."""
+    from fluidbench import tune
+    from fluidbench.bench.stats import summary
+
+    result, out = served
+    assert result.returncode == 0, result.stderr
+    tuned = results.read_one(results.csv_path(out, "tune"))
+    frames = summary(tuned, "frame", ["config"])
+    assert len(frames) == len(tune.combinations(tune.webgl2_knobs())) == 4
+    assert set(frames["variant"]) == {"linear+domain", "morton+domain", "linear+fluid",
+                                      "morton+fluid"}
+    fastest = frames.loc[frames["median"].idxmin()]
+    best = results.read_one(results.csv_path(out, "frame"))
+    best = best[best["variant"] == "best"]
+    assert best["ms"].notna().all() and len(best) > 0
+    config = fastest["config"]  # the quick profile has no browser cap to name first
+    assert set(best["config"]) == {f"tuned in this browser: {config}"}, best["config"]
+    assert "grid.keys=" in config and "backend=vertex" in config
+    assert f"best here, as tuned in this browser: {fastest['variant']}" in result.stdout
 
 
 @needs_browser

@@ -91,6 +91,35 @@ def test_the_page_runs_the_jobs_and_the_server_stores_their_rows(page, tmp_path)
         assert 0.2 < orange.mean() < 0.8  # the triangle, on the frame's background
 
 
+def test_the_page_runs_a_tuned_job_with_its_fastest_tune_job(page, tmp_path):
+    source = FakeJobs(web_fakes.tuned_jobs())
+    with Server(source, tmp_path / "out", "quick", port=0) as app:
+        state = open_page(page, app)
+        assert state["phase"] == "done" and state["failed"] == 0, state["error"]
+        tuned = rows(app, "tune")
+        frames = tuned[tuned["stage"] == "frame"].groupby("variant")["ms"].median()
+        fastest = {"one": "tune.0", "two": "tune.1"}[frames.idxmin()]
+        assert ("record", "best", fastest) in source.calls
+        assert state["tuned"]["id"] == fastest and state["tuned"]["ms"] == frames.min()
+        best = rows(app, "frame")
+        want = f"tuned in this browser: fake={frames.idxmin()}"
+        assert set(best["config"]) == {want} and best["ms"].notna().all()
+        assert page.inner_text("#tuned").startswith(
+            f"Tuned: best here, as tuned in this browser: {frames.idxmin()}")
+
+
+def test_a_tuned_job_without_a_tuning_that_ran_gets_rows_saying_so(page, tmp_path):
+    listed = web_fakes.tuned_jobs()
+    for spec in listed[:2]:
+        spec.update(available=False, reason="not available in WebGL2: a test's")
+    with Server(FakeJobs(listed), tmp_path / "out", "quick", port=0) as app:
+        state = open_page(page, app)
+        assert state["phase"] == "done" and state["failed"] == 1
+        best = rows(app, "frame")
+        assert best["ms"].isna().all()
+        assert set(best["note"]) == {"no tuning ran on this device, so there is no best to run"}
+
+
 def test_the_gpu_clock_is_taken_only_where_it_passes_calibration(page, tmp_path):
     """The timer-query path, forced on SwiftShader (which has EXT_disjoint_timer_query_webgl2):
     the calibration decides the clock, and every row says which clock it has (the whole

@@ -13,13 +13,14 @@ import threading
 import urllib.request
 
 import pytest
+import web_fakes
 from web_fakes import FakeJobs, N, serve_argv, too_big
 
 from fluidbench.bench import results
 from fluidbench.errors import InputError
 from fluidbench.web import server as web
 from fluidbench.web.record import FORMAT
-from fluidbench.web.server import MAX_BODY, STATIC, Server
+from fluidbench.web.server import MAX_BODY, STATIC, Server, check_jobs
 
 
 @pytest.fixture
@@ -145,6 +146,23 @@ def test_jobs_and_records_come_from_the_source(served):
     assert request(served, "GET", "/api/record")[0] == 400
     assert request(served, "GET", "/api/jobs?device=%0a")[0] == 400
     assert still_serving(served)
+
+
+def test_a_tuned_jobs_record_takes_the_tune_job_it_runs_and_no_other_does(tmp_path):
+    source = FakeJobs(web_fakes.tuned_jobs())
+    with Server(source, tmp_path / "out", "quick", port=0) as app:
+        listing = json.loads(request(app, "GET", "/api/jobs")[2])
+        assert [j["tuned"] for j in listing["jobs"]] == [False, False, True]
+        status, _, body = request(app, "GET", "/api/record?id=best&choice=tune.1")
+        assert status == 200 and json.loads(body)["format"] == FORMAT
+        for query, message in (("id=best", "give ?choice=TUNE_JOB"),
+                               ("id=best&choice=best", "is not a tune job"),
+                               ("id=tune.0&choice=tune.1", "no ?choice=TUNE_JOB")):
+            status, _, body = request(app, "GET", f"/api/record?{query}")
+            assert status == 400 and message in json.loads(body)["error"], body
+        assert [c for c in source.calls if c[0] == "record"] == [("record", "best", "tune.1")]
+    with pytest.raises(ValueError, match="a tuned job needs the tune jobs"):
+        check_jobs(web_fakes.tuned_jobs()[2:])
 
 
 def test_the_source_is_called_from_one_thread(tmp_path):

@@ -134,11 +134,22 @@ def triangle_record(repetitions: int, colour: list[float]) -> dict[str, Any]:
 
 def job(id: str, experiment: str, variant: str, stages: list[str], columns: dict[str, Any],
         warmup: int = 1, repeats: int = 2, frame: bool = False, available: bool = True,
-        reason: str = "") -> dict[str, Any]:
+        reason: str = "", tuned: bool = False) -> dict[str, Any]:
     point = " ".join([f"variant={variant}", *(f"{k}={v}" for k, v in columns.items())])
     return {"id": id, "experiment": experiment, "variant": variant, "point": point,
             "stages": stages, "frame": frame, "warmup": warmup, "repeats": repeats,
-            "columns": columns, "available": available, "reason": reason}
+            "columns": columns, "available": available, "reason": reason, "tuned": tuned}
+
+
+def tuned_jobs() -> list[dict[str, Any]]:
+    """Two combinations of the page's own tuning, then a job recorded with the fastest."""
+    return [
+        {**job("tune.0", "tune", "one", ["sort"], {"N": N}, frame=True, repeats=3),
+         "tune": "fake=one"},
+        {**job("tune.1", "tune", "two", ["sort"], {"N": N}, frame=True, repeats=3),
+         "tune": "fake=two"},
+        job("best", "frame", "best", ["render"], {"N": 3, "S": 16}, frame=True, tuned=True),
+    ]
 
 
 def default_jobs() -> list[dict[str, Any]]:
@@ -160,14 +171,14 @@ class FakeJobs:
                  records: dict[str, Any] | None = None) -> None:
         self._jobs = jobs if jobs is not None else default_jobs()
         self._records = records or {}
-        self.calls: list[tuple[str, str]] = []
+        self.calls: list[tuple[str, ...]] = []
 
     def jobs(self, profile: str) -> list[dict[str, Any]]:
         self.calls.append(("jobs", profile))
         return copy.deepcopy(self._jobs)
 
-    def record(self, job_id: str) -> dict[str, Any]:
-        self.calls.append(("record", job_id))
+    def record(self, job_id: str, choice: str | None = None) -> dict[str, Any]:
+        self.calls.append(("record", job_id) if choice is None else ("record", job_id, choice))
         if job_id in self._records:
             value = self._records[job_id]
             if isinstance(value, Exception):

@@ -27,6 +27,7 @@ from fluidbench.bench.markdown import ms as _ms
 from fluidbench.bench.peers import report as peers_report
 from fluidbench.bench.stats import summary
 from fluidbench.bench.verdicts import Verdict
+from fluidbench.web.record import TUNE
 
 #: The report's own methods, per workload family; the first is the reference every other
 #: variant is compared with.
@@ -35,8 +36,8 @@ REPORT_VARIANTS = {"sort": ("bitonic",), "index": ("binary-search",), "update": 
                    "coherent_sort": ("bitonic",), "field_reuse": ("full",)}
 
 #: Experiments whose rows the report reads though no experiments/*.toml defines them (the
-#: peers experiment's three works, defined in experiments/peers/).
-OTHER_EXPERIMENTS = tuple(peers_report.EXPERIMENTS.values())
+#: peers experiment's three works, defined in experiments/peers/, and a browser's tuning).
+OTHER_EXPERIMENTS = (*peers_report.EXPERIMENTS.values(), TUNE)
 
 STATUS_MARK = {verdicts.HOLDS: "holds", verdicts.PARTLY: "partly holds",
                verdicts.FAILS: "does not hold", verdicts.UNMEASURED: "not measured"}
@@ -295,10 +296,33 @@ def frame_section(ctx: Context) -> str | None:
     return "\n".join([
         "## One whole frame, stage by stage", "",
         "Median time of each stage of one frame (step, field, mesh, render) of the `frame` "
-        "experiment; `frame` is the wall clock around the whole frame.", "",
+        "experiment; `frame` is the wall clock around the whole frame. `report-f16` and "
+        "`report-mediump` are the report's pipeline at half precision (`[gpu] storage = "
+        "\"f16\"`, `precision = \"mediump\"`; what each costs in accuracy: the speed and "
+        "accuracy section).", "",
         "![frame](figures/frame.png)", "",
         markdown_table(["device", "variant", "N", "S", *(f"{s} ms" for s in stages),
-                        "sum ms", "frame ms"], body), *chosen])
+                        "sum ms", "frame ms"], body), *chosen, *browser_tuning(ctx.of(TUNE))])
+
+
+def browser_tuning(rows: pd.DataFrame) -> list[str]:
+    """A browser's own tuning: each combination's median frame per device, the fastest
+    marked (what its ``best`` rows ran)."""
+    table = summary(rows, "frame", ["N", "S"])
+    if table.empty:
+        return []
+    body = []
+    for device, mine in table.groupby(table["device"].astype(str)):
+        fastest = mine["median"].min()
+        body += [[device, r["variant"], r["N"], r["S"], _ms(r["median"]),
+                  "**fastest**" if r["median"] == fastest else ""]
+                 for _, r in mine.sort_values("median").iterrows()]
+    return ["", "### A browser's own tuning", "",
+            "The page times whole frames of the frame experiment's first point under every "
+            "combination of what WebGL2 runs (one implementation of each stage, both cell-key "
+            "orders and both field bounds: the same results to float32 rounding), and its "
+            "`best` rows run the fastest (experiment `tune`).", "",
+            markdown_table(["device", "keys+bounds", "N", "S", "frame ms", ""], body)]
 
 
 def could_have_had(ctx: Context) -> str | None:

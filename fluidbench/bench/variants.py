@@ -195,11 +195,14 @@ def reused_field() -> Factory:
 
 class BestFrameWorkload(FrameWorkload):
     """Whole frames of the ``best`` pipeline on this device (:func:`fluidbench.tune.best`:
-    the tuned choice, else the default); ``config`` says which, and where it came from."""
+    the tuned choice, else the default), or of the ``choice`` given with its ``source`` (a
+    browser's own tuning); ``config`` says which, and where it came from."""
 
-    def __init__(self, params: Mapping[str, Any], reuse: bool) -> None:
-        choice, self.source = tune.best()
-        self.choice = choice
+    def __init__(self, params: Mapping[str, Any], reuse: bool,
+                 choice: Mapping[str, str] | None = None, source: str = "") -> None:
+        if choice is None:
+            choice, source = tune.best()
+        self.choice, self.source = dict(choice), source
         super().__init__(params, {**choice, **(_reuse_values(params) if reuse else {})})
 
     def info(self) -> dict[str, Any]:

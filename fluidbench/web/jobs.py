@@ -9,22 +9,29 @@ backend issues; the page replays that.  The variants that need what WebGL2 lacks
 shaders, geometry shaders, atomics) are jobs too, with ``available`` false and the reason, so
 their rows say why they have no time; so are the points past a profile's browser cap
 (:data:`BROWSER_CAPS`), which ``serve`` prints and every row of the profile has in ``config``.
+
+Before the frame experiment's jobs come the browser's own tuning (experiment ``tune``): whole
+frames of the frame experiment's first point under every combination of what WebGL2 runs
+(:func:`fluidbench.tune.webgl2_knobs`), timed as any job; the page keeps the fastest, and the
+``best`` frame jobs are recorded with that choice (``record(job, choice)``), as the native
+``best`` runs what ``fluidbench tune`` chose on its device.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from fluidbench import gl
+from fluidbench import gl, tune
 from fluidbench.bench import catalog, harness, results, variants, workloads
 from fluidbench.bench import experiment as experiments
 from fluidbench.bench.experiment import Experiment, Point
 from fluidbench.errors import InputError, PointError
 from fluidbench.scene import QueryCoverageWarning, Scene
-from fluidbench.web.record import FORMAT, HOST, PREVIEW
+from fluidbench.web.record import FORMAT, HOST, PREVIEW, TUNE
 
 #: The experiments a browser runs, in the order the page runs them: the report's figures,
 #: then its two proposals.
@@ -37,13 +44,16 @@ EXPERIMENTS = ("sorting", "index_search", "update_vs_cells", "update_vs_particle
 WEBGL2_VARIANTS: dict[str, tuple[str, ...]] = {
     "sort": ("bitonic",), "index": ("binary-search",), "update": ("vertex",),
     "field": ("full",), "mesh": ("classic",),
-    "frame": ("report", "report-f16", "report-mediump"),
+    # best: as the page's own tuning chose (experiment "tune"); best-reuse needs compute
+    "frame": ("report", "report-f16", "report-mediump", "best"),
     "coherent_sort": ("bitonic",),
     # both field_reuse variants measure their error against a field the compute twin makes
     "field_reuse": (),
 }
 NEEDS = {"geometry": "geometry shaders"}  # else compute shaders
 UNAVAILABLE = "not available in WebGL2"
+#: The variants recorded with the choice of the browser's own tuning (experiment TUNE).
+TUNED_VARIANTS = {"frame": ("best",)}
 
 
 @dataclass(frozen=True)
@@ -91,6 +101,7 @@ class _Job:
     point: Point
     warmup: int
     repeats: int
+    config: dict[str, str] | None = None  # a tune job's combination
 
 
 class NativeJobs:
@@ -117,16 +128,55 @@ class NativeJobs:
                 continue
             settings = exp.profiles[profile]
             overrides = {k: v for k, v in self.overrides.items() if k in exp.family.params}
-            for k, point in enumerate(exp.points(profile, overrides)):
+            points = exp.points(profile, overrides)
+            if name == "frame":
+                listed += self._tune_jobs(exp, points[0], settings, profile)
+            for k, point in enumerate(points):
                 job_id = f"{exp.name}.{k}"
                 self._jobs[job_id] = _Job(exp, point, settings.warmup, settings.repeats)
                 listed.append(_job(job_id, exp, point, settings, profile))
         return listed
 
-    def record(self, job_id: str) -> dict[str, Any]:
+    def _tune_jobs(self, frame: Experiment, point: Point, settings: experiments.Profile,
+                   profile: str) -> list[dict[str, Any]]:
+        """The browser's tuning: the frame experiment's first point under every combination
+        of what WebGL2 runs, each a job of experiment ``tune``."""
+        knobs = tune.webgl2_knobs()
+        varied = [knob for knob, values in knobs.items() if len(values) > 1]
+        listed = []
+        for k, config in enumerate(tune.combinations(knobs)):
+            job_id = f"{TUNE}.{k}"
+            variant = "+".join(config[knob] for knob in varied)  # linear+domain, ...
+            self._jobs[job_id] = _Job(frame, point, settings.warmup, settings.repeats, config)
+            job = _job(job_id, frame, point, settings, profile)
+            # its own variant and point: the frame point's values under this combination
+            mine = dataclasses.replace(point, experiment=TUNE, variant=variant)
+            job.update(experiment=TUNE, variant=variant, point=mine.key,
+                       tune=tune.describe(config))
+            job["columns"]["config"] = "; ".join(
+                filter(None, [job["columns"].get("config"), job["tune"]]))
+            listed.append(job)
+        return listed
+
+    def record(self, job_id: str, choice: str | None = None) -> dict[str, Any]:
+        """The job's record; ``choice``: for a ``tuned`` job, the tune job whose
+        combination the page found fastest."""
         if job_id == PREVIEW:
             return simulation_record(preview_scene(), PREVIEW_FRAMES, PREVIEW_STEPS)[0]
         job = self._jobs[job_id]
+        values = job.point.values
+        tuned = job.point.variant in TUNED_VARIANTS.get(job.experiment.workload, ())
+        if job.config is not None:
+            return workload_record(lambda: workloads.FrameWorkload(values, job.config),
+                                   job.warmup, job.repeats)
+        if tuned:
+            chosen = self._jobs.get(choice or "")
+            if chosen is None or chosen.config is None:
+                raise InputError(f"job {job_id} runs the page's own tuning: give choice = the "
+                                 f"{TUNE} job it found fastest, not {choice!r}")
+            return workload_record(lambda: variants.BestFrameWorkload(
+                values, reuse=False, choice=chosen.config, source="tuned in this browser"),
+                job.warmup, job.repeats)
         return point_record(job.experiment, job.point, job.warmup, job.repeats)
 
 
@@ -156,7 +206,8 @@ def _job(job_id: str, exp: Experiment, point: Point, settings: experiments.Profi
     return {"id": job_id, "experiment": exp.name, "variant": point.variant,
             "point": point.key, "stages": stages, "frame": "frame" in exp.stages,
             "warmup": settings.warmup, "repeats": settings.repeats, "columns": columns,
-            "available": not reason, "reason": reason}
+            "available": not reason, "reason": reason,
+            "tuned": point.variant in TUNED_VARIANTS.get(exp.workload, ())}
 
 
 def known_columns(exp: Experiment, values: Mapping[str, Any]) -> dict[str, Any]:
@@ -186,9 +237,16 @@ def point_record(exp: Experiment, point: Point, warmup: int, repeats: int) -> di
     measures it, every repetition's ops (its fresh inputs, then its timed stages) recorded.
     A point the native run cannot finish (past the CFL bound, beyond the device) raises, as
     the harness gives it no time."""
+    return workload_record(lambda: catalog.make(exp.workload, point.variant, point.values),
+                           warmup, repeats)
+
+
+def workload_record(make: Callable[[], workloads.Workload], warmup: int,
+                    repeats: int) -> dict[str, Any]:
+    """The record of the workload ``make()`` builds, measured as :func:`point_record` says."""
     recorder = gl.Recorder()
     with gl.recording(recorder):
-        workload = catalog.make(exp.workload, point.variant, point.values)
+        workload = make()
     try:
         with gl.recording(recorder):
             harness.measure(workload, warmup, repeats, before=recorder.repetition)

@@ -87,3 +87,7 @@ HOST = ("the step control's check (every 16 steps and before a read-back) is op 
 #: The job a source may offer to show the fluid before any measured job: run untimed, never
 #: posted.
 PREVIEW = "preview"
+#: The experiment of the browser's own tuning: whole frames of one point under each
+#: combination of what WebGL2 runs (rows in OUT/data/tune.csv); a job marked ``tuned`` is
+#: recorded with the fastest (``/api/record?id=JOB&choice=TUNE_JOB``).
+TUNE = "tune"

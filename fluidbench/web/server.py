@@ -9,8 +9,9 @@ validated whole against the jobs it answers before any of it is written; rows ar
 :func:`fluidbench.bench.results.append`, under its lock.  A post that is retried after a lost
 answer (the same batch id) is stored once.
 
-The job source is the one thing outside: an object with ``jobs(profile)`` and ``record(job_id)``
-(:class:`JobSource`).  Every call to a source is made on one thread of the process, the same
+The job source is the one thing outside: an object with ``jobs(profile)`` and
+``record(job_id, choice)`` (:class:`JobSource`; a ``tuned`` job's record is asked for with the
+page's fastest tune job, ``GET /api/record?id=JOB&choice=TUNE_JOB``, and only such a job's).  Every call to a source is made on one thread of the process, the same
 for every server and every call, one call at a time (:func:`on_source_thread`): the GL context
 (:func:`fluidbench.gl.context`) is one per process and current on the thread that made it.
 """
@@ -38,7 +39,7 @@ from fluidbench.bench import results
 from fluidbench.errors import FluidbenchError, InputError, one_line
 from fluidbench.limits import MAX_CELLS, MAX_PARTICLES, MAX_SAMPLES
 from fluidbench.web.jobs import NativeJobs
-from fluidbench.web.record import PREVIEW
+from fluidbench.web.record import PREVIEW, TUNE
 
 STATIC = Path(__file__).resolve().parent / "static"
 
@@ -80,14 +81,18 @@ class JobSource(Protocol):
     ``point``), ``stages`` (those posted, in pipeline order), ``frame`` (the whole repetition
     is also posted as stage ``frame``), ``warmup``, ``repeats``, ``columns`` (CSV columns that
     describe the point: N, C, S, scene, query, ...), ``available`` and ``reason`` (why not,
-    when not), and optionally ``done``.  A job with id ``preview`` is shown, never posted.
-    ``record(job_id)`` is that job's record (:mod:`fluidbench.web.record`); it raises a
-    :class:`fluidbench.errors.FluidbenchError` for a point that cannot be recorded.
+    when not), and optionally ``done``, ``tuned`` (recorded with the page's own tuning:
+    the fastest of the jobs of experiment ``tune``) and, of a tune job, ``tune`` (its
+    combination, as the tuned jobs' rows name it).  A job with id ``preview`` is shown,
+    never posted.  ``record(job_id, choice)`` is that job's record
+    (:mod:`fluidbench.web.record`; ``choice``: for a tuned job, the id of that fastest tune
+    job); it raises a :class:`fluidbench.errors.FluidbenchError` for a point that cannot be
+    recorded.
     """
 
     def jobs(self, profile: str) -> list[dict[str, Any]]: ...
 
-    def record(self, job_id: str) -> dict[str, Any]: ...
+    def record(self, job_id: str, choice: str | None = None) -> dict[str, Any]: ...
 
 
 def native_source() -> JobSource:
@@ -137,7 +142,12 @@ def check_jobs(jobs: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
         if job["warmup"] < 0 or job["repeats"] < 1:
             raise ValueError(f"job {job['id']!r}: warmup {job['warmup']}, repeats "
                              f"{job['repeats']}")
-        out.append({**job, "done": bool(job.get("done", False))})
+        tuned = job.get("tuned", False)
+        if not isinstance(tuned, bool):
+            raise TypeError(f"job {k} ({job['id']!r}): tuned must be a bool")
+        out.append({**job, "done": bool(job.get("done", False)), "tuned": tuned})
+    if any(job["tuned"] for job in out) and not any(j["experiment"] == TUNE for j in out):
+        raise ValueError(f"a tuned job needs the {TUNE} jobs that choose for it")
     return out
 
 
@@ -245,7 +255,9 @@ class Server:
                 if key not in done:
                     path = results.csv_path(self.out, job["experiment"])
                     done[key] = results.measured_points(path, mine, self.profile, key[1], key[2])
-                job["done"] = job["done"] or job["point"] in done[key]
+                # the tuning runs every time: the tuned jobs that follow need its choice
+                job["done"] = job["experiment"] != TUNE and (job["done"]
+                                                             or job["point"] in done[key])
             noted: dict[str, set[str]] = {}  # points already posted without a time, and why
             for job in jobs:
                 if job["available"] or job["id"] == PREVIEW:
@@ -276,10 +288,23 @@ class Server:
                                   f"{self.out / 'data'}; serve with --device-label NAME "
                                   f"for this browser (for example {device + ' (WebGL2)'!r})")
 
-    def record(self, job_id: str) -> dict[str, Any]:
-        if not any(job["id"] == job_id for job in self.jobs):
+    def record(self, job_id: str, choice: str | None = None) -> dict[str, Any]:
+        """A job's record; ``choice``, for a tuned job (and only for one): the tune job the
+        page found fastest."""
+        job = next((job for job in self.jobs if job["id"] == job_id), None)
+        if job is None:
             raise BadRequest(404, f"no job {one_line(job_id[:100])!r}")
+        if job["tuned"] != (choice is not None):
+            raise BadRequest(400, f"record: job {job_id} is {'' if job['tuned'] else 'not '}"
+                                  f"recorded with the page's tuning: "
+                                  f"{'give' if job['tuned'] else 'no'} ?choice=TUNE_JOB")
+        if choice is not None and not any(j["id"] == choice and j["experiment"] == TUNE
+                                          for j in self.jobs):
+            raise BadRequest(400, f"record: choice {one_line(choice[:100])!r} is not a "
+                                  f"{TUNE} job")
         try:
+            if choice is not None:
+                return on_source_thread(self.source.record, job_id, choice)
             return on_source_thread(self.source.record, job_id)
         except FluidbenchError as exc:  # a point this pipeline cannot record: the page notes it
             raise BadRequest(422, f"job {job_id}: {one_line(str(exc))}") from None
@@ -524,7 +549,7 @@ class _Handler(http.server.BaseHTTPRequestHandler):
             job = _one(query, "id")
             if job is None:
                 raise BadRequest(400, "record: give ?id=JOB")
-            return _json(200, app.record(job))
+            return _json(200, app.record(job, _one(query, "choice")))
         if not path.startswith("/") or "/" in path[1:]:
             raise BadRequest(404, f"no such file: {one_line(path[:100])}")
         body, kind = app.page(path[1:])

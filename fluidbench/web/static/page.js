@@ -13,6 +13,7 @@ const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
 const token = document.querySelector('meta[name="fluidbench-token"]')?.content ?? "";
 const PREVIEW = "preview";
+const TUNE = "tune"; // the page's own tuning (record.py's TUNE): tuned jobs run its fastest
 const RETRIES = 5;
 // the finest step performance.now() takes in any browser: a stage below it is recorded at it
 const RESOLUTION_MS = 0.005;
@@ -25,7 +26,9 @@ const state = {
   rows: 0, batches: 0, failed: 0, overhead_ms: null, error: null,
   clock: "wall", clock_why: null, // the stages' clock and why (the GPU's where calibrated)
   half_rounding: null, // {channels: mode} of a float32 -> half-float texture copy here
+  tuned: null, // the fastest tune job here: {id, variant, config, ms}
 };
+const tuning = []; // every tune job measured here: {id, variant, config, ms (median frame)}
 const kept = new Map();
 let lastKept = null;
 window.fluidbench = {
@@ -191,8 +194,14 @@ async function runJob(executor, job, k, count, run) {
     summary = `not run: ${job.reason}`;
   } else {
     try {
-      rows = await measure(executor, job, run);
+      const choice = job.tuned ? chooseTuned(job) : null;
+      rows = await measure(executor, job, run, choice);
       summary = medians(job, rows);
+      if (job.experiment === TUNE) {
+        const frames = rows.filter((row) => row.stage === "frame").map((row) => row.ms);
+        tuning.push({ id: job.id, variant: job.variant, config: String(job.tune ?? job.variant),
+                      ms: median(frames) });
+      }
     } catch (error) {
       if (!(error instanceof JobError)) throw error;
       state.failed += 1;
@@ -214,9 +223,24 @@ async function runJob(executor, job, k, count, run) {
   say(`job ${k + 1}/${count} ${what}: ${summary}; ${plural(rows.length, "row")} stored`);
 }
 
-/** The job's warm-ups and timed repetitions: rows for every timed repetition's stages. */
-async function measure(executor, job, run) {
-  const record = await getRecord(job.id);
+/** The tune job whose frames were fastest here, for a tuned job (said once, when chosen). */
+function chooseTuned(job) {
+  if (!tuning.length) throw new JobError("no tuning ran on this device, so there is no best to run");
+  const fastest = tuning.reduce((a, b) => (b.ms < a.ms ? b : a));
+  if (state.tuned?.id !== fastest.id) {
+    state.tuned = fastest;
+    const text = `best here, as tuned in this browser: ${fastest.variant} (${fmt(fastest.ms)} ms `
+      + `a frame, the fastest of ${plural(tuning.length, "combination")})`;
+    show("tuned", `Tuned: ${text}.`);
+    say(text);
+  }
+  return fastest;
+}
+
+/** The job's warm-ups and timed repetitions: rows for every timed repetition's stages;
+ *  ``choice``: the tune job a tuned job's record is made with (its rows say so in config). */
+async function measure(executor, job, run, choice = null) {
+  const record = await getRecord(job.id, choice?.id);
   const total = job.warmup + job.repeats;
   if (record?.repetitions?.length !== total) {
     throw new RecordError(`job ${job.id}: its record has ${record?.repetitions?.length} `
@@ -235,6 +259,10 @@ async function measure(executor, job, run) {
     executor.setup();
     const base = baseRow(job, run);
     base.note = `executor overhead ${fmt(state.overhead_ms)} ms a pass`;
+    if (choice) {
+      base.config = [job.columns.config, `tuned in this browser: ${choice.config}`]
+        .filter(Boolean).join("; ").slice(0, 1000);
+    }
     const rows = [];
     for (let r = 0; r < total; r++) {
       state.repetition = r + 1;
@@ -317,8 +345,10 @@ async function getJSON(url) {
 
 /** A job's record; a point the native side cannot record (422) is the job's, not the page's,
  *  failure. */
-async function getRecord(id) {
-  const response = await fetch(`/api/record?id=${encodeURIComponent(id)}`, { cache: "no-store" });
+async function getRecord(id, choice = undefined) {
+  const query = `id=${encodeURIComponent(id)}`
+    + (choice === undefined ? "" : `&choice=${encodeURIComponent(choice)}`);
+  const response = await fetch(`/api/record?${query}`, { cache: "no-store" });
   const answer = await response.json().catch(() => ({}));
   if (response.status === 422) throw new JobError(`no record: ${answer.error}`);
   if (!response.ok) {

@@ -828,7 +828,7 @@ def _say_jobs(app: Any, profile: str) -> None:
         + (f" ({', '.join(notes)}: posted with a note)" if notes else "")
         + f"; rows go to {app.out / 'data'}")
     for config in sorted({str(job["columns"]["config"]) for job in jobs
-                          if "config" in job["columns"]}):
+                          if "config" in job["columns"] and job["experiment"] != records.TUNE}):
         say(f"every row's config: {config}")
 
 

@@ -22,7 +22,7 @@ _RAW_LIMITS = {
 #: not be a conformant GLES 3.2 device; the pipeline itself needs only what the note says.
 ES32_MINIMUMS: list[tuple[str, int, str]] = [
     ("GL_MAX_TEXTURE_SIZE", 2048, "arrays are 2048-texel-wide textures"),
-    ("GL_MAX_VERTEX_TEXTURE_IMAGE_UNITS", 16, "vertex passes read <= 5 textures"),
+    ("GL_MAX_VERTEX_TEXTURE_IMAGE_UNITS", 16, "vertex passes read <= 6 textures"),
     ("GL_MAX_TRANSFORM_FEEDBACK_SEPARATE_ATTRIBS", 4, "passes capture <= 3 separate outputs"),
     ("GL_MAX_TRANSFORM_FEEDBACK_INTERLEAVED_COMPONENTS", 64, "one pass captures <= 24 floats"),
     ("GL_MAX_GEOMETRY_OUTPUT_VERTICES", 256, "marching cubes emits <= 15 vertices a cell"),

@@ -162,21 +162,29 @@ def tune(scene: Scene, steps: int = 5, warmup: int = 2,
             progress(trials[-1])
         return trials[-1]
 
+    # every trial names the layout it ran: the scene's own until one is tried
+    layout = {k: v for k, v in layout_of(scene).items() if k in layouts}
+    if scene.surface.reuse > 0.0:
+        layout.pop("surface.bounds", None)  # field reuse never evaluates what bounds skip
     for config in combinations(knobs):
-        trial(config)
+        trial({**config, **layout})
     ran = [t for t in trials if not t.error]
     if not ran:
         raise InputError(f"tune: no combination ran on this device ({trials[0].error})")
     best = min(ran, key=lambda t: t.frame)
-    layout = {k: v for k, v in layout_of(scene).items() if k in layouts}
-    for knob, values in layouts.items():
-        for value in values:
-            if value != layout[knob]:
-                tried = trial({**best.config, **layout, knob: value})
+    for knob in layout:
+        for value in layouts[knob]:
+            if value != best.config[knob]:
+                # the fastest of many trials is a lucky one: the candidate is compared with
+                # the fastest timed again, beside it
+                again = trial(dict(best.config))
+                tried = trial({**best.config, knob: value})
+                if not again.error:
+                    best = again
                 if tried.frame < best.frame:
-                    best, layout = tried, {**layout, knob: value}
+                    best = tried
     return Tuning(gl.renderer(), __version__, scene.name, scene.n,
-                  scene.surface.samples, {**best.config, **layout}, trials,
+                  scene.surface.samples, dict(best.config), trials,
                   datetime.now(UTC).isoformat(timespec="seconds"))
 
 
@@ -216,8 +224,10 @@ def read_choice(path: Path, renderer: str, package: str) -> dict[str, str] | Non
         return None
     choice = raw.get("choice")
     known = {**KNOBS, **LAYOUTS}
-    if not isinstance(choice, dict) or set(choice) - set(known) or any(
-            choice[k] not in known[k] for k in choice):
+    # a file may lack the knobs added since it was written (the scene's value then), not
+    # the particle passes', the sort's and the mesh's
+    if not isinstance(choice, dict) or set(choice) - set(known) or not set(DEFAULT) - {
+            "surface.backend"} <= set(choice) or any(choice[k] not in known[k] for k in choice):
         warnings.warn(f"{path}: [choice] is not a choice of {', '.join(known)}; ignored",
                       stacklevel=2)
         return None

@@ -39,6 +39,8 @@ SMALLER = [
     (r"--size \d+x\d+", "--size 64x48"),
     (r"--profile (default|full)", "--profile quick"),
     (r"\bN=[\d,]+", "N=1024"),
+    (r"--particles \d+", "--particles 2000"),
+    (r"--samples \d+", "--samples 16"),
     (r"\$\{SLURM_ARRAY_TASK_ID\}", "0"),
 ]
 

@@ -24,19 +24,19 @@ def small_drop():
     return Scene.load("drop").scaled(800).with_values({"surface.samples": 12})
 
 
-def test_the_choice_is_the_fastest_frame_it_measured_and_every_stage_is_timed(ctx):
+def test_the_choice_is_the_fastest_combination_then_each_layout_beside_it(ctx):
     tuning = tune.tune(small_drop(), steps=2, warmup=1, knobs=SMALL)
     combos = tune.combinations(SMALL)
-    assert [t.config for t in tuning.trials[:len(combos)]] == combos
-    # then each layout's other value, one at a time, on the fastest so far
-    layouts = [t.config for t in tuning.trials[len(combos):]]
-    assert [{k: c[k] for k in tune.LAYOUTS} for c in layouts] == [
-        {"grid.keys": "morton", "surface.bounds": "domain"},
-        {"grid.keys": layouts[1]["grid.keys"], "surface.bounds": "fluid"}]
+    layout = {"grid.keys": "linear", "surface.bounds": "domain"}  # the scene's own
+    assert [t.config for t in tuning.trials[:len(combos)]] == [{**c, **layout} for c in combos]
+    # then each layout's other value on the fastest so far, beside it timed again
+    again, morton, again2, fluid = [t.config for t in tuning.trials[len(combos):]]
+    fastest = min(tuning.trials[:len(combos)], key=lambda t: t.frame)
+    assert again == fastest.config and morton == {**again, "grid.keys": "morton"}
+    assert again2["surface.bounds"] == "domain" and fluid == {**again2,
+                                                              "surface.bounds": "fluid"}
     assert all(not t.error and set(t.stages) == set(tune.STAGES) for t in tuning.trials)
-    fastest = min(tuning.trials, key=lambda t: t.frame)
-    assert {k: tuning.choice[k] for k in fastest.config} == fastest.config
-    assert set(tuning.choice) == set(SMALL) | set(tune.LAYOUTS)
+    assert tuning.choice in (again2, fluid) and set(tuning.choice) == set(SMALL) | set(layout)
     assert tuning.renderer == gl.renderer() and tuning.n == small_drop().n
     per_stage = tuning.fastest_per_stage()
     assert set(per_stage) == set(tune.STAGES)
@@ -74,6 +74,11 @@ def test_the_file_is_read_for_this_device_only(ctx, cache, recwarn):
         assert tune.best() == (tune.DEFAULT, "default")
     text = tune.to_toml(tuning).replace('"compact"', '"marching-squares"')
     cache.write_text(text)
+    with pytest.warns(UserWarning, match=r"\[choice\] is not a choice of"):
+        assert tune.best() == (tune.DEFAULT, "default")
+    # a choice without the sort (a file of layouts alone) is no choice either
+    partial = tune.Tuning(gl.renderer(), __version__, "drop", 800, 12, {"grid.keys": "morton"})
+    tune.write(partial, cache)
     with pytest.warns(UserWarning, match=r"\[choice\] is not a choice of"):
         assert tune.best() == (tune.DEFAULT, "default")
 

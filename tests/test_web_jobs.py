@@ -72,6 +72,19 @@ def test_every_browser_experiment_is_listed_with_what_the_page_needs():
     assert {"N", "C", "scene", "query", "h", "neighbours", "coverage"} <= set(update["columns"])
 
 
+def test_the_page_tunes_at_the_first_frame_point_it_can_run_or_its_best_says_why_not():
+    listed = jobs.NativeJobs(["frame"], {"N": [100000, 2048], "S": 16}).jobs("default")[1:]
+    tuning = [j for j in listed if j["experiment"] == jobs.TUNE]
+    assert len(tuning) == 4 and {j["columns"]["N"] for j in tuning} == {2000}
+    assert all(j["available"] and not j["tuned"] for j in tuning)
+    best = {j["columns"]["N"]: j for j in listed if j["variant"] == "best"}
+    assert best[2000]["available"] and not best[100000]["available"]
+    alone = jobs.NativeJobs(["frame"], {"N": [100000], "S": 16}).jobs("default")[1:]
+    assert not any(j["experiment"] == jobs.TUNE for j in alone)
+    (best,) = [j for j in alone if j["variant"] == "best"]
+    assert not best["available"] and "past this profile's browser cap" in best["reason"]
+
+
 def test_a_capped_profile_lists_the_points_past_its_cap_with_the_cap():
     cap = jobs.BROWSER_CAPS["default"]
     listed = jobs.NativeJobs(["sorting", "marching_cubes", "incremental_sort"]).jobs(
@@ -332,6 +345,11 @@ def test_serve_headless_runs_every_browser_job_from_the_native_pipeline(served):
         webgl2 = jobs.WEBGL2_VARIANTS[experiments.load(name).workload]
         assert set(timed["variant"]) == set(webgl2)
         assert (timed["ms"] > 0).all()
+    # the rows of half storage say how this browser rounded into half floats
+    frame = results.read_one(results.csv_path(out, "frame"))
+    half = frame["variant"] == "report-f16"
+    assert frame[half]["note"].str.contains("half floats round here: 1 channel nearest").all()
+    assert not frame[~half]["note"].fillna("").str.contains("half floats").any()
 
 
 @needs_browser

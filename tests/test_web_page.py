@@ -283,6 +283,22 @@ def test_resume_skips_what_this_device_measured(page, tmp_path):
     assert len(results.read_one(out / "data" / "sorting.csv")) == 3
 
 
+def test_resume_runs_the_tuning_again_only_with_the_jobs_that_run_its_choice(page, tmp_path):
+    out = tmp_path / "out"
+    with Server(FakeJobs(web_fakes.tuned_jobs()), out, "quick", port=0) as app:
+        assert open_page(page, app)["phase"] == "done"
+
+    def done():
+        with Server(FakeJobs(web_fakes.tuned_jobs()), out, "quick", port=0,
+                    resume=True) as app:
+            return {job["id"]: job["done"] for job in app.job_list("SwiftShader")["jobs"]}
+
+    assert done() == {"tune.0": True, "tune.1": True, "best": True}
+    # without the best rows, the tuning is measured again beside them: one run
+    (out / "data" / "frame.csv").unlink()
+    assert done() == {"tune.0": False, "tune.1": False, "best": False}
+
+
 def serve(tmp_path, fake, *args):
     return subprocess.run(web_fakes.serve_argv(fake, "--port", "0", *args), capture_output=True,
                           text=True, timeout=180, cwd=tmp_path)

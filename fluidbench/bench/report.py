@@ -302,27 +302,42 @@ def frame_section(ctx: Context) -> str | None:
         "accuracy section).", "",
         "![frame](figures/frame.png)", "",
         markdown_table(["device", "variant", "N", "S", *(f"{s} ms" for s in stages),
-                        "sum ms", "frame ms"], body), *chosen, *browser_tuning(ctx.of(TUNE))])
+                        "sum ms", "frame ms"], body), *chosen,
+        *browser_tuning(ctx.of(TUNE), rows)])
 
 
-def browser_tuning(rows: pd.DataFrame) -> list[str]:
-    """A browser's own tuning: each combination's median frame per device, the fastest
-    marked (what its ``best`` rows ran)."""
-    table = summary(rows, "frame", ["N", "S"])
+#: What the page's best rows say in config before the combination they ran.
+TUNED_HERE = "tuned in this browser: "
+
+
+def browser_tuning(rows: pd.DataFrame, frame: pd.DataFrame) -> list[str]:
+    """A browser's own tuning: each combination's median frame per device, profile and
+    point, the one that device's ``best`` rows ran (the fastest when it chose) marked."""
+    table = summary(rows, "frame", ["N", "S", "profile", "config"])
     if table.empty:
         return []
+    ran = frame[(frame["variant"] == "best") & frame["config"].notna()]
+    chosen = {(str(r.device), str(r.profile), str(r.config).split(TUNED_HERE)[-1])
+              for r in ran.itertuples() if TUNED_HERE in str(r.config)}
+    table = table.assign(at=table["point"].str.replace(r"^variant=\S+ ", "", regex=True))
     body = []
-    for device, mine in table.groupby(table["device"].astype(str)):
+    for _, mine in table.groupby([table["device"].astype(str), "profile", "at"]):
         fastest = mine["median"].min()
-        body += [[device, r["variant"], r["N"], r["S"], _ms(r["median"]),
-                  "**fastest**" if r["median"] == fastest else ""]
-                 for _, r in mine.sort_values("median").iterrows()]
+        for _, r in mine.sort_values("median").iterrows():
+            combination = str(r["config"]).split("; ")[-1]
+            marks = ["fastest"] if r["median"] == fastest else []
+            if (str(r["device"]), str(r["profile"]), combination) in chosen:
+                marks.append("best ran it")
+            body.append([r["device"], r["profile"], r["variant"], r["N"], r["S"],
+                         _ms(r["median"]), ", ".join(marks)])
     return ["", "### A browser's own tuning", "",
             "The page times whole frames of the frame experiment's first point under every "
             "combination of what WebGL2 runs (one implementation of each stage, both cell-key "
             "orders and both field bounds: the same results to float32 rounding), and its "
-            "`best` rows run the fastest (experiment `tune`).", "",
-            markdown_table(["device", "keys+bounds", "N", "S", "frame ms", ""], body)]
+            "`best` rows run the fastest of that run (experiment `tune`; the newest run of "
+            "each).", "",
+            markdown_table(["device", "profile", "keys+bounds", "N", "S", "frame ms", ""],
+                           body)]
 
 
 def could_have_had(ctx: Context) -> str | None:

@@ -129,18 +129,29 @@ class NativeJobs:
             settings = exp.profiles[profile]
             overrides = {k: v for k, v in self.overrides.items() if k in exp.family.params}
             points = exp.points(profile, overrides)
-            if name == "frame":
-                listed += self._tune_jobs(exp, points[0], settings, profile)
+            tuning = self._tune_jobs(exp, points, settings, profile) if name == "frame" else []
+            listed += tuning
             for k, point in enumerate(points):
                 job_id = f"{exp.name}.{k}"
                 self._jobs[job_id] = _Job(exp, point, settings.warmup, settings.repeats)
-                listed.append(_job(job_id, exp, point, settings, profile))
+                job = _job(job_id, exp, point, settings, profile)
+                if job["tuned"] and job["available"] and not tuning:
+                    job.update(available=False, reason="no point of the frame experiment "
+                               "within this profile's browser cap to tune the page at")
+                listed.append(job)
         return listed
 
-    def _tune_jobs(self, frame: Experiment, point: Point, settings: experiments.Profile,
-                   profile: str) -> list[dict[str, Any]]:
-        """The browser's tuning: the frame experiment's first point under every combination
-        of what WebGL2 runs, each a job of experiment ``tune``."""
+    def _tune_jobs(self, frame: Experiment, points: Sequence[Point],
+                   settings: experiments.Profile, profile: str) -> list[dict[str, Any]]:
+        """The browser's tuning: the frame experiment's first point the page can run (the
+        report's pipeline there), under every combination of what WebGL2 runs, each a job
+        of experiment ``tune``; none where no point can run."""
+        # the report's own pipeline (every experiment lists its own method first)
+        runnable = (dataclasses.replace(p, variant=frame.variants[0]) for p in points)
+        point = next((p for p in runnable
+                      if _job("", frame, p, settings, profile)["available"]), None)
+        if point is None:
+            return []
         knobs = tune.webgl2_knobs()
         varied = [knob for knob, values in knobs.items() if len(values) > 1]
         listed = []

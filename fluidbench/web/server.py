@@ -255,9 +255,7 @@ class Server:
                 if key not in done:
                     path = results.csv_path(self.out, job["experiment"])
                     done[key] = results.measured_points(path, mine, self.profile, key[1], key[2])
-                # the tuning runs every time: the tuned jobs that follow need its choice
-                job["done"] = job["experiment"] != TUNE and (job["done"]
-                                                             or job["point"] in done[key])
+                job["done"] = job["done"] or job["point"] in done[key]
             noted: dict[str, set[str]] = {}  # points already posted without a time, and why
             for job in jobs:
                 if job["available"] or job["id"] == PREVIEW:
@@ -266,6 +264,13 @@ class Server:
                 if name not in noted:
                     noted[name] = self._noted_points(name, mine)
                 job["done"] = job["done"] or job["point"] in noted[name]
+            # the tuning and the jobs that run its choice are one run: both are skipped once
+            # every tuned job is measured, or all of them are measured again
+            tuned = [job for job in jobs if job["tuned"] and job["available"]]
+            again = not all(job["done"] for job in tuned)
+            for job in jobs:
+                if job["experiment"] == TUNE or job in tuned:
+                    job["done"] = not again
         return {"profile": self.profile, "device_label": self.device_label,
                 "resume": self.resume, "commit": self.commit, "jobs": jobs}
 

@@ -97,8 +97,8 @@ def best_values() -> dict[str, Any]:
     from fluidbench import tune
 
     choice, _ = tune.best()
-    return {"grid.query": "cell27", "grid.sort": choice["grid.sort"],
-            "backend": choice["backend"]}
+    step = {k: v for k, v in choice.items() if k in ("grid.sort", "backend", "grid.keys")}
+    return {"grid.query": "cell27", **step}
 
 
 class SimulationStep:

@@ -67,8 +67,9 @@ export function shortfall(gl) {
     ["MAX_TEXTURE_SIZE", 2048],
     // the force pass writes position, velocity and the clock's inputs as separate outputs
     ["MAX_TRANSFORM_FEEDBACK_SEPARATE_ATTRIBS", 3],
-    // the neighbour passes read keys, cell starts, positions, velocities and densities
-    ["MAX_VERTEX_TEXTURE_IMAGE_UNITS", 5],
+    // the force pass reads cell starts, positions, velocities and densities, and in half
+    // storage the float32 positions and velocities of its own particle too
+    ["MAX_VERTEX_TEXTURE_IMAGE_UNITS", 6],
   ];
   for (const [limit, minimum] of needs) {
     const value = gl.getParameter(gl[limit]);
@@ -550,6 +551,9 @@ export class Executor {
       let texture;
       if (input && "array" in input) {
         const array = this.array(input.array, `${where}.inputs.${name}`);
+        if (input.exact !== undefined && typeof input.exact !== "boolean") {
+          throw new RecordError(`${where}: input ${name}'s exact ${JSON.stringify(input.exact)}`);
+        }
         texture = input.exact ? array.exactTexture : array.texture;
         if (!texture) throw new RecordError(`${where}: input ${name} reads ${array.label}'s float32 texture, which it has not`);
       } else if (input && "texture" in input) texture = this.textureOf(input.texture, `${where}.inputs.${name}`).texture;
@@ -697,7 +701,8 @@ export class Executor {
     const fence = this.fencePrograms[array.dtype];
     gl.useProgram(fence.program);
     gl.activeTexture(gl.TEXTURE0);
-    gl.bindTexture(gl.TEXTURE_2D, array.texture);
+    // the texture the copy filled last (copy() fills a half texture's float32 twin second)
+    gl.bindTexture(gl.TEXTURE_2D, array.exactTexture ?? array.texture);
     gl.uniform1i(fence.location, 0);
     gl.enable(gl.RASTERIZER_DISCARD);
     gl.bindTransformFeedback(gl.TRANSFORM_FEEDBACK, this.fenceFeedback);
@@ -828,7 +833,7 @@ export class Executor {
     return out;
   }
 
-  /** Every GL object of the loaded record deleted (the executor's own sync point stays). */
+  /** An array's buffer and its textures deleted. */
   deleteArray(array) {
     const gl = this.gl;
     gl.deleteBuffer(array.buffer);
@@ -890,6 +895,7 @@ export class Executor {
     return modes;
   }
 
+  /** Every GL object of the loaded record deleted (the executor's own sync point stays). */
   release() {
     const gl = this.gl;
     if (this.record === null) return;

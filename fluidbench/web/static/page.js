@@ -107,10 +107,16 @@ async function start() {
   const run = newRunId();
   try {
     const executor = new Executor(gl);
-    // how this device fills half-float textures (gpu.storage = "f16" jobs round so)
-    state.half_rounding = executor.halfRounding();
-    say(`half floats round: ${Object.entries(state.half_rounding)
-      .map(([c, mode]) => `${c} channel${c > 1 ? "s" : ""} ${mode}`).join(", ")}`);
+    // how this device fills half-float textures (gpu.storage = "f16" jobs round so, and
+    // their rows say so); a probe that cannot run here leaves the other jobs to run
+    try {
+      state.half_rounding = executor.halfRounding();
+    } catch (error) {
+      if (!(error instanceof JobError)) throw error;
+      state.half_rounding = { 1: "unknown", 2: "unknown", 4: "unknown" };
+      say(`half floats: the rounding probe does not run here (${error.message})`);
+    }
+    say(`half floats round: ${halfRoundingText()}`);
     state.overhead_ms = measureOverhead(executor);
     show("overhead", `Executor overhead: ${fmt(state.overhead_ms)} ms a pass (a one-element `
                      + "pass, its copy and a sync point, timed alone; median of 40).");
@@ -223,6 +229,11 @@ async function runJob(executor, job, k, count, run) {
   say(`job ${k + 1}/${count} ${what}: ${summary}; ${plural(rows.length, "row")} stored`);
 }
 
+function halfRoundingText() {
+  return Object.entries(state.half_rounding)
+    .map(([c, mode]) => `${c} channel${c > 1 ? "s" : ""} ${mode}`).join(", ");
+}
+
 /** The tune job whose frames were fastest here, for a tuned job (said once, when chosen). */
 function chooseTuned(job) {
   if (!tuning.length) throw new JobError("no tuning ran on this device, so there is no best to run");
@@ -259,6 +270,9 @@ async function measure(executor, job, run, choice = null) {
     executor.setup();
     const base = baseRow(job, run);
     base.note = `executor overhead ${fmt(state.overhead_ms)} ms a pass`;
+    if (record.arrays.some((array) => array.storage === "f16")) {
+      base.note += `; half floats round here: ${halfRoundingText()}`;
+    }
     if (choice) {
       base.config = [job.columns.config, `tuned in this browser: ${choice.config}`]
         .filter(Boolean).join("; ").slice(0, 1000);

@@ -489,3 +489,13 @@ def test_best_is_judged_stage_by_stage_against_the_report():
     (outcome,) = targets.best_every_stage(frame(2.0, 60.0))
     assert outcome.status == "**not met**" and "x1.2" in outcome.measured
     assert targets.best_every_stage(frame(2.0, 30.0).iloc[0:0]) == []
+    # slower only where best's repetitions are, beyond both runs' spread
+    noisy = _timed_rows("frame", "field", {("report", 16000, 64): [45.0, 50.0, 55.0],
+                                           ("best", 16000, 64): [48.0, 52.0, 58.0]})
+    (outcome,) = targets.best_every_stage(noisy)
+    assert outcome.status == "met" and "x1.04 of its time" in outcome.measured
+    assert "within both runs' spread" in outcome.measured
+    apart = _timed_rows("frame", "field", {("report", 16000, 64): [45.0, 50.0, 55.0],
+                                           ("best", 16000, 64): [58.0, 60.0, 62.0]})
+    (outcome,) = targets.best_every_stage(apart)
+    assert outcome.status == "**not met**" and "beyond both runs' spread" in outcome.measured

@@ -108,24 +108,33 @@ def frame(rows: pd.DataFrame) -> list[Outcome]:
 
 def best_every_stage(rows: pd.DataFrame) -> list[Outcome]:
     """``best`` against the report's method stage by stage, at every frame point both
-    measured on a device: the slowest stage of best, relative to the report's."""
+    measured on a device: the slowest stage of best, relative to the report's.  A stage is
+    slower only where best's repetitions are: its first quartile above the report's third
+    (a difference inside both runs' spread is no difference, as where a browser's best runs
+    the report's very passes)."""
     out = []
     timed = rows[rows["ms"].notna() & rows["variant"].isin(["best", "report"])]
     stages = [s for s in PIPELINE if s in set(timed["stage"])]
     for device, mine in timed.groupby(timed["device"].astype(str)):
-        worst: tuple[float, str] | None = None
+        worst: tuple[float, str, bool] | None = None
+        slower = False
         for stage in stages:
-            table = summary(mine, stage, ["N", "S"])
-            wide = table.pivot_table(index=["N", "S"], columns="variant", values="median")
-            if not {"best", "report"} <= set(wide.columns):
+            table = summary(mine, stage, ["N", "S"]).set_index(["variant", "N", "S"])
+            if not {"best", "report"} <= set(table.index.get_level_values("variant")):
                 continue
-            for (n, samples), ratio in (wide["best"] / wide["report"]).dropna().items():
+            best, report = table.loc["best"], table.loc["report"]
+            for key in best.index.intersection(report.index):
+                ratio = float(best.loc[key, "median"] / report.loc[key, "median"])
+                apart = bool(best.loc[key, "q1"] > report.loc[key, "q3"])
+                slower = slower or apart
                 if worst is None or ratio > worst[0]:
-                    worst = (float(ratio), f"{stage} at N = {int(n)}, S = {int(samples)}")
+                    worst = (ratio, f"{stage} at N = {int(key[0])}, S = {int(key[1])}", apart)
         if worst is not None:
+            spread = ("" if worst[0] <= 1.0 else ", beyond both runs' spread" if worst[2]
+                      else ", within both runs' spread")
             out.append(Outcome(device, f"best's slowest stage against the report's: "
-                               f"x{worst[0]:.3g} of its time ({worst[1]})",
-                               MET if worst[0] <= 1.0 else NOT_MET))
+                               f"x{worst[0]:.3g} of its time ({worst[1]}{spread})",
+                               NOT_MET if slower else MET))
     return out
 
 
@@ -171,8 +180,9 @@ TARGETS: list[tuple[str, str, str, Callable[[pd.DataFrame], list[Outcome]], str]
      "report's 10 frames a second into 30", "frame", frame, _NO_ROWS),
     ("best no slower than the report's method in any stage, every frame point",
      "best is what this device's measurement chose; a stage where it loses to the report's "
-     "own pass means the choice is wrong for that stage on this device (the choice is one for "
-     "the whole frame)", "frame", best_every_stage, _NO_ROWS),
+     "own pass means the choice is wrong for that stage on this device (slower: best's "
+     "repetitions above the report's, first quartile over third)", "frame", best_every_stage,
+     _NO_ROWS),
     ("best 64K step no slower than SPlisHSPlasH WCSPH, same machine",
      "SPlisHSPlasH is the reference SPH library (multi-threaded C++ on the CPU): a GPU pipeline "
      "slower than it on the same machine gives no reason to use it", "peers_step",

@@ -98,6 +98,9 @@ class Simulation:
         check_capacity(self.n, self.spec.n_keys)
         defines = kernels.shader_defines(scene)
         backend = registry.BACKENDS[scene.backend]
+        # the spatial index (keys, sort, reorder, index) on [grid] backend, the particle
+        # passes on the scene's: each reads what the other wrote (both keep textures in step)
+        grid = registry.BACKENDS[scene.grid.backend]
         surface = scene.surface if upto != "force" else None
         fluid_bounds = surface is not None and surface.bounds == "fluid" and surface.reuse == 0
         self.walls_touched = scene.sph.walls == "touched"
@@ -106,9 +109,9 @@ class Simulation:
                              else None)
         self.gpu = allocate_state(scene, self.spec.n_keys, backend.neighbour_list,
                                   self.fluid_bounds is not None)
-        self.cell_keys = backend.keys(scene, defines)
+        self.cell_keys = grid.keys(scene, defines)
         self.sorter = registry.sort_stage(scene, defines)
-        self.reorder = backend.reorder(scene, defines)
+        self.reorder = grid.reorder(scene, defines)
         self.index = registry.index_stage(scene, self.sorter)
         # the density and force passes for each mask of walls the fluid can reach (WALLS)
         self._wall_stages: dict[int, tuple[object, object]] = {}

@@ -192,15 +192,15 @@ PROFILES = _table(
 
 
 def sort_stage(scene: Scene, defines: Mapping[str, object]) -> Stage:
-    """The scene's ``[grid] sort`` on its backend."""
-    return SORTS[scene.grid.sort].on(scene.backend)(scene, defines)
+    """The scene's ``[grid] sort`` on ``[grid] backend`` (the scene's unless given)."""
+    return SORTS[scene.grid.sort].on(scene.grid.backend)(scene, defines)
 
 
 def index_stage(scene: Scene, sort: Stage) -> Stage:
     """The index after ``sort``: only a texture copy where the sort wrote it."""
     if getattr(sort, "writes_cell_start", False):
         return CellStartOfSort(scene)
-    return BACKENDS[scene.backend].index(scene)
+    return BACKENDS[scene.grid.backend].index(scene)
 
 
 def field_stage(scene: Scene, defines: Mapping[str, object]) -> Stage:

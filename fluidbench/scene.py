@@ -103,6 +103,7 @@ class Grid:
     query: str
     keys: str
     sort: str
+    backend: str = "vertex"  # the keys, sort, reorder and index: the scene's unless given
 
 
 @dataclass(frozen=True)
@@ -363,7 +364,8 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
         cells = (c, c, c)
     grid = Grid(cells=cells, query=g.choice("query", names(registry.QUERIES), "corner8"),  # type: ignore[arg-type]
                 keys=g.choice("keys", names(registry.KEYS), "linear"),
-                sort=g.choice("sort", names(registry.SORTS), "bitonic"))
+                sort=g.choice("sort", names(registry.SORTS), "bitonic"),
+                backend=g.choice("backend", names(registry.BACKENDS), backend))
     g.finish()
 
     boxes, positions, velocities, spacings = [], [], [], []
@@ -470,7 +472,7 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
     gpu = Gpu(precision=q.choice("precision", names(registry.PRECISIONS), "highp"),
               storage=q.choice("storage", names(registry.STORAGES), "f32"))
     if gpu.storage == "f16":
-        _check_half_storage(q, backend, domain, sph, surface)
+        _check_half_storage(q, backend, grid, domain, sph, surface)
     q.finish()
 
     c = top.table("camera")
@@ -565,13 +567,17 @@ def half_position_step(domain: Domain) -> float:
     return 2.0 ** math.floor(math.log2(top)) * HALF_STEP
 
 
-def _check_half_storage(q: Table, backend: str, domain: Domain, sph: SPH,
+def _check_half_storage(q: Table, backend: str, grid: Grid, domain: Domain, sph: SPH,
                         surface: Surface | None) -> None:
     """``storage = "f16"``: the arrays the passes gather are half-float textures, which only
     the vertex passes read; a scene half floats cannot represent is refused."""
     if backend != "vertex":
         raise q.fail("storage", f'= "f16" needs backend = "vertex", got {backend!r} (the '
                      "compute twins read float32 storage buffers and rgba32f images)")
+    if grid.backend != "vertex":
+        raise q.fail("storage", f'= "f16" needs grid.backend = "vertex", got '
+                     f"{grid.backend!r} (the compute keys and reorder read float32 storage "
+                     "buffers)")
     if surface is not None and surface.backend != "vertex":
         raise q.fail("storage", f'= "f16" needs surface.backend = "vertex", got '
                      f"{surface.backend!r} (the compute field reads float32 storage buffers)")

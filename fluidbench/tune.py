@@ -8,8 +8,9 @@ host's answer.  :func:`tune` times the whole frames of every combination of the 
 a short run of a scene (each stage timed, medians after warm-up), then tries each of the
 :data:`LAYOUTS` one at a time on the fastest, and keeps the combination of the fastest frame.
 Every knob is an implementation choice that gives the same result to float32 rounding (the
-same sorted pairs, the same field, the same triangles): the tuner never trades accuracy.  Settings that do (the query, field reuse's tolerance, the time step) are the
-user's, in the scene, and stay as given.
+same sorted pairs, the same field, the same triangles): the tuner never trades accuracy.
+Settings that do (the query, field reuse's tolerance, the time step) are the user's, in the
+scene, and stay as given.
 
 The choice is stored per renderer and package version in the user's cache
 (``$XDG_CACHE_HOME/fluidbench/tuned.toml``), or in a file of one's own (``--out``), and read by
@@ -40,6 +41,8 @@ from fluidbench.tables import to_toml as toml_text
 #: The knobs the tuner turns, each over implementations that compute the same thing.
 KNOBS: dict[str, tuple[str, ...]] = {
     "backend": ("vertex", "compute"),
+    # the spatial index's own backend (keys, sort, reorder, index), apart from the particles'
+    "grid.backend": ("vertex", "compute"),
     "grid.sort": ("bitonic", "counting", "incremental"),
     "surface.method": ("classic", "geometry", "compact"),
     # the field's own backend: which is faster differs by host apart from the particle passes'
@@ -47,8 +50,8 @@ KNOBS: dict[str, tuple[str, ...]] = {
 }
 #: The fixed choice where no tuning exists for this device (the fastest on the first host
 #: measured: compute backend, counting sort, compacted marching cubes, the compute field).
-DEFAULT = {"backend": "compute", "grid.sort": "counting", "surface.method": "compact",
-           "surface.backend": "compute"}
+DEFAULT = {"backend": "compute", "grid.backend": "compute", "grid.sort": "counting",
+           "surface.method": "compact", "surface.backend": "compute"}
 #: Knobs that lay out the same work differently rather than choose an implementation (the
 #: particles' order, the samples the field skips), tried one at a time on the fastest
 #: combination of KNOBS: crossing them too would quadruple the trials, and what they change
@@ -59,7 +62,8 @@ LAYOUTS: dict[str, tuple[str, ...]] = {
 }
 STAGES = ("sort", "index", "density", "force", "field", "mesh", "render")
 #: Where each knob's names live in the registry (which says what a browser's WebGL2 runs).
-_TABLES = {"backend": registry.BACKENDS, "grid.sort": registry.SORTS,
+_TABLES = {"backend": registry.BACKENDS, "grid.backend": registry.BACKENDS,
+           "grid.sort": registry.SORTS,
            "surface.method": registry.MESH_METHODS, "surface.backend": registry.BACKENDS,
            "grid.keys": registry.KEYS, "surface.bounds": registry.SURFACE_BOUNDS}
 
@@ -227,7 +231,8 @@ def read_choice(path: Path, renderer: str, package: str) -> dict[str, str] | Non
     # a file may lack the knobs added since it was written (the scene's value then), not
     # the particle passes', the sort's and the mesh's
     if not isinstance(choice, dict) or set(choice) - set(known) or not set(DEFAULT) - {
-            "surface.backend"} <= set(choice) or any(choice[k] not in known[k] for k in choice):
+            "grid.backend", "surface.backend"} <= set(choice) or any(
+            choice[k] not in known[k] for k in choice):
         warnings.warn(f"{path}: [choice] is not a choice of {', '.join(known)}; ignored",
                       stacklevel=2)
         return None

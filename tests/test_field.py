@@ -97,7 +97,8 @@ def test_pipeline_field_matches_reference_after_steps(ctx):
 
 
 @pytest.mark.parametrize("backend, field_backend, bounds", [
-    ("compute", "vertex", "fluid"), ("vertex", "compute", "fluid"), ("compute", "vertex", "domain")])
+    ("compute", "vertex", "fluid"), ("vertex", "compute", "fluid"),
+    ("compute", "vertex", "domain")])
 def test_the_field_on_the_other_backend_reads_what_the_particle_passes_wrote(
         ctx, backend, field_backend, bounds):
     """[surface] backend apart from the scene's: the field's passes read the positions, the

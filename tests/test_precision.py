@@ -200,6 +200,7 @@ def test_mediump_surface_stays_within_fp16_of_highp(ctx):
 @pytest.mark.parametrize("overrides, message", [
     ({"backend": "compute"}, r'gpu.storage = "f16" needs backend = "vertex"'),
     ({"surface": {"samples": 16, "reuse": 0.1}}, r"needs surface.reuse = 0"),
+    ({"grid.backend": "compute"}, r'gpu.storage = "f16" needs grid.backend = "vertex"'),
     ({"surface": {"samples": 16, "backend": "compute"}},
      r'gpu.storage = "f16" needs surface.backend = "vertex"'),
     ({"domain.max": [40.0, 1.0, 1.0]}, r"gpu.storage.*steps of 0.0312, coarser than a tenth "

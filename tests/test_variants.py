@@ -2,6 +2,7 @@
 counting and incremental sorts, the compute-shader backend, Z-order keys."""
 
 import dataclasses
+import itertools
 
 import numpy as np
 import pytest
@@ -256,7 +257,9 @@ def test_pipeline_variant_step_matches_reference(ctx, rng, backend, sort, keys):
 @pytest.mark.parametrize("sort", ["bitonic", "counting", "incremental"])
 def test_variants_follow_the_report_pipeline_for_many_steps(ctx, sort):
     """Every sort and backend gives the report's pipeline's trajectory (same order of
-    summation: the sorts agree pair for pair), over steps where particles change cells."""
+    summation: the sorts agree pair for pair), over steps where particles change cells; so
+    does the spatial index on the other backend than the particle passes ([grid] backend),
+    each reading what the other wrote."""
     raw = scene_dict(**{"fluid": [{"min": [0.2, 0.3, 0.2], "max": [0.6, 0.7, 0.6],
                                    "spacing": 0.03, "velocity": [0.5, -1.0, 0.3]}],
                         "sph.dt": 1e-3})
@@ -264,11 +267,14 @@ def test_variants_follow_the_report_pipeline_for_many_steps(ctx, sort):
     with Simulation(scene) as reference:
         reference.step(30)
         want = reference.state()
-    for backend in ("vertex", "compute"):
-        with Simulation(Scene.from_dict({**raw, "backend": backend,
-                                         "grid": {**raw["grid"], "sort": sort}})) as sim:
+    for backend, grid in itertools.product(("vertex", "compute"), repeat=2):
+        mine = Scene.from_dict({**raw, "backend": backend,
+                                "grid": {**raw["grid"], "sort": sort, "backend": grid}})
+        assert (mine.backend, mine.grid.backend) == (backend, grid)
+        with Simulation(mine) as sim:
             sim.step(30)
             got = sim.state()
+            assert type(sim.reorder).__name__.endswith("Compute") == (grid == "compute")
         for key in want:  # the same sums in the same order: the same bits
             np.testing.assert_array_equal(got[key], want[key])
 

@@ -48,8 +48,9 @@ Ops (each an object with ``"op"``):
               {"array": i, "exact": true} | {"texture": t}}, "outputs": [i, ...],
               "uniforms": {"u_k": ["int", 4]}}``:
               rasteriser off, each input's texture (``exact``: the array's float32 one)
-              on a unit and its sampler uniform set to that unit, uniforms set, the outputs' buffers bound as transform-feedback
-              buffers (separate: one each, in order; interleaved: the first), then
+              on a unit and its sampler uniform set to that unit, uniforms set, the
+              outputs' buffers bound as transform-feedback buffers (separate: one each,
+              in order; interleaved: the first), then
               ``drawArrays(POINTS, 0, count)``.
 ``sync``      ``{"array": i}``: the array's buffer copied into its texture (a pixel-unpack
               copy; into both, where it has an exact one), as after every pass that wrote it.

@@ -11,8 +11,9 @@ answer (the same batch id) is stored once.
 
 The job source is the one thing outside: an object with ``jobs(profile)`` and
 ``record(job_id, choice)`` (:class:`JobSource`; a ``tuned`` job's record is asked for with the
-page's fastest tune job, ``GET /api/record?id=JOB&choice=TUNE_JOB``, and only such a job's).  Every call to a source is made on one thread of the process, the same
-for every server and every call, one call at a time (:func:`on_source_thread`): the GL context
+page's fastest tune job, ``GET /api/record?id=JOB&choice=TUNE_JOB``, and only such a
+job's).  Every call to a source is made on one thread of the process, the same for every
+server and every call, one call at a time (:func:`on_source_thread`): the GL context
 (:func:`fluidbench.gl.context`) is one per process and current on the thread that made it.
 """
 

@@ -97,7 +97,8 @@ def best_values() -> dict[str, Any]:
     from fluidbench import tune
 
     choice, _ = tune.best()
-    step = {k: v for k, v in choice.items() if k in ("grid.sort", "backend", "grid.keys")}
+    step = {k: v for k, v in choice.items()
+            if k in ("grid.sort", "grid.backend", "backend", "grid.keys")}
     return {"grid.query": "cell27", **step}
 
 

@@ -163,6 +163,10 @@ def test_a_tuned_jobs_record_takes_the_tune_job_it_runs_and_no_other_does(tmp_pa
         assert [c for c in source.calls if c[0] == "record"] == [("record", "best", "tune.1")]
     with pytest.raises(ValueError, match="a tuned job needs the tune jobs"):
         check_jobs(web_fakes.tuned_jobs()[2:])
+    # one that cannot run here (past a browser cap, say) needs no tuning
+    (unavailable,) = web_fakes.tuned_jobs()[2:]
+    unavailable.update(available=False, reason="past this profile's browser cap")
+    assert check_jobs([unavailable])[0]["tuned"]
 
 
 def test_the_source_is_called_from_one_thread(tmp_path):

@@ -134,11 +134,7 @@ class NativeJobs:
             for k, point in enumerate(points):
                 job_id = f"{exp.name}.{k}"
                 self._jobs[job_id] = _Job(exp, point, settings.warmup, settings.repeats)
-                job = _job(job_id, exp, point, settings, profile)
-                if job["tuned"] and job["available"] and not tuning:
-                    job.update(available=False, reason="no point of the frame experiment "
-                               "within this profile's browser cap to tune the page at")
-                listed.append(job)
+                listed.append(_job(job_id, exp, point, settings, profile))
         return listed
 
     def _tune_jobs(self, frame: Experiment, points: Sequence[Point],
@@ -148,10 +144,11 @@ class NativeJobs:
         of experiment ``tune``; none where no point can run."""
         # the report's own pipeline (every experiment lists its own method first)
         runnable = (dataclasses.replace(p, variant=frame.variants[0]) for p in points)
-        point = next((p for p in runnable
-                      if _job("", frame, p, settings, profile)["available"]), None)
-        if point is None:
+        found = next(((p, job) for p in runnable
+                      if (job := _job("", frame, p, settings, profile))["available"]), None)
+        if found is None:
             return []
+        point, base = found
         knobs = tune.webgl2_knobs()
         varied = [knob for knob, values in knobs.items() if len(values) > 1]
         listed = []
@@ -159,14 +156,13 @@ class NativeJobs:
             job_id = f"{TUNE}.{k}"
             variant = "+".join(config[knob] for knob in varied)  # linear+domain, ...
             self._jobs[job_id] = _Job(frame, point, settings.warmup, settings.repeats, config)
-            job = _job(job_id, frame, point, settings, profile)
             # its own variant and point: the frame point's values under this combination
             mine = dataclasses.replace(point, experiment=TUNE, variant=variant)
-            job.update(experiment=TUNE, variant=variant, point=mine.key,
-                       tune=tune.describe(config))
-            job["columns"]["config"] = "; ".join(
-                filter(None, [job["columns"].get("config"), job["tune"]]))
-            listed.append(job)
+            described = tune.describe(config)
+            config_column = "; ".join(filter(None, [base["columns"].get("config"), described]))
+            listed.append({**base, "id": job_id, "experiment": TUNE, "variant": variant,
+                           "point": mine.key, "tune": described,
+                           "columns": {**base["columns"], "config": config_column}})
         return listed
 
     def record(self, job_id: str, choice: str | None = None) -> dict[str, Any]:
@@ -176,11 +172,10 @@ class NativeJobs:
             return simulation_record(preview_scene(), PREVIEW_FRAMES, PREVIEW_STEPS)[0]
         job = self._jobs[job_id]
         values = job.point.values
-        tuned = job.point.variant in TUNED_VARIANTS.get(job.experiment.workload, ())
         if job.config is not None:
             return workload_record(lambda: workloads.FrameWorkload(values, job.config),
                                    job.warmup, job.repeats)
-        if tuned:
+        if _tuned(job.experiment, job.point.variant):
             chosen = self._jobs.get(choice or "")
             if chosen is None or chosen.config is None:
                 raise InputError(f"job {job_id} runs the page's own tuning: give choice = the "
@@ -217,8 +212,12 @@ def _job(job_id: str, exp: Experiment, point: Point, settings: experiments.Profi
     return {"id": job_id, "experiment": exp.name, "variant": point.variant,
             "point": point.key, "stages": stages, "frame": "frame" in exp.stages,
             "warmup": settings.warmup, "repeats": settings.repeats, "columns": columns,
-            "available": not reason, "reason": reason,
-            "tuned": point.variant in TUNED_VARIANTS.get(exp.workload, ())}
+            "available": not reason, "reason": reason, "tuned": _tuned(exp, point.variant)}
+
+
+def _tuned(exp: Experiment, variant: str) -> bool:
+    """Whether ``variant`` of ``exp`` is recorded with the page's own tuning."""
+    return variant in TUNED_VARIANTS.get(exp.workload, ())
 
 
 def known_columns(exp: Experiment, values: Mapping[str, Any]) -> dict[str, Any]:

@@ -147,7 +147,8 @@ def check_jobs(jobs: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
         if not isinstance(tuned, bool):
             raise TypeError(f"job {k} ({job['id']!r}): tuned must be a bool")
         out.append({**job, "done": bool(job.get("done", False)), "tuned": tuned})
-    if any(job["tuned"] for job in out) and not any(j["experiment"] == TUNE for j in out):
+    if any(job["tuned"] and job["available"] for job in out) and not any(
+            j["experiment"] == TUNE for j in out):
         raise ValueError(f"a tuned job needs the {TUNE} jobs that choose for it")
     return out
 

@@ -200,7 +200,7 @@ async function runJob(executor, job, k, count, run) {
     summary = `not run: ${job.reason}`;
   } else {
     try {
-      const choice = job.tuned ? chooseTuned(job) : null;
+      const choice = job.tuned ? chooseTuned() : null;
       rows = await measure(executor, job, run, choice);
       summary = medians(job, rows);
       if (job.experiment === TUNE) {
@@ -235,7 +235,7 @@ function halfRoundingText() {
 }
 
 /** The tune job whose frames were fastest here, for a tuned job (said once, when chosen). */
-function chooseTuned(job) {
+function chooseTuned() {
   if (!tuning.length) throw new JobError("no tuning ran on this device, so there is no best to run");
   const fastest = tuning.reduce((a, b) => (b.ms < a.ms ? b : a));
   if (state.tuned?.id !== fastest.id) {

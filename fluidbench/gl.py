@@ -15,9 +15,10 @@ here is also written down as the ops of a record a browser page replays
 from __future__ import annotations
 
 import base64
+import json
 import os
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cache
@@ -233,6 +234,9 @@ class GpuArray:
     exact_texture: moderngl.Texture = field(init=False)
 
     def __post_init__(self) -> None:
+        if not _running:
+            raise NotRecordable("an array made inside a case of choose that the host did not "
+                                "take (a case uses arrays that exist)")
         ctx = context()
         if self.n > max_elements(ctx):
             raise DeviceError(
@@ -292,8 +296,9 @@ class GpuArray:
         flat = np.ascontiguousarray(values, dtype=_DTYPES[self.dtype]).reshape(-1)
         if flat.size != self.n * self.components:
             raise ValueError(f"expected {self.n}x{self.components} values, got {flat.size}")
-        self.buffer.write(flat.tobytes())
-        self._copy()
+        if _running:
+            self.buffer.write(flat.tobytes())
+            self._copy()
         return flat
 
     def _copy(self) -> None:
@@ -303,7 +308,8 @@ class GpuArray:
     def sync(self) -> None:
         """Copy the buffer (what the last pass wrote) into the texture (what passes read):
         into both, with an exact texture beside a half one."""
-        self._copy()
+        if _running:
+            self._copy()
         if _recorder is not None:
             _recorder.sync(self)
 
@@ -374,9 +380,11 @@ class Pass:
         ctx = context()
         outputs = self.program.bind(arrays, capture=True)
         self.program.set(**uniforms)
-        ctx.enable_only(moderngl.RASTERIZER_DISCARD)
-        self.vao.transform([o.buffer for o in outputs], mode=moderngl.POINTS, vertices=count)
-        ctx.disable(moderngl.RASTERIZER_DISCARD)
+        if _running:
+            ctx.enable_only(moderngl.RASTERIZER_DISCARD)
+            self.vao.transform([o.buffer for o in outputs], mode=moderngl.POINTS,
+                               vertices=count)
+            ctx.disable(moderngl.RASTERIZER_DISCARD)
         if _recorder is not None:
             _recorder.pass_(self.program, count, arrays, outputs, uniforms)
         for out in outputs:
@@ -403,7 +411,8 @@ class Draw:
         """Draw into the bound frame."""
         self.program.bind(arrays)
         self.program.set(**uniforms)
-        self.vao.render(mode, vertices=vertices, first=first)
+        if _running:
+            self.vao.render(mode, vertices=vertices, first=first)
         if _recorder is not None:
             _recorder.draw(self, mode, vertices, first, arrays, uniforms)
 
@@ -644,10 +653,14 @@ class Kernel:
 
 class NotRecordable(DeviceError):
     """Work a record cannot hold: what WebGL2 lacks (compute shaders, geometry shaders, draws
-    the GPU sizes) or what the host reads back to use."""
+    the GPU sizes) or what the host reads back to use (but a count that picks among cases of
+    what follows: :func:`choose`)."""
 
 
 _recorder: Recorder | None = None
+#: False while a recorder writes down a case of :func:`choose` that the host did not take:
+#: passes and syncs are recorded, not run.
+_running = True
 
 #: GL uniform types as a record names them (sampler uniforms are a pass's inputs).
 _UNIFORM_TYPES = {0x1404: "int", 0x1405: "uint", 0x1406: "float", 0x8B56: "bool",
@@ -680,6 +693,50 @@ def unrecorded() -> Iterator[None]:
         _recorder = saved
 
 
+def choose(array: GpuArray, element: int, bounds: Sequence[int],
+           case: Callable[[int], None]) -> int:
+    """The host's one decision from a read-back: read ``element`` of ``array`` (an integer),
+    run ``case(k)`` for the first ``bounds[k]`` at least that value, and return the value.
+
+    This is how the vertex backend sizes work by what the GPU counted, which GLES 3.0 and
+    WebGL2 cannot do on the GPU (they have no indirect dispatch).  A case issues passes and
+    syncs on arrays that exist already, and changes nothing on the host but what it issues.
+    While recording, every case is written down (op ``choose``): the page reads the same
+    element and replays the case it picks.  The case the value picks runs; the others are
+    recorded without running."""
+    global _running
+    if not _running:
+        raise NotRecordable("a choose inside a case of another")
+    if array.dtype == "f4" or not 0 <= element < array.n:
+        raise ValueError(f"choose reads an element of an integer array, not {element} of "
+                         f"{array.n} {array.dtype}")
+    bounds = [int(b) for b in bounds]
+    if not bounds or bounds[0] < 0 or bounds != sorted(set(bounds)):
+        raise ValueError(f"bounds must rise strictly from 0 or more, got {bounds}")
+    word = np.frombuffer(array.buffer.read(size=4, offset=4 * array.components * element),
+                         dtype=_DTYPES[array.dtype])
+    value = int(word[0])
+    chosen = next((k for k, bound in enumerate(bounds) if value <= bound), None)
+    if chosen is None:
+        raise DeviceError(f"read {value}, above every case ({bounds[-1]})")
+    if _recorder is None:
+        case(chosen)
+        return value
+    routines = []
+    for k in range(len(bounds)):
+        with _recorder.capture() as ops:
+            _running = k == chosen
+            try:
+                case(k)
+            finally:
+                _running = True
+        routines.append(_recorder.routine(ops))
+    # took: the case the native host took (the page's choice must be the same)
+    _recorder.op("choose", array=_recorder.array(array), element=int(element), took=chosen,
+                 cases=[{"upTo": b, "routine": r} for b, r in zip(bounds, routines, strict=True)])
+    return value
+
+
 def recorder() -> Recorder | None:
     """The active recorder, for the stages that issue work outside this module (a frame's
     clear and presentation, the step control's check); None when nothing is recorded."""
@@ -709,6 +766,8 @@ class Recorder:
         self.frames: list[dict[str, Any]] = []
         self.setup: list[dict[str, Any]] = []
         self.repetitions: list[list[dict[str, Any]]] = []
+        self.routines: list[list[dict[str, Any]]] = []
+        self._routine: dict[str, int] = {}  # a routine's ops as JSON -> its number
         self.results: dict[str, int] = {}
         self.ops = self.setup  # where the next op goes
         self._number: dict[int, int] = {}  # id of a recorded object -> its place in its list
@@ -722,6 +781,26 @@ class Recorder:
         self.repetitions.append([])
         self.ops = self.repetitions[-1]
 
+    @contextmanager
+    def capture(self) -> Iterator[list[dict[str, Any]]]:
+        """Inside the block, ops go into the list it gives (a case of a ``choose``)."""
+        saved, self.ops = self.ops, []
+        try:
+            yield self.ops
+        finally:
+            self.ops = saved
+
+    def routine(self, ops: list[dict[str, Any]]) -> int:
+        """The number of a list of ops in the record's routines, the same list once."""
+        for op in ops:
+            if op["op"] in ("stage", "choose", "check", "present"):
+                raise NotRecordable(f"an op {op['op']} inside a case of a choose")
+        key = json.dumps(ops, sort_keys=True)
+        if key not in self._routine:
+            self._routine[key] = len(self.routines)
+            self.routines.append(ops)
+        return self._routine[key]
+
     def result(self, name: str, array: GpuArray) -> None:
         """``array`` holds the result ``name`` at the end (what a test reads back)."""
         self.results[name] = self.array(array)
@@ -731,7 +810,8 @@ class Recorder:
         arrays = [{**a, "label": a["label"] or f"array {k}"} for k, a in enumerate(self.arrays)]
         return {"texWidth": TEX_WIDTH, "programs": self.programs, "arrays": arrays,
                 "textures": self.textures, "frames": self.frames, "setup": self.setup,
-                "repetitions": self.repetitions, "results": dict(self.results)}
+                "repetitions": self.repetitions, "routines": self.routines,
+                "results": dict(self.results)}
 
     def _numbered(self, item: object, items: list[dict[str, Any]],
                   spec: Any) -> tuple[int, bool]:

@@ -30,6 +30,7 @@ from fluidbench.stages.sort import (
     CellKeysCompute,
     CountingSort,
     IncrementalSort,
+    IncrementalSortVertex,
     Reorder,
     ReorderCompute,
 )
@@ -73,7 +74,7 @@ SORTS = _table(
     Choice("counting", "atomic counts per cell, a scan, a scatter: current GPU codes' binning",
            CountingSort, CountingSort),
     Choice("incremental", "the report's proposal: sort only the keys that changed, then merge",
-           IncrementalSort, IncrementalSort),
+           IncrementalSortVertex, IncrementalSort, webgl2=True),
 )
 QUERIES = _table(
     Choice("corner8", "the report's 8 cells around the nearest cell corner: sees h <= cell / 2",

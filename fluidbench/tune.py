@@ -137,9 +137,10 @@ def time_frames(scene: Scene, config: Mapping[str, str], steps: int, warmup: int
 
 def webgl2_knobs() -> dict[str, tuple[str, ...]]:
     """The values of the knobs and layouts that a browser's WebGL2 runs (the registry's
-    ``webgl2``): today one implementation of each stage and both values of each layout, so
-    the page times every combination (four), where the native tuner crosses the knobs and
-    tries the layouts on the fastest."""
+    ``webgl2``): today two sorts (the bitonic and the incremental), one implementation of
+    every other stage and both values of each layout, so the page times every combination
+    (eight), where the native tuner crosses the knobs and tries the layouts on the
+    fastest."""
     return {knob: tuple(v for v in values if _TABLES[knob][v].webgl2)
             for knob, values in {**KNOBS, **LAYOUTS}.items()}
 

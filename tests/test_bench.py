@@ -384,7 +384,7 @@ def test_reproduce_quick(reproduced):
         assert "## Points without a time" in text and "not available in WebGL2" in text
         # the page's own tuning, and its best running the combination it found fastest
         tuning = text[text.index("### A browser's own tuning"):]
-        assert re.search(r"\| SwiftShader \| quick \| \w+\+\w+ \| .* \| fastest, best ran it \|",
+        assert re.search(r"\| SwiftShader \| quick \| \w+(\+\w+)+ \| .* \| fastest, best ran it \|",
                          tuning), tuning[:2000]
     else:
         assert f"browser: skipped ({why})" in done.stdout

@@ -107,6 +107,14 @@ def test_program_validates_for_es(tmp_path, name):
                 validate(tmp_path, name, stage, defines, "webgl2")
 
 
+@pytest.mark.skipif(shutil.which("glslangValidator") is None, reason="glslangValidator missing")
+@pytest.mark.parametrize("part", ["MOVED", "KEPT"])
+def test_incremental_gather_validates_for_es_in_both_parts(tmp_path, part):
+    """The file's defines comment names one part; the other is the same sort's too."""
+    for target in ("native", "webgl2"):
+        validate(tmp_path, "incremental_gather", "vertex", {part: 1}, target)
+
+
 def test_declarations_become_each_backends_bindings():
     density = glsl.source("density", "compute", {"NEAR_CAP": 64})
     assert ("layout(rgba32f, binding = 0) readonly uniform highp image2D u_position;"

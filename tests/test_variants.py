@@ -48,11 +48,17 @@ from fluidbench.stages.render import Frame
 from fluidbench.stages.sort import (
     CountingSort,
     IncrementalSort,
+    IncrementalSortVertex,
+    bitonic_passes,
+    incremental_bounds,
     pairs_for,
     sort_reference,
 )
 
-VARIANT_SORTS = [("bitonic", "compute"), ("counting", "vertex"), ("incremental", "vertex")]
+VARIANT_SORTS = [("bitonic", "compute"), ("counting", "vertex"), ("incremental", "vertex"),
+                 ("incremental", "compute")]
+#: the incremental sort in vertex passes (the report's path, WebGL2's) and as compute kernels
+INCREMENTAL = [IncrementalSortVertex, IncrementalSort]
 
 
 def check_sorted(got_keys, perm, keys):
@@ -114,8 +120,9 @@ def coherent_steps(rng, sorter, n, n_keys, steps, move):
         pairs.release()
 
 
+@pytest.mark.parametrize("form", INCREMENTAL)
 @pytest.mark.parametrize("n", [1, 2, 700, 5000, 20_000])
-def test_incremental_sort_coherent_steps(ctx, rng, n):
+def test_incremental_sort_coherent_steps(ctx, rng, n, form):
     n_keys = max(1, n // 8)
 
     def move(keys):  # a few particles step to a neighbouring cell, one far away
@@ -125,7 +132,7 @@ def test_incremental_sort_coherent_steps(ctx, rng, n):
         keys[rng.integers(0, n)] = rng.integers(0, n_keys)
         return keys
 
-    moved = [s.moved for s in coherent_steps(rng, IncrementalSort(), n, n_keys, 5, move)]
+    moved = [s.moved for s in coherent_steps(rng, form(), n, n_keys, 5, move)]
     assert moved[0] == n  # no previous order: the first sort is the full one
     if n >= 700:
         assert max(moved[1:]) < n // 4  # the later steps were repairs, not the fallback
@@ -163,9 +170,10 @@ def test_coherent_sort_workload_starts_from_a_fluid_in_motion(ctx, monkeypatch):
         workload.close()
 
 
-def test_incremental_sort_teleport_falls_back(ctx, rng):
+@pytest.mark.parametrize("form", INCREMENTAL)
+def test_incremental_sort_teleport_falls_back(ctx, rng, form):
     n, n_keys = 6000, 900
-    sorter = IncrementalSort()
+    sorter = form()
     teleports = iter([False, False, True, False])
     fell_back = []
     for s in coherent_steps(rng, sorter, n, n_keys, 4,
@@ -203,6 +211,61 @@ def test_incremental_sort_limit_extremes(ctx, rng, limit):
     else:  # no count is too many: never the fallback, though the first step repairs all n
         assert fell_back == [False, False, False]
         assert passes[0] == every_pass and all(p <= every_pass for p in passes)
+
+
+def test_incremental_bounds_cover_every_moved_count():
+    assert incremental_bounds(3000, 750) == [0, 1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 750, 3000]
+    assert incremental_bounds(1, 0) == [0, 1]
+    assert incremental_bounds(8, 8) == [0, 1, 2, 4, 8]  # limit 1: never the fallback
+
+
+def test_incremental_sort_vertex_takes_every_case(ctx, rng):
+    """The vertex form sizes its network by the moved count it reads back: moving exactly m
+    particles a step, every case (none moved, one, each power of two and the counts between,
+    the limit, one past it) sorts exactly, and one past the limit is the fallback."""
+    n, n_keys = 3000, 400
+    sorter = IncrementalSortVertex()
+    counts = iter([0, 1, 2, 3, 5, 64, 100, 511, 512, 513, 750, 751, 17, 0])
+    got = []
+
+    def move(keys):
+        m = next(counts, 0)
+        keys = keys.copy()
+        idx = rng.choice(n, size=m, replace=False)
+        keys[idx] = (keys[idx] + rng.integers(1, n_keys, size=m)) % n_keys  # a new key each
+        return keys
+
+    for s in coherent_steps(rng, sorter, n, n_keys, 15, move):
+        got.append((s.moved, s.fell_back))
+    assert got[0] == (n, True)  # no previous order: every key moved, the full sort
+    assert [m for m, _ in got[1:]] == [0, 1, 2, 3, 5, 64, 100, 511, 512, 513, 750, 751, 17, 0]
+    assert [f for _, f in got[1:]] == [m > 750 for m, _ in got[1:]]
+    sorter.release()
+
+
+@pytest.mark.parametrize("limit", [0.0, 1.0])
+def test_incremental_sort_vertex_limit_extremes(ctx, rng, limit):
+    n, n_keys = 3000, 300
+
+    def shuffle_some(keys):
+        keys = keys.copy()
+        idx = rng.integers(0, n, size=n // 3)
+        keys[idx] = rng.integers(0, n_keys, size=idx.size)
+        return keys
+
+    sorter = IncrementalSortVertex(limit=limit)
+    fell_back, passes = [], []
+    for s in coherent_steps(rng, sorter, n, n_keys, 3, shuffle_some):
+        fell_back.append(s.fell_back)
+        passes.append(s.passes)
+    scan = (n - 1).bit_length()  # doubling steps below n
+    network = bitonic_passes(n, 2)
+    if limit == 0.0:  # mark, scan, gather all, the whole network, merge: the full sort
+        assert fell_back == [True] * 3 and passes == [1 + scan + 1 + network + 1] * 3
+    else:  # the same, with the kept pairs gathered too: a repair of all n, never the fallback
+        assert fell_back == [False] * 3
+        assert passes[0] == 1 + scan + 1 + network + 1 + 1
+    sorter.release()
 
 
 def test_sort_class_rejects_unknown_name():

@@ -60,7 +60,8 @@ def test_every_browser_experiment_is_listed_with_what_the_page_needs():
     # the page's own tuning comes before the frame jobs whose best runs its choice
     tuning = [j for j in measured if j["experiment"] == jobs.TUNE]
     frame = [j for j in measured if j["experiment"] == "frame"]
-    assert len(tuning) == 4 and measured.index(tuning[-1]) < measured.index(frame[0])
+    # both sorts WebGL2 runs, crossed with both values of each layout
+    assert len(tuning) == 8 and measured.index(tuning[-1]) < measured.index(frame[0])
     assert all(j["available"] and not j["tuned"] for j in tuning)
     assert {j["point"].replace(f"variant={j['variant']} ", "variant=report ")
             for j in tuning} == {frame[0]["point"]}  # the frame's first point, its own name
@@ -75,7 +76,7 @@ def test_every_browser_experiment_is_listed_with_what_the_page_needs():
 def test_the_page_tunes_at_the_first_frame_point_it_can_run_or_its_best_says_why_not():
     listed = jobs.NativeJobs(["frame"], {"N": [100000, 2048], "S": 16}).jobs("default")[1:]
     tuning = [j for j in listed if j["experiment"] == jobs.TUNE]
-    assert len(tuning) == 4 and {j["columns"]["N"] for j in tuning} == {2000}
+    assert len(tuning) == 8 and {j["columns"]["N"] for j in tuning} == {2000}
     assert all(j["available"] and not j["tuned"] for j in tuning)
     best = {j["columns"]["N"]: j for j in listed if j["variant"] == "best"}
     assert best[2000]["available"] and not best[100000]["available"]
@@ -98,6 +99,13 @@ def test_a_capped_profile_lists_the_points_past_its_cap_with_the_cap():
     assert max(j["columns"]["N"] for j in bitonic if j["experiment"] == "sorting") > cap.N
     assert {j["columns"]["config"] for j in listed} == {f"{cap} (profile default)"}
     assert any(j["available"] for j in listed)
+    # the coherent sorts run on the dam-break at 64K; the drop's points are left out
+    coherent = {(j["columns"]["scene"], j["columns"]["N"], j["variant"]): j["available"]
+                for j in listed if j["experiment"] == "incremental_sort"}
+    assert coherent[("dam-break", 65536, "incremental")] and coherent[
+        ("dam-break", 65536, "bitonic")]
+    assert not any(a for (scene, _, _), a in coherent.items() if scene == "drop")
+    assert not coherent[("dam-break", 256000, "incremental")]  # past N <= 65536
 
 
 # --------------------------------------------------------------------------- the recorder
@@ -127,6 +135,75 @@ def test_the_recorder_refuses_what_webgl2_lacks_and_stops_with_its_block(ctx):
             item.release()
 
 
+def test_a_recorded_choose_runs_the_case_it_takes_and_records_every_case(ctx, rng,
+                                                                         monkeypatch):
+    """The incremental sort in vertex passes, recorded and not: the same passes run natively
+    (the cases the host did not take are written down, not run), the same result, and the
+    op lists every case of the sorter's with the one taken."""
+    import moderngl
+
+    from fluidbench.stages import State
+    from fluidbench.stages.sort import IncrementalSortVertex, pairs_for
+
+    runs = []
+    transform = moderngl.VertexArray.transform
+    monkeypatch.setattr(moderngl.VertexArray, "transform",
+                        lambda self, *a, **k: (runs.append(1), transform(self, *a, **k))[1])
+    n, n_keys = 3000, 400
+    keys = rng.integers(0, n_keys, size=n)
+    moved = keys.copy()
+    moved[rng.choice(n, 40, replace=False)] += 1
+
+    def second_sort(recorder):
+        """Runs after the first (full) sort of ``keys``, and the sorter's result."""
+        sorter = IncrementalSortVertex()
+        pairs = gl.PingPong.like(len(pairs_for(keys)), 2, "u4")
+        try:
+            pairs.front.upload(pairs_for(keys))
+            sorter.run(State(n=n, pairs=pairs))
+            order = pairs.front.read()[:n, 1]
+            pairs.front.upload(pairs_for(moved[order]))
+            runs.clear()
+            if recorder is None:
+                sorter.run(State(n=n, pairs=pairs))
+            else:
+                with gl.recording(recorder):
+                    sorter.run(State(n=n, pairs=pairs))
+            return len(runs), pairs.front.read(), sorter.bounds, sorter.moved
+        finally:
+            pairs.release()
+            sorter.release()
+
+    plain = second_sort(None)
+    recorder = gl.Recorder()
+    recorded = second_sort(recorder)
+    assert recorded[0] == plain[0] and plain[0] > 0
+    np.testing.assert_array_equal(recorded[1], plain[1])
+    (choose,) = [op for op in recorder.setup if op["op"] == "choose"]
+    bounds, count = plain[2], plain[3]
+    assert count == 40 and [c["upTo"] for c in choose["cases"]] == bounds
+    assert choose["took"] == next(k for k, b in enumerate(bounds) if count <= b)
+    assert len(recorder.routines) == len(bounds)  # each case's passes, written down once
+    assert gl._running
+
+
+def test_a_choose_refuses_what_its_cases_cannot_hold(ctx):
+    counts = gl.GpuArray(4, 1, "u4")
+    counts.upload(np.array([0, 0, 5, 0], dtype=np.uint32))
+    recorder = gl.Recorder()
+    with gl.recording(recorder):
+        with pytest.raises(gl.NotRecordable, match="stage inside a case"):
+            gl.choose(counts, 2, [0, 9], lambda k: recorder.stage("sort"))
+        assert gl._running  # restored after the error
+        with pytest.raises(gl.NotRecordable, match="array made inside a case"):
+            gl.choose(counts, 2, [0, 9], lambda k: gl.GpuArray(1, 1) if k == 0 else None)
+        with pytest.raises(gl.DeviceError, match="read 5, above every case"):
+            gl.choose(counts, 2, [0, 4], lambda k: None)
+        with pytest.raises(ValueError, match="element"):
+            gl.choose(counts, 4, [0, 9], lambda k: None)
+    counts.release()
+
+
 def test_fresh_random_keys_are_a_random_pairs_op_not_their_bytes(ctx):
     exp = experiments.load("sorting")
     point = next(p for p in exp.points("quick") if p.variant == "bitonic")
@@ -143,10 +220,11 @@ def test_fresh_random_keys_are_a_random_pairs_op_not_their_bytes(ctx):
 # --------------------------------------------------------------------------- native = page
 
 
-def dam_break(n):
+def dam_break(n, sort="bitonic"):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", QueryCoverageWarning)
-        return Scene.load("dam-break").scaled(n).without_surface()
+        return Scene.load("dam-break").scaled(n).without_surface().with_values(
+            {"grid.sort": sort})
 
 
 def decode(data, spec):
@@ -185,10 +263,12 @@ def by_id(arrays):
 
 
 @needs_browser
-def test_the_page_computes_what_the_native_pipeline_computed(ctx, page, tmp_path):
-    """The dam-break (the report's configuration: bitonic sort, corner8, vertex passes) one
-    step and 20 steps (past the step check and the walls' narrowing at step 16), natively
-    and replayed in the page.
+@pytest.mark.parametrize("sort", ["bitonic", "incremental"])
+def test_the_page_computes_what_the_native_pipeline_computed(ctx, page, tmp_path, sort):
+    """The dam-break (the report's configuration: bitonic sort, corner8, vertex passes; and
+    with the report's proposed incremental sort, whose network the host sizes from the moved
+    count it reads back, op choose in the page) one step and 20 steps (past the step check and
+    the walls' narrowing at step 16), natively and replayed in the page.
 
     After one step the sort and the index are integer work on identical inputs, so they are
     identical; positions agree within 1e-5 of the domain's extent and densities within 1e-4.
@@ -199,7 +279,7 @@ def test_the_page_computes_what_the_native_pipeline_computed(ctx, page, tmp_path
     kernels of slope ~ 1 / h, moves by a few times that relative to rho0 (measured: 1.1e-6).
     1e-6 of the extent and 1e-5 of the density are ten times those; what a wrong or missing
     pass does is far more: gravity alone moves the fluid 0.5 g (20 dt)^2 = 2e-5 of it."""
-    scene = dam_break(2000)
+    scene = dam_break(2000, sort)
     records, native = {}, {}
     for steps in (1, 20):
         records[f"steps{steps}"], raw = jobs.simulation_record(scene, 1, steps)
@@ -207,6 +287,14 @@ def test_the_page_computes_what_the_native_pipeline_computed(ctx, page, tmp_path
         native[f"steps{steps}"] = {name: decode(raw[name], record["arrays"][index])
                                    for name, index in record["results"].items()}
     assert any(op["op"] == "check" for op in records["steps20"]["repetitions"][0])
+    chooses = [op for op in records["steps20"]["repetitions"][0] if op["op"] == "choose"]
+    if sort == "incremental":  # a choice each step, among routines recorded once (two
+        # sets: the pairs' ping-pong alternates between steps)
+        cases = len(chooses[0]["cases"])
+        assert len(chooses) == 20 and cases > 5
+        assert len(records["steps20"]["routines"]) == 2 * cases
+    else:
+        assert not chooses
     page_side = replayed(page, tmp_path, records)
     extent = float(np.max(scene.domain.extent))
 
@@ -224,6 +312,34 @@ def test_the_page_computes_what_the_native_pipeline_computed(ctx, page, tmp_path
     moved = np.abs(want["position"] - native["steps1"]["position"][
         np.argsort(native["steps1"]["ids"][:, 0])]).max()
     assert moved > 10 * 1e-6 * extent  # the tolerance is far below what the steps did
+
+
+@needs_browser
+def test_the_page_takes_the_case_of_the_incremental_sort_the_native_host_took(ctx, page,
+                                                                             tmp_path):
+    """incremental_sort's quick point at twice the dam-break's dt, 0.05 s into its fall: the
+    moved count picks the network's size every sort, and the page, reading the same count
+    from its own passes, takes the same case every time (a larger case would sort as
+    exactly, so only the cases taken tell a wrong reading from a right one)."""
+    exp = experiments.load("incremental_sort")
+    point = next(p for p in exp.points("quick")
+                 if p.variant == "incremental" and p.values["dt_scale"] == 2.0)
+    record = jobs.point_record(exp, point, warmup=1, repeats=3)
+    ops = [op for part in (record["setup"], *record["repetitions"]) for op in part]
+    took = [op["took"] for op in ops if op["op"] == "choose"]
+    cases = len(next(op for op in ops if op["op"] == "choose")["cases"])
+    # warm steps and repetitions: the first sort is the full one, the rest repairs of a few
+    assert len(took) == point.values["warm_steps"] + 4 and took[0] == cases - 1
+    assert len(set(took[1:])) >= 1 and all(0 < k < cases - 1 for k in took[1:])
+    listed = [web_fakes.job("coherent", "incremental_sort", "incremental", ["sort"],
+                            {"N": point.values["N"]}, warmup=0,
+                            repeats=len(record["repetitions"]))]
+    with Server(web_fakes.FakeJobs(listed, {"coherent": record}), tmp_path / "out", "quick",
+                port=0) as app:
+        state = open_page(page, app)
+        assert state["phase"] == "done" and state["failed"] == 0, state["error"]
+        chosen = page.evaluate("() => window.fluidbench.results('coherent')")["chosen"]
+    assert chosen == took
 
 
 @needs_browser
@@ -342,8 +458,9 @@ def test_serve_headless_runs_every_browser_job_from_the_native_pipeline(served):
         timed = rows[rows["ms"].notna()]
         untimed = rows[rows["ms"].isna()]
         assert untimed["note"].str.startswith("not available in WebGL2").all()
-        webgl2 = jobs.WEBGL2_VARIANTS[experiments.load(name).workload]
-        assert set(timed["variant"]) == set(webgl2)
+        exp = experiments.load(name)
+        webgl2 = set(jobs.WEBGL2_VARIANTS[exp.workload]) & set(exp.variants)
+        assert webgl2 and set(timed["variant"]) == webgl2
         assert (timed["ms"] > 0).all()
     # the rows of half storage say how this browser rounded into half floats
     frame = results.read_one(results.csv_path(out, "frame"))
@@ -363,9 +480,10 @@ def test_the_page_tunes_its_own_pipeline_and_its_best_runs_the_fastest(served):
     assert result.returncode == 0, result.stderr
     tuned = results.read_one(results.csv_path(out, "tune"))
     frames = summary(tuned, "frame", ["config"])
-    assert len(frames) == len(tune.combinations(tune.webgl2_knobs())) == 4
-    assert set(frames["variant"]) == {"linear+domain", "morton+domain", "linear+fluid",
-                                      "morton+fluid"}
+    assert len(frames) == len(tune.combinations(tune.webgl2_knobs())) == 8
+    assert set(frames["variant"]) == {f"{sort}+{keys}+{bounds}" for sort in
+                                      ("bitonic", "incremental") for keys in ("linear", "morton")
+                                      for bounds in ("domain", "fluid")}
     fastest = frames.loc[frames["median"].idxmin()]
     best = results.read_one(results.csv_path(out, "frame"))
     best = best[best["variant"] == "best"]

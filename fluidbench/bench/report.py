@@ -332,11 +332,12 @@ def browser_tuning(rows: pd.DataFrame, frame: pd.DataFrame) -> list[str]:
                          _ms(r["median"]), ", ".join(marks)])
     return ["", "### A browser's own tuning", "",
             "The page times whole frames of the frame experiment's first point under every "
-            "combination of what WebGL2 runs (one implementation of each stage, both cell-key "
-            "orders and both field bounds: the same results to float32 rounding), and its "
+            "combination of what WebGL2 runs (both sorts, the bitonic and the incremental, one "
+            "implementation of every other stage, both cell-key orders and both field bounds: "
+            "the same results to float32 rounding), and its "
             "`best` rows run the fastest of that run (experiment `tune`; the newest run of "
             "each).", "",
-            markdown_table(["device", "profile", "keys+bounds", "N", "S", "frame ms", ""],
+            markdown_table(["device", "profile", "sort+keys+bounds", "N", "S", "frame ms", ""],
                            body)]
 
 

@@ -152,14 +152,16 @@ class FieldReuseWorkload(SurfaceWorkload):
             self.surface.field_stage = FieldReuse(self.scene, defines, eps=eps)
         self.full = FieldCompute(self.scene, defines)
         # the full field of the same state, into an array of its own
-        self.full_state = dataclasses.replace(self.sim.gpu,
-                                              field=GpuArray(self.sim.gpu.grid.n, 4))
+        with gl.unrecorded():  # the reference's own array: the page never makes it
+            self.full_state = dataclasses.replace(self.sim.gpu,
+                                                  field=GpuArray(self.sim.gpu.grid.n, 4))
         self.dphi = 0.0
         self.eps = eps
 
     def run(self) -> dict[str, float]:
         timings = super().run()
-        self.full.run(self.full_state)
+        with gl.unrecorded():  # the error's reference, not the measured work (compute)
+            self.full.run(self.full_state)
         delta = self.sim.gpu.field.read()[:, 0] - self.full_state.field.read()[:, 0]
         self.dphi = max(self.dphi, float(np.abs(delta).max()))
         return timings

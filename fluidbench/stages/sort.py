@@ -12,11 +12,13 @@ it into its texture.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import moderngl
 import numpy as np
 
+from fluidbench import gl
 from fluidbench.gl import (
     LOCAL_SIZE,
     GpuArray,
@@ -89,10 +91,12 @@ class BitonicSort:
         self.passes = 0
 
     def run(self, state: State) -> None:
-        pairs = state.pairs
-        size = next_pow2(state.n)
-        self.passes = 0
-        stage = 1
+        self.passes = self.sort(state.pairs, next_pow2(state.n))
+
+    def sort(self, pairs: PingPong, size: int) -> int:
+        """Sort the first ``size`` (a power of two) pairs of ``pairs.front``, swapping after
+        every pass (the result in ``front``); returns the passes."""
+        passes, stage = 0, 1
         while (1 << stage) <= size:
             step = stage - 1  # log2 of the compare distance, from k/2 down to 1
             while step >= 0:
@@ -101,9 +105,10 @@ class BitonicSort:
                 self.steps[levels].run(size, {"u_pairs": pairs.front, "pair": pairs.back},
                                        u_k=1 << stage, u_shift=shift)
                 pairs.swap()
-                self.passes += 1
+                passes += 1
                 step -= levels
             stage += 1
+        return passes
 
     def release(self) -> None:
         """Its passes hold no buffers."""
@@ -320,6 +325,117 @@ class IncrementalSort:
         groups = np.atleast_2d(self.plan.read()["passes"])[: self.n_passes, 0]
         return 4 + self.scan.dispatches(self.n + 1) + int(np.count_nonzero(groups))
 
+
+def incremental_bounds(n: int, limit: int) -> list[int]:
+    """The cases of the vertex-pass incremental sort, by the most moved pairs each takes: 0,
+    then powers of two up to ``limit`` (the network over the next power of two at least the
+    moved count), ``limit`` itself, and above it n (the fallback: every pair sorted)."""
+    bounds = [0]
+    while bounds[-1] < limit:
+        bounds.append(min(limit, max(1, 2 * bounds[-1])))
+    if n > limit:
+        bounds.append(n)
+    return bounds
+
+
+class IncrementalSortVertex:
+    """The report's proposed incremental sort in vertex passes (WebGL2's form; the compute
+    backend's is :class:`IncrementalSort`), exact: the pairs whose key changed since the last
+    sort are found (a mark pass, then a prefix sum by doubling), gathered (a binary search
+    each) and sorted by the report's bitonic network over the next power of two at least
+    their count, then merged with the pairs that did not move (the merge path); when more
+    than ``limit`` (a fraction of N) moved, every pair is sorted by the same network.
+
+    GLES 3.0 cannot size a pass on the GPU (no indirect draws), so the host reads back the
+    moved count once a sort (:func:`fluidbench.gl.choose`, which a record replays) and issues
+    the network that count needs: the cost follows the particles that moved.
+    """
+
+    writes_cell_start = False
+
+    def __init__(self, scene: Scene | None = None, defines: object = None,
+                 limit: float = 0.25, fuse: int = 2) -> None:
+        if not 0.0 <= limit <= 1.0:
+            raise ValueError(f"limit must lie in [0, 1], got {limit}")
+        self.limit = limit
+        self.network = BitonicSort(fuse=fuse)
+        self.mark = Pass("incremental_mark")
+        self.scan_step = Pass("prefix_sum")
+        self.gather = {part: Pass("incremental_gather", {part: 1}) for part in ("MOVED", "KEPT")}
+        self.merge = Pass("incremental_merge")
+        self.n = self.size = 0
+        self.moved = self.passes = 0
+        self.fell_back = False
+        self.owned: list[GpuArray | PingPong] = []
+
+    def _allocate(self, n: int) -> None:
+        self.release()
+        size = next_pow2(n)
+        self.n, self.size = n, size
+        self.max_moved = int(self.limit * n)
+        self.bounds = incremental_bounds(n, self.max_moved)
+        # no previous order yet: every key counts as moved, so the first sort is the full one
+        self.previous_key = GpuArray(size, 1, "u4")
+        self.previous_key.upload(np.full(size, PAD_KEY, dtype=np.uint32))
+        self.scan = PingPong.like(n, 1, "u4")
+        self.moved_pairs = PingPong.like(size, 2, "u4")
+        self.kept_pairs = GpuArray(n, 2, "u4")
+        self.owned = [self.previous_key, self.scan, self.moved_pairs, self.kept_pairs]
+
+    def release(self) -> None:
+        for array in self.owned:
+            array.release()
+        self.owned = []
+        self.n = self.size = 0
+
+    def run(self, state: State) -> None:
+        pairs, n = state.pairs, state.n
+        if n != self.n:
+            self._allocate(n)
+        self.mark.run(n, {"u_pairs": pairs.front, "u_previous_key": self.previous_key,
+                          "flag": self.scan.front})
+        self.passes = 1
+        step = 1
+        while step < n:
+            self.scan_step.run(n, {"u_values": self.scan.front, "sum": self.scan.back},
+                               u_step=step)
+            self.scan.swap()
+            self.passes += 1
+            step <<= 1
+        self.moved = gl.choose(self.scan.front, n - 1, self.bounds, self._repair(state))
+        self.fell_back = self.moved > self.max_moved
+        bound = next(b for b in self.bounds if self.moved <= b)
+        size = self._network_size(bound)
+        self.passes += ((1 + bitonic_passes(size, self.network.fuse)) if size else 0) \
+            + (0 if self.fell_back else 1) + 1
+        pairs.swap()
+
+    def _network_size(self, bound: int) -> int:
+        """The network's size for at most ``bound`` moved pairs (0: none to sort)."""
+        if bound > self.max_moved:
+            return self.size
+        return next_pow2(bound) if bound else 0
+
+    def _repair(self, state: State) -> Callable[[int], None]:
+        """Case k of the repair: the sort of at most ``bounds[k]`` moved pairs into
+        ``pairs.back`` (the fallback's, for the last case above the limit)."""
+        pairs, n = state.pairs, state.n
+        uniforms = {"u_n": n, "u_limit": self.max_moved}
+
+        def case(k: int) -> None:
+            size = self._network_size(self.bounds[k])
+            inputs = {"u_pairs": pairs.front, "u_scan": self.scan.front}
+            # a PingPong of its own: a case the host did not take leaves the host's unchanged
+            moved = PingPong(self.moved_pairs.front, self.moved_pairs.back)
+            if size:
+                self.gather["MOVED"].run(size, {**inputs, "pair": moved.front}, **uniforms)
+                self.network.sort(moved, size)
+            if self.bounds[k] <= self.max_moved:
+                self.gather["KEPT"].run(n, {**inputs, "pair": self.kept_pairs}, **uniforms)
+            self.merge.run(self.size, {**inputs, "u_kept": self.kept_pairs,
+                                       "u_moved": moved.front, "pair": pairs.back,
+                                       "previous_key": self.previous_key}, **uniforms)
+        return case
 
 class CellKeys:
     """Stage 1 (calcHash): pairs[i] = (cell key of particle in slot i, i), padded; a vertex

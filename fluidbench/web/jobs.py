@@ -38,19 +38,27 @@ from fluidbench.web.record import FORMAT, HOST, PREVIEW, TUNE
 EXPERIMENTS = ("sorting", "index_search", "update_vs_cells", "update_vs_particles",
                "scalar_field", "marching_cubes", "frame", "incremental_sort", "field_reuse")
 
-#: The variants whose native run is vertex passes and draws alone, by workload family: the
-#: report's path.  Every other variant needs what WebGL2 lacks (``NEEDS``); the recorder
-#: refuses such work too, so this table cannot promise a job the page could not replay.
+#: The variants whose measured work is vertex passes and draws alone, by workload family (what
+#: a workload computes only to judge the result, such as field_reuse's reference field, is
+#: unrecorded native work).  Every other variant needs what WebGL2 lacks (``NEEDS``); the
+#: recorder refuses such work too, so this table cannot promise a job the page could not
+#: replay.
 WEBGL2_VARIANTS: dict[str, tuple[str, ...]] = {
-    "sort": ("bitonic",), "index": ("binary-search",), "update": ("vertex",),
+    # the counting sort needs atomics (a particle's rank in its cell); the incremental sort's
+    # vertex form sizes its network by a count the host reads back (op choose)
+    "sort": ("bitonic",), "index": ("binary-search",), "update": ("vertex", "incremental"),
     "field": ("full",), "mesh": ("classic",),
     # best: as the page's own tuning chose (experiment "tune"); best-reuse needs compute
     "frame": ("report", "report-f16", "report-mediump", "best"),
-    "coherent_sort": ("bitonic",),
-    # both field_reuse variants measure their error against a field the compute twin makes
-    "field_reuse": (),
+    "coherent_sort": ("bitonic", "incremental"),
+    # reuse marks the cells and samples a changed particle reaches by atomics; full is the
+    # report's field (its error's reference, the compute twin's, is the native host's)
+    "field_reuse": ("full",),
 }
-NEEDS = {"geometry": "geometry shaders"}  # else compute shaders
+NEEDS = {"geometry": "geometry shaders",  # else compute shaders
+         "counting": "atomics (each particle's place in its cell) and compute shaders",
+         "reuse": "atomics (the cells and samples a changed particle reaches, listed once) "
+                  "and compute shaders"}
 UNAVAILABLE = "not available in WebGL2"
 #: The variants recorded with the choice of the browser's own tuning (experiment TUNE).
 TUNED_VARIANTS = {"frame": ("best",)}
@@ -66,14 +74,21 @@ class BrowserCap:
 
     N: int
     S: int
+    #: experiments, or "EXPERIMENT KEY=VALUE ...": the experiment's points with those values
     leaves_out: tuple[str, ...] = ()
 
     def why_not(self, experiment: str, values: Mapping[str, Any]) -> str:
         """Why a point is past the cap, or "" when it is not."""
-        if experiment in self.leaves_out or int(values.get("N", 0)) > self.N \
-                or int(values.get("S", 0)) > self.S:
+        if any(self._leaves(left, experiment, values) for left in self.leaves_out) \
+                or int(values.get("N", 0)) > self.N or int(values.get("S", 0)) > self.S:
             return f"past this profile's {self} (the page is not asked to run it)"
         return ""
+
+    @staticmethod
+    def _leaves(left: str, experiment: str, values: Mapping[str, Any]) -> bool:
+        name, *where = left.split()
+        return name == experiment and all(
+            str(values.get(key)) == value for key, value in (w.split("=", 1) for w in where))
 
     def __str__(self) -> str:
         left = f", without {', '.join(self.leaves_out)}" if self.leaves_out else ""
@@ -81,12 +96,12 @@ class BrowserCap:
 
 
 #: Profiles with a browser cap (``quick`` and ``full`` have none).  The default profile's
-#: leaves out incremental_sort: its one WebGL2 variant is the bitonic sort the incremental
-#: one is compared with, the same full network at every dt of its sweep, and each of its
-#: scenes first runs 0.05 s natively (about 35 s at 64K): two minutes and a half for rows no
-#: figure compares.
+#: runs incremental_sort on the dam-break alone: each of its scenes first runs 0.05 s
+#: natively (about 35 s at 64K), and each of its points takes the page about 10 s at 64K, so
+#: both scenes would add three and a half minutes; the dam-break's five time steps are the
+#: figure's comparison of the two sorts on both devices.
 BROWSER_CAPS: dict[str, BrowserCap] = {
-    "default": BrowserCap(N=65536, S=64, leaves_out=("incremental_sort",)),
+    "default": BrowserCap(N=65536, S=64, leaves_out=("incremental_sort scene=drop",)),
 }
 
 
@@ -154,7 +169,7 @@ class NativeJobs:
         listed = []
         for k, config in enumerate(tune.combinations(knobs)):
             job_id = f"{TUNE}.{k}"
-            variant = "+".join(config[knob] for knob in varied)  # linear+domain, ...
+            variant = "+".join(config[knob] for knob in varied)  # bitonic+linear+domain, ...
             self._jobs[job_id] = _Job(frame, point, settings.warmup, settings.repeats, config)
             # its own variant and point: the frame point's values under this combination
             mine = dataclasses.replace(point, experiment=TUNE, variant=variant)

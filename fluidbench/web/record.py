@@ -30,6 +30,7 @@ Format (JSON; ``"format": "fluidbench-record/1"``)::
       "frames": [{"width": 640, "height": 480}],     # offscreen colour + depth framebuffers
       "setup": [op, ...],                # once, untimed (the initial particles)
       "repetitions": [[op, ...], ...],   # the job's warm-ups, then its timed repetitions
+      "routines": [[op, ...], ...],      # the cases of choose ops, each distinct list once
       "results": {"pairs": 3, ...}       # arrays holding the final state, by name
     }
 
@@ -62,13 +63,24 @@ Ops (each an object with ``"op"``):
               first bad step, its speed); a first bad step >= 0 stops the job with
               "diverged at step K" (a NaN speed is recorded as -1).
 ``present``   ``{"frame": f}``: the frame is shown (the page draws it to its canvas).
+``choose``    ``{"array": i, "element": e, "took": k,
+              "cases": [{"upTo": b, "routine": r}, ...]}``: the host's decision from a
+              read-back (:func:`fluidbench.gl.choose`): element e of the integer array's
+              buffer is read, and the routine of the first case whose ``upTo`` is at least
+              that value runs (``upTo`` rises; a value above the last stops the job).  The
+              incremental sort sizes its network by the pairs that moved this way.  A
+              routine holds passes and syncs (no ``stage``, ``check``, ``present`` or
+              ``choose``), so a choose belongs to the stage around it.  ``took`` is the
+              case the native host took, for a test to compare.
 
 The host's own work between passes is replayed as :data:`HOST` says: the native host reads
-the step control's clock every 16 steps and before any read-back, and so does the page at each
-``check`` op; what the native host decides from the GPU's numbers (at a check, the walls the
-fluid can reach before the next one, from the fluid's box) is in the record as what follows
-it (the density and force programs compiled for those walls), while the passes that gave the
-numbers (the box's reduction) are replayed as any pass is.
+the step control's clock every 16 steps and before any read-back of the state, and so does the
+page at each ``check`` op; the one count it reads inside a step (the vertex-pass incremental
+sort's moved pairs) is the ``choose`` op, read by the page at the same place; what the
+native host decides from the GPU's numbers (at a check, the walls the fluid can reach before
+the next one, from the fluid's box) is in the record as what follows it (the density and
+force programs compiled for those walls), while the passes that gave the numbers (the box's
+reduction) are replayed as any pass is.
 
 Uniform values are ``[type, value]`` with type one of ``int``, ``uint``, ``float``, ``bool``,
 ``vec3``, ``ivec3``, ``mat4`` (16 floats, column-major).  Texture formats follow the array:
@@ -81,7 +93,9 @@ FORMAT = "fluidbench-record/1"
 
 #: A record's ``host``: what the native host did between passes, and how the page replays it.
 HOST = ("the step control's check (every 16 steps and before a read-back) is op check: the page "
-        "reads the clock there too and stops a run that broke the CFL bound; the walls the "
+        "reads the clock there too and stops a run that broke the CFL bound; a count the "
+        "native host reads to size the next passes (the incremental sort's moved pairs) is op "
+        "choose: the page reads the same element and runs the case it picks; the walls the "
         "native host found the fluid can reach at a check (from the fluid's box, reduced by "
         "passes the page replays) are the density and force programs the record uses after it")
 

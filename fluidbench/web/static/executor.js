@@ -199,11 +199,28 @@ export class Executor {
       list("textures").forEach((spec, i) => this.textures.push(this.makeTexture(spec, i)));
       list("frames").forEach((spec, i) => this.frames.push(this.makeFrame(spec, i)));
       this.stages = [];
+      this.chooses = 0;
+      // the cases of choose ops, before the ops that name them
+      this.routines = [];
+      if (record.routines !== undefined && !Array.isArray(record.routines)) {
+        throw new RecordError("record.routines is not a list");
+      }
+      (record.routines ?? []).forEach((ops, r) => {
+        if (!Array.isArray(ops)) throw new RecordError(`routines[${r}] is not a list`);
+        this.routines.push(ops.map((op, k) => {
+          if (["stage", "choose", "check", "present"].includes(op?.op)) {
+            throw new RecordError(`routines[${r}][${k}]: an op ${op.op} inside a routine`);
+          }
+          return this.compileOp(op, `routines[${r}][${k}]`);
+        }));
+      });
       this.setupOps = list("setup").map((op, k) => this.compileOp(op, `setup[${k}]`));
       this.repetitionOps = list("repetitions").map((ops, r) => {
         if (!Array.isArray(ops)) throw new RecordError(`repetitions[${r}] is not a list`);
         return ops.map((op, k) => this.compileOp(op, `repetitions[${r}][${k}]`));
       });
+      // the case each choose op took when last run, in the order the record lists them
+      this.chosen = new Int32Array(this.chooses).fill(-1);
       this.ms = new Float64Array(this.stages.length);
       this.gpuMs = new Float64Array(this.stages.length);
       if (this.timer) {
@@ -391,6 +408,7 @@ export class Executor {
         const frame = this.frameOf(op.frame, where);
         return { run: () => this.present(frame) };
       },
+      choose: () => this.compileChoose(op, where),
     };
     if (!Object.hasOwn(compilers, kind)) {
       throw new RecordError(`${where}: unknown op ${JSON.stringify(kind)}`);
@@ -540,6 +558,44 @@ export class Executor {
         const speed = clock[3] < 0 ? "not finite" : `${clock[3].toPrecision(4)}`;
         throw new JobError(`diverged at step ${Math.trunc(clock[2])} (max speed ${speed})`);
       }
+    } };
+  }
+
+  /** The host's decision from a read-back (gl.py's choose): one element of an integer
+   *  array read from its buffer, then the routine of the first case whose upTo is at least
+   *  that value.  The read waits for the GPU, as the native host's does. */
+  compileChoose(op, where) {
+    const gl = this.gl;
+    const array = this.array(op.array, where);
+    if (array.dtype === "f4") throw new RecordError(`${where}: choose reads ${array.label}, a float array`);
+    const element = this.count(op.element, where);
+    if (element >= array.n) throw new RecordError(`${where}: element ${element} of ${array.label} (${array.n})`);
+    if (!Array.isArray(op.cases) || op.cases.length < 1) throw new RecordError(`${where}: no cases`);
+    const bounds = new Float64Array(op.cases.length);
+    const bodies = op.cases.map((c, k) => {
+      const upTo = c?.upTo;
+      if (!isCount(upTo) || (k > 0 && upTo <= bounds[k - 1])) {
+        throw new RecordError(`${where}: cases[${k}].upTo ${JSON.stringify(upTo)} does not rise`);
+      }
+      bounds[k] = upTo;
+      return this.item(this.routines, c.routine, "routine", `${where}.cases[${k}]`);
+    });
+    const word = array.dtype === "i4" ? new Int32Array(1) : new Uint32Array(1);
+    const offset = element * array.components * 4;
+    const slot = this.chooses++;
+    return { run: () => {
+      gl.bindBuffer(gl.COPY_READ_BUFFER, array.buffer);
+      gl.getBufferSubData(gl.COPY_READ_BUFFER, offset, word);
+      gl.bindBuffer(gl.COPY_READ_BUFFER, null);
+      const value = word[0];
+      let k = 0;
+      while (k < bounds.length && value > bounds[k]) k++;
+      if (k === bounds.length) {
+        throw new JobError(`read ${value} from ${array.label}, above every case (${bounds[k - 1]})`);
+      }
+      this.chosen[slot] = k;
+      const body = bodies[k];
+      for (let i = 0; i < body.length; i++) body[i].run();
     } };
   }
 
@@ -910,7 +966,7 @@ export class Executor {
     }
     this.pending = 0;  // the queries stay, for the next record
     this.record = null;
-    this.programs = this.arrays = this.textures = this.frames = [];
+    this.programs = this.arrays = this.textures = this.frames = this.routines = [];
     this.feedbacks = new Map();
     this.last = null;
   }

@@ -1,7 +1,8 @@
 // The page: names this device, checks it meets the pipeline's limits, runs the server's jobs
 // in order through the executor and posts each job's rows to the server, which stores them
 // in the results CSVs.  ?autorun=1 presses Run; ?results=1 keeps each job's results arrays
-// for window.fluidbench.results(jobId) (a test compares them with the native pipeline's);
+// for window.fluidbench.results(jobId) (a test compares them with the native pipeline's, and
+// the case each choose op took, "chosen", with the native host's);
 // ?gpuclock=force calibrates the GPU timer on a software renderer too (tests its path).
 
 import {
@@ -311,6 +312,7 @@ async function measure(executor, job, run, choice = null) {
     if (params.get("results") === "1") {
       const out = {};
       for (const [name, bytes] of Object.entries(executor.results())) out[name] = encode(bytes);
+      out.chosen = Array.from(executor.chosen);  // the case each choose op took
       kept.set(job.id, out);
       lastKept = job.id;
     }

@@ -106,6 +106,7 @@ def test_a_capped_profile_lists_the_points_past_its_cap_with_the_cap():
         ("dam-break", 65536, "bitonic")]
     assert not any(a for (scene, _, _), a in coherent.items() if scene == "drop")
     assert not coherent[("dam-break", 256000, "incremental")]  # past N <= 65536
+    assert cap.why_not("field_reuse", {"N": 4096, "S": 16, "eps_h": 0.0})
 
 
 # --------------------------------------------------------------------------- the recorder

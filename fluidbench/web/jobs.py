@@ -99,9 +99,12 @@ class BrowserCap:
 #: runs incremental_sort on the dam-break alone: each of its scenes first runs 0.05 s
 #: natively (about 35 s at 64K), and each of its points takes the page about 10 s at 64K, so
 #: both scenes would add three and a half minutes; the dam-break's five time steps are the
-#: figure's comparison of the two sorts on both devices.
+#: figure's comparison of the two sorts on both devices.  It leaves field_reuse out: its one
+#: WebGL2 variant is the full field, the same at every eps (scalar_field measures it), and
+#: its six points took the page 2.4 minutes.
 BROWSER_CAPS: dict[str, BrowserCap] = {
-    "default": BrowserCap(N=65536, S=64, leaves_out=("incremental_sort scene=drop",)),
+    "default": BrowserCap(N=65536, S=64, leaves_out=("incremental_sort scene=drop",
+                                                     "field_reuse")),
 }
 
 

@@ -117,16 +117,17 @@ def test_dam_break_front_against_martin_moyce_and_the_bound(ctx):
 
 
 def test_settled_column_is_hydrostatic(ctx):
-    """The column, settled by dynamic relaxation and held 0.2 s, carries rho0 g depth: its
-    time-averaged pressure rises with depth at 1.15-1.2 x rho0 g (measured: with the exact
-    rho0 g depth imposed, the discrete pressure force on the settled particles carries only
-    0.93 g in the interior, the SPH gradient's inconsistency on a disordered neighbourhood),
-    stays within 15 % of rho0 g H of it, and the column is nearly still.  Müller's pressure
-    term, which halved the interior gradient, stood at 2.2 x."""
-    column = accuracy.settle_column(Scene.load("column"))
-    assert 0.9 < column.hydrostatic.slope_ratio < 1.35
-    assert column.hydrostatic.error < 0.2
-    assert column.speed < 0.06
+    """The column, settled by dynamic relaxation (the labelled option: velocities zeroed
+    every 50 steps) and held 0.2 s, carries rho0 g depth: its time-averaged pressure rises
+    with depth at 1.00 x rho0 g (measured: 1.003, mean error 0.55 % of rho0 g H, mean speed
+    4e-5 m/s), and the column is still.  Before the still-water physics (the scene's kernel
+    and walls) it stood at 1.15-1.2 x, and Müller's pressure term at 2.2 x.  Run on the
+    compute backend, the same physics to float32 rounding in 37 s instead of the vertex
+    passes' 94 s here (3000 steps of 2500 particles: the passes' overhead dominates)."""
+    column = accuracy.settle_column(Scene.load("column").with_values({"backend": "compute"}))
+    assert 0.95 < column.hydrostatic.slope_ratio < 1.05
+    assert column.hydrostatic.error < 0.05
+    assert column.speed < 0.01
     assert np.all(np.diff(column.pressure_head) > 0)  # pressure grows with depth
     # the deepest bin carries about the whole column
     assert column.pressure_head[-1] == pytest.approx(column.depth[-1], rel=0.25)

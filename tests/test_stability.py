@@ -244,7 +244,7 @@ def total_energy(scene, state):
 
 def small_column():
     """The shipped column at its resolution (h, spacing, c, dt) but 0.1 x 0.2 x 0.1 of water
-    (250 particles): 10,000 steps take ~10 s on llvmpipe instead of ~160 s."""
+    (250 particles): 10,000 steps take a few times less than the whole column's."""
     return Scene.load("column").with_values({
         "domain.max": [0.1, 0.5, 0.1], "grid.cells": [2, 12, 2],
         "fluid": [{"min": [0.0, 0.0, 0.0], "max": [0.1, 0.2, 0.1], "spacing": 0.02}]})
@@ -274,7 +274,10 @@ def check_long_run(scene, steps):
 # poly6 summation density: not variational) the resting column gained energy from t ~ 0.1 s on,
 # up to ~3 E0 by 10,000 steps.  Monaghan's artificial viscosity (force.glsl) removes it.
 def test_long_run_small_column():
-    check_long_run(small_column(), 10_000)
+    # the compute backend: the same physics to float32 rounding, 38 s here against the vertex
+    # passes' 58 s (their per-pass overhead dominates at 250 particles); the soak test below
+    # runs the report's vertex passes on the whole column
+    check_long_run(small_column().with_values({"backend": "compute"}), 10_000)
 
 
 @pytest.mark.soak

@@ -190,8 +190,9 @@ def test_cell_start_variants(ctx, rng, backend):
                                   cell_start_reference(keys, 700))
 
 
+@pytest.mark.parametrize("form", INCREMENTAL)
 @pytest.mark.parametrize("limit", [0.0, 1.0])
-def test_incremental_sort_limit_extremes(ctx, rng, limit):
+def test_incremental_sort_limit_extremes(ctx, rng, limit, form):
     n, n_keys = 3000, 300
 
     def shuffle_some(keys):
@@ -200,17 +201,23 @@ def test_incremental_sort_limit_extremes(ctx, rng, limit):
         keys[idx] = rng.integers(0, n_keys, size=idx.size)
         return keys
 
-    sorter = IncrementalSort(limit=limit)
+    sorter = form(limit=limit)
     fell_back, passes = [], []
     for s in coherent_steps(rng, sorter, n, n_keys, 3, shuffle_some):
         fell_back.append(s.fell_back)
         passes.append(s.passes)
-    every_pass = 4 + sorter.scan.dispatches(n + 1) + sorter.n_passes
+    if form is IncrementalSort:  # mark, scan, plan, split, the network's dispatches, merge
+        every_pass, repair = 4 + sorter.scan.dispatches(n + 1) + sorter.n_passes, 0
+    else:  # mark, the doubling steps below n, gather, the whole network, merge; a repair
+        # gathers the kept pairs too
+        every_pass, repair = 1 + (n - 1).bit_length() + 1 + bitonic_passes(n, 2) + 1, 1
     if limit == 0.0:  # any moved key is too many: every step sorts all pairs in full
         assert fell_back == [True, True, True] and passes == [every_pass] * 3
     else:  # no count is too many: never the fallback, though the first step repairs all n
         assert fell_back == [False, False, False]
-        assert passes[0] == every_pass and all(p <= every_pass for p in passes)
+        assert passes[0] == every_pass + repair
+        assert all(p <= every_pass + repair for p in passes)
+    sorter.release()
 
 
 def test_incremental_bounds_cover_every_moved_count():
@@ -240,31 +247,6 @@ def test_incremental_sort_vertex_takes_every_case(ctx, rng):
     assert got[0] == (n, True)  # no previous order: every key moved, the full sort
     assert [m for m, _ in got[1:]] == [0, 1, 2, 3, 5, 64, 100, 511, 512, 513, 750, 751, 17, 0]
     assert [f for _, f in got[1:]] == [m > 750 for m, _ in got[1:]]
-    sorter.release()
-
-
-@pytest.mark.parametrize("limit", [0.0, 1.0])
-def test_incremental_sort_vertex_limit_extremes(ctx, rng, limit):
-    n, n_keys = 3000, 300
-
-    def shuffle_some(keys):
-        keys = keys.copy()
-        idx = rng.integers(0, n, size=n // 3)
-        keys[idx] = rng.integers(0, n_keys, size=idx.size)
-        return keys
-
-    sorter = IncrementalSortVertex(limit=limit)
-    fell_back, passes = [], []
-    for s in coherent_steps(rng, sorter, n, n_keys, 3, shuffle_some):
-        fell_back.append(s.fell_back)
-        passes.append(s.passes)
-    scan = (n - 1).bit_length()  # doubling steps below n
-    network = bitonic_passes(n, 2)
-    if limit == 0.0:  # mark, scan, gather all, the whole network, merge: the full sort
-        assert fell_back == [True] * 3 and passes == [1 + scan + 1 + network + 1] * 3
-    else:  # the same, with the kept pairs gathered too: a repair of all n, never the fallback
-        assert fell_back == [False] * 3
-        assert passes[0] == 1 + scan + 1 + network + 1 + 1
     sorter.release()
 
 

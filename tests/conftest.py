@@ -1,6 +1,8 @@
 import contextlib
 import os
 import secrets
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -258,6 +260,20 @@ def gpu_marching_cubes(field, grid, iso, form="geometry", closed=False):
 
 PHONE = {"width": 390, "height": 844}
 FINISHED = "() => ['done', 'failed'].includes(window.fluidbench?.state?.phase)"
+
+
+@pytest.fixture(scope="session")
+def reproduced(tmp_path_factory):
+    """``fluidbench reproduce --profile quick`` once a session, as a user runs it (its own
+    process): every experiment natively (device ``test-device``), then the browser's in
+    headless Chromium where this machine has one (``serve --headless``'s run: device
+    SwiftShader).  test_bench reads the whole folder, test_web_jobs the browser's rows."""
+    out = tmp_path_factory.mktemp("reproduced")
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path_factory.mktemp("cache"))}
+    done = subprocess.run([sys.executable, "-m", "fluidbench.cli", "reproduce", "--profile",
+                           "quick", "--out", str(out), "--device-label", "test-device"],
+                          capture_output=True, text=True, timeout=600, env=env, cwd=out)
+    return done, out
 
 
 @pytest.fixture(scope="module")

@@ -4,10 +4,7 @@ Timing is never asserted; what is checked is that the numbers are bookkept corre
 
 import csv
 import itertools
-import os
 import re
-import subprocess
-import sys
 
 import numpy as np
 import pandas as pd
@@ -291,18 +288,6 @@ def test_faster_and_scaling_rules(synthetic):
 
 # --------------------------------------------------------------------------- experiments
 
-
-@pytest.fixture(scope="module")
-def reproduced(tmp_path_factory):
-    """``fluidbench reproduce --profile quick`` once, as a user runs it (its own process):
-    every experiment natively, then the browser's in headless Chromium where this machine has
-    one; the tests below read its folder."""
-    out = tmp_path_factory.mktemp("reproduced")
-    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path_factory.mktemp("cache"))}
-    done = subprocess.run([sys.executable, "-m", "fluidbench.cli", "reproduce", "--profile",
-                           "quick", "--out", str(out), "--device-label", "test-device"],
-                          capture_output=True, text=True, timeout=600, env=env, cwd=out)
-    return done, out
 
 
 @pytest.mark.parametrize("name", experiment.names())

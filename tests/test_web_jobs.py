@@ -6,8 +6,6 @@ machine's headless Chromium (SwiftShader) against EGL (llvmpipe)."""
 from __future__ import annotations
 
 import base64
-import subprocess
-import sys
 import warnings
 
 import numpy as np
@@ -437,13 +435,17 @@ def test_classic_marching_cubes_finds_the_same_triangles_on_the_same_field(ctx, 
 
 
 @pytest.fixture(scope="module")
-def served(tmp_path_factory):
-    """``fluidbench serve --headless --profile quick`` with the native job source, once."""
-    out = tmp_path_factory.mktemp("served")
-    result = subprocess.run([sys.executable, "-m", "fluidbench.cli", "serve", "--headless",
-                             "--profile", "quick", "--port", "0", "--out", str(out)],
-                            capture_output=True, text=True, timeout=300, cwd=out)
-    return result, out
+def served(reproduced):
+    """``fluidbench serve --headless --profile quick`` with the native job source: the
+    browser's part of conftest's quick reproduce (once a session), its output and folder."""
+    return reproduced
+
+
+def page_rows(out, name):
+    """The browser's rows of an experiment (beside them, the native run's: test-device)."""
+    rows = results.read_one(results.csv_path(out, name))
+    assert set(rows["device"]) <= {"SwiftShader", "test-device"}
+    return rows[rows["device"] == "SwiftShader"]
 
 
 @needs_browser
@@ -451,11 +453,10 @@ def test_serve_headless_runs_every_browser_job_from_the_native_pipeline(served):
     result, out = served
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
-    assert "stored" in lines[-1] and "from SwiftShader" in lines[-1], lines[-1]
+    assert any("stored" in line and "from SwiftShader" in line for line in lines), lines[-5:]
     for name in jobs.EXPERIMENTS:
-        rows = results.read_one(results.csv_path(out, name))
-        assert set(rows["device"]) == {"SwiftShader"}
-        assert rows["renderer"].str.contains("SwiftShader").all()
+        rows = page_rows(out, name)
+        assert len(rows) and rows["renderer"].str.contains("SwiftShader").all()
         timed = rows[rows["ms"].notna()]
         untimed = rows[rows["ms"].isna()]
         assert untimed["note"].str.startswith("not available in WebGL2").all()
@@ -464,7 +465,7 @@ def test_serve_headless_runs_every_browser_job_from_the_native_pipeline(served):
         assert webgl2 and set(timed["variant"]) == webgl2
         assert (timed["ms"] > 0).all()
     # the rows of half storage say how this browser rounded into half floats
-    frame = results.read_one(results.csv_path(out, "frame"))
+    frame = page_rows(out, "frame")
     half = frame["variant"] == "report-f16"
     assert frame[half]["note"].str.contains("half floats round here: 1 channel nearest").all()
     assert not frame[~half]["note"].fillna("").str.contains("half floats").any()
@@ -479,14 +480,14 @@ def test_the_page_tunes_its_own_pipeline_and_its_best_runs_the_fastest(served):
 
     result, out = served
     assert result.returncode == 0, result.stderr
-    tuned = results.read_one(results.csv_path(out, "tune"))
+    tuned = page_rows(out, "tune")
     frames = summary(tuned, "frame", ["config"])
     assert len(frames) == len(tune.combinations(tune.webgl2_knobs())) == 8
     assert set(frames["variant"]) == {f"{sort}+{keys}+{bounds}" for sort in
                                       ("bitonic", "incremental") for keys in ("linear", "morton")
                                       for bounds in ("domain", "fluid")}
     fastest = frames.loc[frames["median"].idxmin()]
-    best = results.read_one(results.csv_path(out, "frame"))
+    best = page_rows(out, "frame")
     best = best[best["variant"] == "best"]
     assert best["ms"].notna().all() and len(best) > 0
     config = fastest["config"]  # the quick profile has no browser cap to name first
@@ -503,7 +504,7 @@ def test_the_rows_of_both_sides_describe_the_same_points(ctx, served, tmp_path):
         harness.run(experiments.load(name), "quick", tmp_path, variants=[variant],
                     progress=False)
         native = results.read_one(results.csv_path(tmp_path, name))
-        page = results.read_one(results.csv_path(out, name))
+        page = page_rows(out, name)
         page = page[page["variant"] == variant]
         columns = ["point", "N", "C", "S", "h", "neighbours"]
         want = native[columns].drop_duplicates().sort_values("point").reset_index(drop=True)

@@ -186,8 +186,8 @@ STORAGES = _table(
                   "its own state at float32. The vertex backend's", webgl2=True),
 )
 PROFILES = _table(
-    Choice("quick", "tiny sizes: every experiment in about two minutes, the browser's "
-                    "included (the tests' profile)"),
+    Choice("quick", "tiny sizes: every experiment in about four minutes on a 2-core CPU, "
+                    "the browser's included (the tests' profile)"),
     Choice("default", "every experiment within about 20 minutes on a 2-core CPU (llvmpipe)"),
     Choice("full", "the report's sizes and beyond, for GPUs"),
 )

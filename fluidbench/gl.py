@@ -209,6 +209,13 @@ def _compiled(name: str, sources: tuple[tuple[str, str], ...], varyings: tuple[s
 # --------------------------------------------------------------------------- arrays
 
 
+def texture_size(n: int) -> tuple[int, int]:
+    """The (width, rows) of the texture of an array of ``n`` elements: TEX_WIDTH wide, or one
+    row only as wide as it is long (texel(i) is (i, 0) either way)."""
+    rows = max(1, -(-n // TEX_WIDTH))
+    return (TEX_WIDTH if rows > 1 else max(1, n)), rows
+
+
 @dataclass
 class GpuArray:
     """An array of ``n`` elements of ``components`` values, as a transform-feedback target
@@ -242,9 +249,7 @@ class GpuArray:
             raise DeviceError(
                 f"{self.n} elements exceed the device's limit of {max_elements(ctx)} per array"
             )
-        rows = max(1, -(-self.n // TEX_WIDTH))
-        # an array of one row is only as wide as it is long: texel(i) is (i, 0) either way
-        width = TEX_WIDTH if rows > 1 else max(1, self.n)
+        width, rows = texture_size(self.n)
         if self.storage not in ("f32", "f16"):
             raise ValueError(f"storage must be f32 or f16, got {self.storage!r}")
         if self.storage == "f16" and self.dtype != "f4":
@@ -443,6 +448,64 @@ class Draw:
 
     def release(self) -> None:
         self.vao.release()  # the program is the shared cache's
+
+
+class Scatter:
+    """The rasteriser's scatter, which WebGL2 has where it has no atomics or storage buffers:
+    an unsigned-integer framebuffer laid out as an array of ``n`` elements is (element i at
+    texel (i % TEX_WIDTH, i / TEX_WIDTH)), into which :meth:`draw` draws points, each writing
+    one uint at the element it lands on; :meth:`read` then copies it into an array on the
+    GPU (a pixel-pack read into the array's buffer, as RGBA_INTEGER: the one integer read
+    every GLES 3.0 device offers, so the array is (n, 4) uint with the value in x)."""
+
+    def __init__(self, n: int) -> None:
+        ctx = context()
+        self.n, self.size = n, texture_size(n)
+        self.colour = ctx.renderbuffer(self.size, 1, dtype="u4")
+        self.fbo = ctx.framebuffer([self.colour])
+        if _recorder is not None:
+            _recorder.frame(self, self.size)
+
+    def clear(self) -> None:
+        """Every element 0."""
+        if _running:
+            self.fbo.clear(0.0, 0.0, 0.0, 0.0)
+        if _recorder is not None:
+            _recorder.clear(self, self.size, (0.0, 0.0, 0.0, 0.0))
+
+    def draw(self, draw: Draw, count: int, arrays: Mapping[str, Array],
+             **uniforms: object) -> None:
+        """``count`` points of ``draw`` (its program sets ``u_size``, the framebuffer's texels,
+        to place them), no depth test."""
+        ctx = context()
+        if _running:
+            self.fbo.use()
+            ctx.enable_only(moderngl.PROGRAM_POINT_SIZE)
+        if _recorder is not None:
+            _recorder.bind(self, self.size)
+        try:
+            draw.draw(moderngl.POINTS, count, arrays, u_size=self.size, **uniforms)
+        finally:
+            if _running:
+                ctx.enable_only(moderngl.NOTHING)
+                ctx.extra["null_fbo"].use()
+            if _recorder is not None:
+                _recorder.unbind()
+
+    def read(self, array: GpuArray) -> None:
+        """The framebuffer into ``array`` ((n, 4) uint, x the value), buffer and texture."""
+        if (array.n, array.components, array.dtype) != (self.n, 4, "u4"):
+            raise ValueError(f"a scatter of {self.n} elements reads into an ({self.n}, 4) u4 "
+                             f"array, not ({array.n}, {array.components}) {array.dtype}")
+        if _running:
+            self.fbo.read_into(array.buffer, components=4, dtype="u4")
+        if _recorder is not None:
+            _recorder.read(self, self.size, array)
+        array.sync()
+
+    def release(self) -> None:
+        self.fbo.release()
+        self.colour.release()
 
 
 # --------------------------------------------------------------------------- plans
@@ -664,7 +727,7 @@ _running = True
 
 #: GL uniform types as a record names them (sampler uniforms are a pass's inputs).
 _UNIFORM_TYPES = {0x1404: "int", 0x1405: "uint", 0x1406: "float", 0x8B56: "bool",
-                  0x8B51: "vec3", 0x8B54: "ivec3", 0x8B5C: "mat4"}
+                  0x8B51: "vec3", 0x8B53: "ivec2", 0x8B54: "ivec3", 0x8B5C: "mat4"}
 _MODES = {moderngl.TRIANGLES: "TRIANGLES", moderngl.LINES: "LINES", moderngl.POINTS: "POINTS"}
 
 
@@ -849,8 +912,11 @@ class Recorder:
             "data": _base64(texture.read())})[0]
 
     def frame(self, frame: object, size: tuple[int, int]) -> int:
-        return self._numbered(frame, self.frames,
-                              lambda: {"width": int(size[0]), "height": int(size[1])})[0]
+        """A framebuffer's number: ``rgba8`` colour and depth (what is drawn and shown), or
+        ``r32ui`` colour alone (a :class:`Scatter`)."""
+        kind = "r32ui" if isinstance(frame, Scatter) else "rgba8"
+        return self._numbered(frame, self.frames, lambda: {
+            "width": int(size[0]), "height": int(size[1]), "format": kind})[0]
 
     def program(self, program: Program) -> int:
         """A program's number, given where it is first used (a scene builds stages it never
@@ -916,6 +982,9 @@ class Recorder:
     def clear(self, frame: object, size: tuple[int, int], colour: Sequence[float]) -> None:
         self.op("clear", frame=self.frame(frame, size), colour=[float(c) for c in colour])
 
+    def read(self, frame: object, size: tuple[int, int], array: GpuArray) -> None:
+        self.op("read", frame=self.frame(frame, size), array=self.array(array, fresh=True))
+
     def present(self, frame: object, size: tuple[int, int]) -> None:
         self.op("present", frame=self.frame(frame, size))
 
@@ -955,7 +1024,7 @@ class Recorder:
                 matrix = np.asarray(value, dtype=np.float64)
                 flat = (matrix.T if matrix.ndim == 2 else matrix).reshape(-1)
                 out[name] = [kind, [float(v) for v in flat]]
-            elif kind in ("vec3", "ivec3"):
+            elif kind in ("vec3", "ivec2", "ivec3"):
                 cast = float if kind == "vec3" else int
                 out[name] = [kind, [cast(v) for v in value]]  # type: ignore[attr-defined]
             elif kind == "float":

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 from fluidbench.errors import InputError
 from fluidbench.stages.density import Density, DensityCompute
-from fluidbench.stages.field import Field, FieldCompute, FieldReuse
+from fluidbench.stages.field import Field, FieldCompute, FieldReuse, FieldReuseVertex
 from fluidbench.stages.force import ForceIntegrate, ForceIntegrateCompute
 from fluidbench.stages.index import CellStart, CellStartCompute, CellStartOfSort
 from fluidbench.stages.mesh import (
@@ -123,8 +123,10 @@ MESH_METHODS = _table(
 #: How the field is evaluated: in full every time, or reusing the last one ([surface] reuse).
 FIELD_MODES = _table(
     Choice("full", "every sample, every evaluation", Field, FieldCompute, webgl2=True),
-    Choice("reuse", "the report's proposal: only the samples a changed particle reaches",
-           FieldReuse, FieldReuse),
+    Choice("reuse", "the report's proposal: only the samples a changed particle reaches are "
+           "computed (vertex passes and the rasteriser's scatter; compute kernels over lists "
+           "of the changed cells and samples, with indirect dispatch)",
+           FieldReuseVertex, FieldReuse, webgl2=True),
 )
 SURFACE_BOUNDS = _table(
     Choice("domain", "every sample of the domain is evaluated", webgl2=True),

@@ -582,8 +582,9 @@ def _check_half_storage(q: Table, backend: str, grid: Grid, domain: Domain, sph:
         raise q.fail("storage", f'= "f16" needs surface.backend = "vertex", got '
                      f"{surface.backend!r} (the compute field reads float32 storage buffers)")
     if surface is not None and surface.reuse > 0.0:
-        raise q.fail("storage", '= "f16" needs surface.reuse = 0 (field reuse is a compute '
-                     "pass over float32 buffers)")
+        raise q.fail("storage", '= "f16" needs surface.reuse = 0 (field reuse compares each '
+                     "particle with its reference against eps, and half floats would round "
+                     "positions and densities in steps coarser than a small eps)")
     step = half_position_step(domain)
     h = sph.smoothing_length
     if step > HALF_POSITION * h:

@@ -31,9 +31,12 @@ from fluidbench.stages.field import (
     Field,
     FieldCompute,
     FieldReuse,
+    FieldReuseVertex,
     as_volume,
     field_reference,
+    field_reuse_reference,
     from_volume,
+    reuse_reach,
 )
 from fluidbench.stages.index import cell_start_reference, gpu_cell_start
 from fluidbench.stages.mc_tables import triangle_counts
@@ -413,11 +416,18 @@ def run_surface_steps(sim, stages, steps):
     return history
 
 
-def test_field_reuse_eps_zero_is_the_full_field_exactly(ctx, rng):
+#: Field reuse's two forms: vertex passes with the rasteriser's scatter (WebGL2's) and
+#: compute kernels over GPU-built lists; each with the full field of its own backend.
+REUSE_FORMS = {"vertex": (FieldReuseVertex, Field), "compute": (FieldReuse, FieldCompute)}
+
+
+@pytest.mark.parametrize("form", REUSE_FORMS)
+def test_field_reuse_eps_zero_is_the_full_field_exactly(ctx, rng, form):
+    reuse_class, full_class = REUSE_FORMS[form]
     with surface_sim(rng) as sim:
         defines = kernels.shader_defines(sim.scene)
-        reuse = FieldReuse(sim.scene, defines, eps=0.0)
-        full = FieldCompute(sim.scene, defines)
+        reuse = reuse_class(sim.scene, defines, eps=0.0)
+        full = full_class(sim.scene, defines)
         history = run_surface_steps(sim, [reuse, full], 4)
         for got, want in history:
             np.testing.assert_array_equal(got, want)
@@ -429,12 +439,99 @@ def test_field_reuse_eps_zero_is_the_full_field_exactly(ctx, rng):
         reuse.release()
 
 
-def test_field_reuse_error_is_bounded_by_eps(ctx, rng):
+def by_particle_id(sim):
+    """Positions and densities by particle id (the reference keeps its references by id)."""
+    state = sim.local_state()
+    ids = sim.gpu.ids.front.read().reshape(-1)
+    order = np.empty_like(ids)
+    order[ids] = np.arange(len(ids))
+    return state["position"][order], state["density"][order, 0]
+
+
+@pytest.mark.parametrize("form", REUSE_FORMS)
+@pytest.mark.parametrize("samples", [20, 23])
+def test_field_reuse_follows_its_float64_reference(ctx, rng, form, samples):
+    """Fresh random motion each evaluation (some particles past eps, most below it, a few
+    teleported across the domain, one onto the domain's last corner): the samples the float64
+    reference recomputes take the full field of the present state, bit for bit as the full
+    pass of the same backend computes it, and every other sample keeps exactly its previous
+    value; the vertex form marks exactly the cells the reference marks."""
+    reuse_class, full_class = REUSE_FORMS[form]
+    with surface_sim(rng, samples=samples) as sim:
+        defines = kernels.shader_defines(sim.scene)
+        h = sim.scene.sph.smoothing_length
+        eps = 0.02 * h
+        reuse = reuse_class(sim.scene, defines, eps=eps)
+        full = full_class(sim.scene, defines)
+        grid = sim.gpu.grid
+        outs = [GpuArray(grid.n, 4) for _ in range(2)]
+        extent = np.asarray(sim.scene.domain.extent)
+        reference = previous = None
+        recomputed = []
+        try:
+            for k in range(5):
+                if k:  # fresh motion: half the particles by less than eps, the rest more
+                    pos = sim.gpu.position.front.read().copy()
+                    step = rng.normal(size=(sim.n, 3))
+                    step *= (eps * rng.choice([0.3, 3.0], size=sim.n)
+                             / np.linalg.norm(step, axis=1))[:, None]
+                    pos[:, :3] = np.clip(pos[:, :3] + step, 0.0, extent)
+                    far = rng.choice(sim.n, size=3, replace=False)
+                    pos[far[:2], :3] = rng.uniform(0.0, 1.0, size=(2, 3)) * extent
+                    pos[far[2], :3] = extent
+                    sim.gpu.position.front.upload(pos)
+                sim.bin()
+                sim.update_density()
+                for stage, out in zip((reuse, full), outs, strict=True):
+                    stage.run(dataclasses.replace(sim.gpu, field=out))
+                got, full_now = outs[0].read(), outs[1].read()
+                positions, density = by_particle_id(sim)
+                want, reference, marked, reached = field_reuse_reference(
+                    sim.scene, samples, previous, positions, density, reference, eps)
+                np.testing.assert_array_equal(got[reached], full_now[reached])
+                np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-4 * np.abs(want).max())
+                if k:  # (the first evaluation is the full field: the compute form computes
+                    # only the samples a particle reaches, the rest being zero either way)
+                    np.testing.assert_array_equal(got[~reached], previous[~reached])
+                    if form == "vertex":
+                        np.testing.assert_array_equal(reuse.marked(), marked)
+                    assert reuse.updated == reached.sum()
+                recomputed.append(int(reached.sum()))
+                previous = got.astype(np.float64)
+        finally:
+            for out in outs:
+                out.release()
+            reuse.release()
+        # the motion reached some samples and left others: neither branch went untested
+        assert recomputed[0] == grid.n and all(0 < r < grid.n for r in recomputed[1:])
+
+
+def test_reuse_reach_covers_one_cell_either_side_and_the_margin():
+    """A lone marked cell reaches the samples within one cell and 1 % of it, clipped at the
+    grid's edge; none marked reaches none."""
+    from fluidbench.stages.field import SampleGrid
+
+    spec = GridSpec((6, 5, 4), (0.25, 0.3, 0.375))
+    grid = SampleGrid.from_bounds((0, 0, 0), (1.5, 1.5, 1.5), 31)
+    marked = np.zeros(120, dtype=bool)
+    assert not reuse_reach(spec, grid, marked).any()
+    for c in [(0, 0, 0), (2, 3, 1), (5, 4, 3)]:
+        marked[:] = False
+        marked[c[0] + 6 * (c[1] + 5 * c[2])] = True
+        u = grid.local_points() / np.asarray(spec.cell_size)
+        want = np.all((u >= np.asarray(c) - 1.01) & (u <= np.asarray(c) + 2.01), axis=1)
+        np.testing.assert_array_equal(reuse_reach(spec, grid, marked), want)
+        assert want.any() and not want.all()
+
+
+@pytest.mark.parametrize("form", REUSE_FORMS)
+def test_field_reuse_error_is_bounded_by_eps(ctx, rng, form):
+    reuse_class, full_class = REUSE_FORMS[form]
     with surface_sim(rng) as sim:
         defines = kernels.shader_defines(sim.scene)
         h = sim.scene.sph.smoothing_length
-        stages = [FieldReuse(sim.scene, defines, eps=eps) for eps in (1e-4, 1e-3)]
-        history = run_surface_steps(sim, [*stages, FieldCompute(sim.scene, defines)], 6)
+        stages = [reuse_class(sim.scene, defines, eps=eps) for eps in (1e-4, 1e-3)]
+        history = run_surface_steps(sim, [*stages, full_class(sim.scene, defines)], 6)
         errors = [max(np.abs(step[k][:, 0] - step[-1][:, 0]).max() for step in history)
                   for k in range(len(stages))]
         phi_scale = np.abs(history[-1][-1][:, 0]).max()
@@ -449,9 +546,11 @@ def test_field_reuse_error_is_bounded_by_eps(ctx, rng):
             stage.release()
 
 
-def test_field_reuse_in_the_simulation_and_teleport(ctx, rng):
-    with surface_sim(rng, reuse=1e-3) as sim:
-        assert isinstance(sim.surface.field_stage, FieldReuse)
+@pytest.mark.parametrize("backend", ["vertex", "compute"])
+def test_field_reuse_in_the_simulation_and_teleport(ctx, rng, backend):
+    with surface_sim(rng, reuse=1e-3, backend=backend) as sim:
+        want = FieldReuseVertex if backend == "vertex" else FieldReuse
+        assert type(sim.surface.field_stage) is want
         sim.prepare()
         first = sim.surface.field_stage.updated
         assert first > 0
@@ -467,6 +566,42 @@ def test_field_reuse_in_the_simulation_and_teleport(ctx, rng):
                               sim.gpu.grid.samples)
         got = sim.gpu.field.read()
         np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-4 * np.abs(ref).max())
+
+
+def test_field_reuse_in_vertex_passes_keeps_phi_alone_and_one_particle(ctx, rng):
+    """normals = "differences" (the field is phi alone) with a single particle: the
+    evaluation after it moves past eps is the full field of its new place, exactly."""
+    raw = scene_dict(**{"surface.samples": 16, "surface.normals": "differences",
+                        "sph.gravity": [0.0, 0.0, 0.0],
+                        "fluid": [{"min": [0.5, 0.5, 0.5], "max": [0.54, 0.54, 0.54],
+                                   "spacing": 0.04}]})
+    with Simulation(Scene.from_dict(raw)) as sim:
+        assert sim.n == 1
+        defines = kernels.shader_defines(sim.scene)
+        reuse, full = FieldReuseVertex(sim.scene, defines, eps=1e-3), Field(sim.scene, defines)
+        grid = sim.gpu.grid
+        outs = [GpuArray(grid.n, 1) for _ in range(2)]
+        try:
+            for move in (0.0, 0.0005, 0.05):
+                pos = sim.gpu.position.front.read().copy()
+                pos[0, 0] += move
+                sim.gpu.position.front.upload(pos)
+                sim.bin()
+                sim.update_density()
+                before = outs[0].read().copy()
+                for stage, out in zip((reuse, full), outs, strict=True):
+                    stage.run(dataclasses.replace(sim.gpu, field=out))
+                got = outs[0].read()
+                if move == 0.0005:  # below eps: nothing recomputed, the old field kept
+                    np.testing.assert_array_equal(got, before)
+                    assert reuse.updated == 0
+                else:
+                    np.testing.assert_array_equal(got, outs[1].read())
+                    assert 0 < reuse.updated
+        finally:
+            for out in outs:
+                out.release()
+            reuse.release()
 
 
 def test_compute_backend_surface_matches_vertex(ctx, rng):

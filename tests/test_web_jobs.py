@@ -104,7 +104,16 @@ def test_a_capped_profile_lists_the_points_past_its_cap_with_the_cap():
         ("dam-break", 65536, "bitonic")]
     assert not any(a for (scene, _, _), a in coherent.items() if scene == "drop")
     assert not coherent[("dam-break", 256000, "incremental")]  # past N <= 65536
-    assert cap.why_not("field_reuse", {"N": 4096, "S": 16, "eps_h": 0.0})
+    # field reuse's full field once (the same at every eps), its reuse at four eps
+    assert not cap.why_not("field_reuse", {"N": 4096, "S": 16, "eps_h": 0.0}, "full")
+    assert cap.why_not("field_reuse", {"N": 4096, "S": 16, "eps_h": 0.01}, "full")
+    assert not cap.why_not("field_reuse", {"N": 4096, "S": 16, "eps_h": 0.01}, "reuse")
+    assert cap.why_not("field_reuse", {"N": 4096, "S": 16, "eps_h": 0.03}, "reuse")
+    assert cap.why_not("update_vs_cells", {"N": 4096, "C": 24}, "vertex")
+    assert not cap.why_not("update_vs_cells", {"N": 4096, "C": 32}, "vertex")
+    # three repetitions a job, after the profile's warm-ups
+    default = experiments.load("update_vs_cells").profiles["default"]
+    assert cap.settings(default).repeats == 3 and cap.settings(default).warmup == default.warmup
 
 
 # --------------------------------------------------------------------------- the recorder
@@ -511,3 +520,42 @@ def test_the_rows_of_both_sides_describe_the_same_points(ctx, served, tmp_path):
         got = page[columns].drop_duplicates().sort_values("point").reset_index(drop=True)
         assert len(want) == 2
         assert got.equals(want), (got, want)
+
+
+@needs_browser
+def test_the_page_reuses_the_field_as_the_native_pipeline_does(ctx, rng, page, tmp_path):
+    """Field reuse in vertex passes (the report's second proposal: the rasteriser's scatter of
+    each particle id's slot and of the cells a changed particle is or was in, then the field
+    pass that keeps every sample no change reaches), four steps of a scene whose one half
+    rests and whose other half is thrown, the field each step: the page scatters the same
+    slots and marks the same cells as the native run (integer work on decisions far from
+    eps: the thrown half moves 5e-4 a step against eps = 1e-4, the resting half by less
+    than 1e-6), so it keeps the same samples; the samples it recomputes agree as the field of
+    two float32 implementations does (1e-5 of the field's largest value)."""
+    from test_variants import surface_sim
+
+    from fluidbench.stages.field import FieldReuseVertex
+
+    recorder = gl.Recorder()
+    with gl.recording(recorder), surface_sim(rng, reuse=1e-4) as sim:
+        stage = sim.surface.field_stage
+        assert isinstance(stage, FieldReuseVertex)
+        for _ in range(4):
+            recorder.repetition()
+            sim.step(1)
+        sim.check()
+        arrays = {"field": sim.gpu.field, "slots": stage.arrays["slots"],
+                  "marks": stage.arrays["marks"], "near": stage.arrays["near"]}
+        native = {}
+        for name, array in arrays.items():
+            recorder.result(name, array)
+            native[name] = decode(array.read().tobytes(), recorder.arrays[recorder.results[name]])
+        assert 0 < stage.updated < sim.gpu.grid.n  # the resting half's samples were kept
+    record = jobs.envelope(recorder)
+    assert {f["format"] for f in record["frames"]} >= {"r32ui"}
+    assert sum(op["op"] == "read" for ops in record["repetitions"] for op in ops) == 2 * 3 + 1
+    got = replayed(page, tmp_path, {"reuse": record})["reuse"]
+    for name in ("slots", "marks", "near"):
+        np.testing.assert_array_equal(got[name], native[name])
+    scale = np.abs(native["field"]).max()
+    np.testing.assert_allclose(got["field"], native["field"], rtol=0, atol=1e-5 * scale)

@@ -98,8 +98,8 @@ FAMILIES: dict[str, Family] = {f.name: f for f in [
         "splishsplash-surge-front": validation.splishsplash("front")}),
     # the report's two proposals
     _with(variants.COHERENT_SORT, {_name(s, b): variants.coherent_sort(s, b) for s, b in _SORTS}),
-    _with(variants.FIELD_REUSE, {"full": variants.field_reuse(False),
-                                 "reuse": variants.field_reuse(True)}),
+    _with(variants.FIELD_REUSE, {"full": variants.field_reuse(None),
+                                 **{v: variants.field_reuse(v) for v in variants.REUSE_FORMS}}),
     # against the tools people know (experiments/peers/peers.toml: one family per work)
     *peers.families(),
 ]}

@@ -77,13 +77,13 @@ def counting(rows: pd.DataFrame) -> list[Outcome]:
 
 
 def field_reuse(rows: pd.DataFrame) -> list[Outcome]:
-    """The fastest reuse whose max abs(delta phi) stays below 1 % of iso, against the full
-    field."""
+    """The fastest reuse (either form) whose max abs(delta phi) stays below 1 % of iso,
+    against the full field."""
     out = []
     table = _medians(rows, "field", lambda r: r["N"].notna())
     for device, mine in table.groupby("device"):
         full = mine[mine["variant"] == "full"]["median"].median()
-        reuse = mine[mine["variant"] == "reuse"].copy()
+        reuse = mine[mine["variant"].isin(["reuse", "reuse-compute"])].copy()
         if reuse.empty or pd.isna(full):
             continue
         iso = Scene.load(str(reuse["scene"].iloc[0])).surface.iso
@@ -94,7 +94,8 @@ def field_reuse(rows: pd.DataFrame) -> list[Outcome]:
             continue
         best = within.loc[within["median"].idxmin()]
         ratio = float(full / best["median"])
-        out.append(Outcome(str(device), f"reuse {best['median']:.3g} ms (eps = {best['eps']:.2g},"
+        out.append(Outcome(str(device), f"{best['variant']} {best['median']:.3g} ms "
+                           f"(eps = {best['eps']:.2g},"
                            f" max dphi {best['dphi']:.2g} = {100 * best['dphi'] / iso:.2g} % of "
                            f"iso), full {full:.3g} ms: x{ratio:.3g}",
                            MET if ratio >= 2.0 else NOT_MET))

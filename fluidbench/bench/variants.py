@@ -35,7 +35,7 @@ from fluidbench.bench.workloads import (
 )
 from fluidbench.gl import GpuArray
 from fluidbench.pipeline import Simulation
-from fluidbench.stages.field import FieldCompute, FieldReuse
+from fluidbench.stages.field import FieldCompute, FieldReuse, FieldReuseVertex
 
 #: Field reuse's tolerance in the frame and field families, as a fraction of h (the scaled
 #: scenes' h shrinks with N); the ``field_reuse`` experiment sweeps it.
@@ -138,18 +138,24 @@ def mesh_distance(a: np.ndarray, b: np.ndarray) -> float:
     return float(max(cKDTree(b).query(a)[0].max(), cKDTree(a).query(b)[0].max()))
 
 
+#: Field reuse's forms by variant: vertex passes and the rasteriser's scatter (WebGL2's),
+#: compute kernels over GPU-built lists with indirect dispatch.
+REUSE_FORMS = {"reuse": FieldReuseVertex, "reuse-compute": FieldReuse}
+
+
 class FieldReuseWorkload(SurfaceWorkload):
-    """The field of a stepped scene with reuse at eps * h (``reuse``) or in full (``full``).
+    """The field of a stepped scene with reuse at eps * h (``reuse``: in vertex passes;
+    ``reuse-compute``: compute kernels) or in full (``full``: the scene's field pass).
     After each timed evaluation the full field of the same state is computed untimed; the
     largest |delta phi| over the repetitions and the last meshes' distance are recorded."""
 
-    def __init__(self, params: Mapping[str, Any], reuse: bool) -> None:
+    def __init__(self, params: Mapping[str, Any], form: str | None) -> None:
         super().__init__(params, None, "field")
         defines = kernels.shader_defines(self.scene)
         eps = float(params["eps_h"]) * self.scene.sph.smoothing_length
-        if reuse:
+        if form is not None:
             self.surface.field_stage.release()
-            self.surface.field_stage = FieldReuse(self.scene, defines, eps=eps)
+            self.surface.field_stage = REUSE_FORMS[form](self.scene, defines, eps=eps)
         self.full = FieldCompute(self.scene, defines)
         # the full field of the same state, into an array of its own
         with gl.unrecorded():  # the reference's own array: the page never makes it
@@ -175,7 +181,7 @@ class FieldReuseWorkload(SurfaceWorkload):
         finally:
             mesher.release()
         stage = surface.field_stage
-        reused = isinstance(stage, FieldReuse)
+        reused = isinstance(stage, FieldReuse | FieldReuseVertex)
         return {**super().info(), "eps": self.eps if reused else "", "dphi": self.dphi,
                 "updated": stage.updated if reused else gpu.grid.n,
                 "mesh_distance": mesh_distance(got.vertices, want.vertices)}
@@ -216,5 +222,6 @@ def best_frame(reuse: bool = False) -> Factory:
     return lambda params: BestFrameWorkload(params, reuse)
 
 
-def field_reuse(reuse: bool) -> Factory:
-    return lambda params: FieldReuseWorkload(params, reuse=reuse)
+def field_reuse(form: str | None) -> Factory:
+    """``form``: a variant of :data:`REUSE_FORMS`, or None for the full field."""
+    return lambda params: FieldReuseWorkload(params, form)

@@ -7,6 +7,9 @@
 // skip the query.  With PHI_ONLY ([surface] normals = "differences") a sample is phi alone:
 // the gradient is neither summed nor stored (a quarter of the bytes, which a phone GPU's
 // bandwidth feels), and marching cubes takes it by central differences of phi.
+// With REUSE (field reuse in vertex passes, stages/field.py FieldReuseVertex) a sample that
+// no changed particle can reach keeps the value the last evaluation left it, after reading
+// at most eight cells of reuse_near.glsl's; the rest are computed as ever.
 // defines: LOCAL_SIZE=256 SAMPLE_LIST=1 FLUID_BOUNDS=1
 #if defined VERTEX_SHADER || defined COMPUTE_SHADER
 #ifndef FLUID_BOUNDS
@@ -14,6 +17,9 @@
 #endif
 #ifndef PHI_ONLY
 #define PHI_ONLY 0
+#endif
+#ifndef REUSE
+#define REUSE 0
 #endif
 #if PHI_ONLY
 #define SAMPLE float
@@ -31,6 +37,11 @@ precision highp int;
 #if FLUID_BOUNDS
 #pragma input vec4 u_bounds        // the particles' box: min xyz, max xyz
 #endif
+#if REUSE
+#pragma input uint u_near vertex   // by cell: 1 where a cell within one cell of it was marked
+#pragma input SAMPLE u_previous vertex  // this field as the last evaluation left it
+uniform bool u_all;                // compute every sample (the first evaluation)
+#endif
 #pragma output SAMPLE field        // (phi, grad phi) or phi alone, per sample
 #if defined COMPUTE_SHADER
 #include "compute_inc.glsl"
@@ -44,10 +55,47 @@ uniform int u_samples;
 uniform highp vec3 u_spacing;
 #include "query_inc.glsl"
 
-SAMPLE field_at_sample(int sample_index) {
+highp vec3 sample_position(int sample_index) {
     int s = u_samples;
     ivec3 node = ivec3(sample_index % s, (sample_index / s) % s, sample_index / (s * s));
-    highp vec3 x = vec3(node) * u_spacing;
+    return vec3(node) * u_spacing;
+}
+
+#if REUSE
+const float REACH_MARGIN = 1.01;  // cells: one, and a little for rounding (field_reuse.glsl)
+
+// Whether a cell whose reach holds x was marked: per axis the cells c with
+// c - REACH_MARGIN <= x / CELL_SIZE <= c + 1 + REACH_MARGIN (field_reuse.glsl's MARK lists
+// the same samples) are p .. q, three or four of them, or two at the grid's edge.  u_near at
+// c covers c - 1 .. c + 1, so the centres p + 1 .. q - 1 cover p .. q exactly, from cell 0
+// where p is the first cell and to the last where q is (their windows overhang the grid).
+bool reached(highp vec3 x) {
+    highp vec3 u = x / CELL_SIZE;
+    ivec3 p = max(ivec3(ceil(u - (1.0 + REACH_MARGIN))), ivec3(0));
+    ivec3 q = min(ivec3(floor(u + REACH_MARGIN)), CELLS - 1);
+    ivec3 lo = p + 1;
+    ivec3 hi = q - 1;
+    lo.x = p.x == 0 ? 0 : lo.x;
+    lo.y = p.y == 0 ? 0 : lo.y;
+    lo.z = p.z == 0 ? 0 : lo.z;
+    hi.x = q.x == CELLS.x - 1 ? q.x : hi.x;
+    hi.y = q.y == CELLS.y - 1 ? q.y : hi.y;
+    hi.z = q.z == CELLS.z - 1 ? q.z : hi.z;
+    for (int z = lo.z; z <= hi.z; ++z) {
+        for (int y = lo.y; y <= hi.y; ++y) {
+            for (int cx = lo.x; cx <= hi.x; ++cx) {
+                if (texelFetch(u_near, texel(cx + CELLS.x * (y + CELLS.y * z)), 0).x != 0u) {
+                    return true;
+                }
+            }
+        }
+    }
+    return false;
+}
+#endif
+
+SAMPLE field_at_sample(int sample_index) {
+    highp vec3 x = sample_position(sample_index);
 #if FLUID_BOUNDS
     // bounds = "fluid": a sample beyond h of the particles' box (fluid_bounds.glsl) has no
     // particle within h, so its phi and gradient are exactly 0 and its query is skipped; the
@@ -101,6 +149,16 @@ void main() {
 #endif
     store_field(sample_index, field_at_sample(sample_index));
 #else
+#if REUSE
+    if (!u_all && !reached(sample_position(gl_VertexID))) {
+#if PHI_ONLY
+        store_field(gl_VertexID, AT(u_previous, gl_VertexID).x);
+#else
+        store_field(gl_VertexID, AT(u_previous, gl_VertexID));
+#endif
+        return;
+    }
+#endif
     store_field(gl_VertexID, field_at_sample(gl_VertexID));
 #endif
 }

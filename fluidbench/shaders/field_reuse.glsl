@@ -18,6 +18,7 @@ precision highp int;
 #include "common_inc.glsl"
 #include "grid_inc.glsl"
 #include "compute_inc.glsl"
+#include "reuse_inc.glsl"
 #pragma input vec4 u_position
 #pragma input vec2 u_density
 #pragma input int u_ids            // particle id of each slot
@@ -54,8 +55,7 @@ void main() {
     float rho = u_density[i].x;
     int id = u_ids[i];
     vec4 was = reference[id];
-    float change = max(distance(x, was.xyz), H * abs(rho - was.w) / RHO0);
-    if (change > u_eps) {
+    if (reuse_changed(x, rho, was, u_eps)) {
         mark_cell(cell_of(x));
         mark_cell(cell_of(was.xyz));
         reference[id] = vec4(x, rho);

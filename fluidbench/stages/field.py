@@ -23,8 +23,19 @@ import numpy as np
 
 from fluidbench import kernels
 from fluidbench.errors import InputError
+from fluidbench.gl import (
+    Draw,
+    GpuArray,
+    Kernel,
+    Pass,
+    PingPong,
+    Plan,
+    Scatter,
+    Struct,
+    context,
+    dispatch,
+)
 from fluidbench.gl import Field as Word
-from fluidbench.gl import GpuArray, Kernel, Pass, PingPong, Plan, Struct, context, dispatch
 from fluidbench.grid import GridSpec, cell_start, query_pairs
 from fluidbench.limits import FLOAT32_SAFE, MAX_SAMPLES
 from fluidbench.stages import State
@@ -285,6 +296,99 @@ class FieldReuse:
         self.shape = None
 
 
+class FieldReuseVertex:
+    """Field reuse in vertex passes and the rasteriser, as WebGL2 can run it (no atomics,
+    storage buffers or indirect dispatch): the change measure and the reach of
+    :class:`FieldReuse`, so the same samples are recomputed and the rest keep their value.
+
+    Per evaluation: a scatter of every slot to the texel of its particle id gives each id's
+    slot (the reference is kept by id, as slots change with every sort); a scatter of two
+    points per changed particle marks the cells it is in and was in; a pass over the cells
+    ORs each one's 27 neighbours' marks; a pass over the ids updates the references; the
+    field pass (``REUSE``) visits every sample, and one no changed particle can reach copies
+    its previous value after reading at most eight cells, where the full field queries the
+    particles.  So its cost falls with the change but never below a pass over S^3 samples.
+    The first evaluation computes every sample.  ``updated`` (a read-back, for after the
+    step) counts the samples the last run recomputed, from its marks on the host.
+    """
+
+    def __init__(self, scene: Scene, defines: dict[str, object],
+                 eps: float | None = None) -> None:
+        """``eps``: the scene's ``[surface] reuse``, unless given."""
+        eps = scene.surface.reuse if eps is None else eps
+        if not eps >= 0.0:
+            raise InputError(f"surface.reuse = {eps!r} is out of range: must be >= 0")
+        self.eps = float(eps)
+        self.spec = GridSpec.of(scene)
+        self.components = field_components(scene)
+        defines = {**defines, **layout_defines(self.components)}
+        self.slots = Draw("reuse_scatter", defines)
+        self.mark = Draw("reuse_scatter", {**defines, "MARK_CELLS": 1})
+        self.near = Pass("reuse_near", defines)
+        self.update = Pass("reuse_reference", defines)
+        self.evaluate = Pass("field", {**defines, "REUSE": 1, "FLUID_BOUNDS": 0})
+        self.shape: tuple[int, int] | None = None
+        self.first = True
+        self.grid: SampleGrid | None = None
+
+    def _allocate(self, n: int, grid: SampleGrid) -> None:
+        self.release()
+        cells = int(np.prod(self.spec.cells))
+        self.targets = {"slots": Scatter(n), "cells": Scatter(cells)}
+        self.arrays = {"slots": GpuArray(n, 4, "u4"), "marks": GpuArray(cells, 4, "u4"),
+                       "near": GpuArray(cells, 1, "u4")}
+        self.reference = PingPong.like(n, 4)
+        self.shape, self.grid, self.first = (n, grid.n), grid, True
+
+    def run(self, state: State) -> None:
+        grid, out, n = state.grid, state.field, state.n
+        _check_out(out, grid, self.components)
+        if self.shape != (n, grid.n):
+            self._allocate(n, grid)
+        arrays, targets = self.arrays, self.targets
+        targets["slots"].draw(self.slots, n, {"u_ids": state.ids.front})
+        targets["slots"].read(arrays["slots"])
+        reads = {"u_slots": arrays["slots"], "u_position": state.position.front,
+                 "u_density": state.density, "u_reference": self.reference.front}
+        if not self.first:
+            targets["cells"].clear()
+            targets["cells"].draw(self.mark, 2 * n, reads, u_eps=self.eps)
+            targets["cells"].read(arrays["marks"])
+            self.near.run(arrays["near"].n, {"u_marks": arrays["marks"],
+                                             "near": arrays["near"]})
+        self.update.run(n, {**reads, "reference": self.reference.back}, u_eps=self.eps,
+                        u_all=self.first)
+        self.reference.swap()
+        self.evaluate.run(grid.n, {"u_position": state.position.front,
+                                   "u_density": state.density,
+                                   "u_cell_start": state.cell_start, "u_near": arrays["near"],
+                                   "u_previous": out, "field": out},
+                          u_samples=grid.samples, u_spacing=grid.spacing, u_all=self.first)
+        self.recomputed_all, self.first = self.first, False
+
+    def marked(self) -> np.ndarray:
+        """(C^3,) bool by linear cell index: the cells the last run marked (a read-back)."""
+        return self.arrays["marks"].read()[:, 0] != 0
+
+    @property
+    def updated(self) -> int:
+        if self.shape is None or self.grid is None:
+            return 0
+        if self.recomputed_all:
+            return self.grid.n
+        return int(reuse_reach(self.spec, self.grid, self.marked()).sum())
+
+    def release(self) -> None:
+        if self.shape is not None:
+            for target in self.targets.values():
+                target.release()
+            for array in self.arrays.values():
+                array.release()
+            self.reference.release()
+        self.shape = None
+
+
+
 def gpu_field(scene: Scene, positions: np.ndarray, density: np.ndarray,
               samples: int) -> np.ndarray:
     """Run the field stage alone on NumPy inputs (domain-local positions in any order, their
@@ -336,3 +440,68 @@ def field_reference(scene: Scene, positions: np.ndarray, density: np.ndarray,
     for axis in range(3):
         out[:, axis + 1] = np.bincount(i, weights=grad[:, axis], minlength=grid.n)
     return out
+
+
+#: A marked cell's reach, in cells either side of it beyond its own: one, and 1 % for
+#: rounding (field_reuse.glsl and field.glsl's REUSE).
+REACH_MARGIN = 1.01
+
+
+def reuse_reach(spec: GridSpec, grid: SampleGrid, marked: np.ndarray) -> np.ndarray:
+    """(S^3,) bool: the samples field reuse recomputes when the cells ``marked`` ((C^3,) bool
+    by linear index c.x + C.x (c.y + C.y c.z)) hold a change: those within one cell (and
+    REACH_MARGIN) of a marked cell, c - REACH_MARGIN <= x / cell_size <= c + 1 + REACH_MARGIN
+    on every axis.  Counted by a summed-volume table of the marks."""
+    cells = np.asarray(spec.cells)
+    volume = np.asarray(marked, dtype=np.int64).reshape(tuple(cells[::-1]))  # [z, y, x]
+    table = np.zeros(tuple(cells[::-1] + 1), dtype=np.int64)
+    table[1:, 1:, 1:] = volume.cumsum(0).cumsum(1).cumsum(2)
+    u = grid.local_points() / np.asarray(spec.cell_size)
+    p = np.clip(np.ceil(u - (1.0 + REACH_MARGIN)), 0, cells - 1).astype(np.int64)
+    q = np.clip(np.floor(u + REACH_MARGIN), 0, cells - 1).astype(np.int64) + 1
+    (x0, y0, z0), (x1, y1, z1) = p.T, q.T
+    inside = (table[z1, y1, x1] - table[z0, y1, x1] - table[z1, y0, x1] - table[z1, y1, x0]
+              + table[z0, y0, x1] + table[z0, y1, x0] + table[z1, y0, x0] - table[z0, y0, x0])
+    return (inside > 0) & np.all(q > p, axis=1)
+
+
+def reuse_changed(scene: Scene, positions: np.ndarray, density: np.ndarray,
+                  reference: np.ndarray, eps: float) -> np.ndarray:
+    """(N,) bool: the particles field reuse counts as changed since their ``reference``
+    ((N, 4): x and rho when each last changed): displacement or h times the relative density
+    change above ``eps`` (reuse_inc.glsl)."""
+    sph = scene.sph
+    moved = np.linalg.norm(np.asarray(positions, dtype=np.float64) - reference[:, :3], axis=1)
+    swelled = sph.smoothing_length * np.abs(np.asarray(density) - reference[:, 3]) \
+        / sph.rest_density
+    return np.maximum(moved, swelled) > eps
+
+
+def field_reuse_reference(scene: Scene, samples: int, previous: np.ndarray,
+                          positions: np.ndarray, density: np.ndarray,
+                          reference: np.ndarray | None, eps: float
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One evaluation of field reuse in float64, over particles by id: the field, the new
+    references, the cells marked ((C^3,) bool) and the samples recomputed ((S^3,) bool).
+    ``reference`` None is the first evaluation: every sample is computed and every particle's
+    state becomes its reference.  The recomputed samples take the full field of the present
+    state (:func:`field_reference`), the others their ``previous`` value."""
+    positions = np.asarray(positions, dtype=np.float64)
+    density = np.asarray(density, dtype=np.float64)
+    spec = GridSpec.of(scene)
+    grid = SampleGrid.of_domain(scene.domain, samples)
+    now = np.column_stack([positions, density])
+    full = field_reference(scene, positions, density, samples)
+    if reference is None:
+        return full, now, np.ones(int(np.prod(spec.cells)), dtype=bool), \
+            np.ones(grid.n, dtype=bool)
+    reference = np.asarray(reference, dtype=np.float64)
+    changed = reuse_changed(scene, positions, density, reference, eps)
+    cells = np.asarray(spec.cells)
+    marked = np.zeros(int(np.prod(cells)), dtype=bool)
+    for where in (positions[changed], reference[changed, :3]):
+        c = spec.cell_of(where)
+        marked[c[:, 0] + cells[0] * (c[:, 1] + cells[1] * c[:, 2])] = True
+    reached = reuse_reach(spec, grid, marked)
+    field = np.where(reached[:, None], full, np.asarray(previous, dtype=np.float64))
+    return field, np.where(changed[:, None], now, reference), marked, reached

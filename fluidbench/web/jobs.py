@@ -47,18 +47,19 @@ WEBGL2_VARIANTS: dict[str, tuple[str, ...]] = {
     # the counting sort needs atomics (a particle's rank in its cell); the incremental sort's
     # vertex form sizes its network by a count the host reads back (op choose)
     "sort": ("bitonic",), "index": ("binary-search",), "update": ("vertex", "incremental"),
-    "field": ("full",), "mesh": ("classic",),
+    "field": ("full", "reuse"), "mesh": ("classic",),
     # best: as the page's own tuning chose (experiment "tune"); best-reuse needs compute
     "frame": ("report", "report-f16", "report-mediump", "best"),
     "coherent_sort": ("bitonic", "incremental"),
-    # reuse marks the cells and samples a changed particle reaches by atomics; full is the
-    # report's field (its error's reference, the compute twin's, is the native host's)
-    "field_reuse": ("full",),
+    # reuse in vertex passes scatters by the rasteriser (op read); reuse-compute lists the
+    # cells and samples a changed particle reaches by atomics; full is the report's field
+    # (the error's reference, the compute twin's, is the native host's)
+    "field_reuse": ("full", "reuse"),
 }
 NEEDS = {"geometry": "geometry shaders",  # else compute shaders
          "counting": "atomics (each particle's place in its cell) and compute shaders",
-         "reuse": "atomics (the cells and samples a changed particle reaches, listed once) "
-                  "and compute shaders"}
+         "reuse-compute": "atomics (the cells and samples a changed particle reaches, listed "
+                          "once) and compute shaders"}
 UNAVAILABLE = "not available in WebGL2"
 #: The variants recorded with the choice of the browser's own tuning (experiment TUNE).
 TUNED_VARIANTS = {"frame": ("best",)}
@@ -75,36 +76,52 @@ class BrowserCap:
     N: int
     S: int
     #: experiments, or "EXPERIMENT KEY=VALUE ...": the experiment's points with those values
+    #: (``KEY=A|B``: either; ``variant=NAME`` names a variant)
     leaves_out: tuple[str, ...] = ()
+    #: the most repetitions a job keeps (after its warm-ups), None: the profile's
+    repeats: int | None = None
 
-    def why_not(self, experiment: str, values: Mapping[str, Any]) -> str:
+    def why_not(self, experiment: str, values: Mapping[str, Any], variant: str = "") -> str:
         """Why a point is past the cap, or "" when it is not."""
+        values = {**values, "variant": variant}
         if any(self._leaves(left, experiment, values) for left in self.leaves_out) \
                 or int(values.get("N", 0)) > self.N or int(values.get("S", 0)) > self.S:
             return f"past this profile's {self} (the page is not asked to run it)"
         return ""
 
+    def settings(self, profile: experiments.Profile) -> experiments.Profile:
+        """The profile's warm-ups and its repetitions, at most :attr:`repeats` of them."""
+        if self.repeats is None or profile.repeats <= self.repeats:
+            return profile
+        return dataclasses.replace(profile, repeats=self.repeats)
+
     @staticmethod
     def _leaves(left: str, experiment: str, values: Mapping[str, Any]) -> bool:
         name, *where = left.split()
         return name == experiment and all(
-            str(values.get(key)) == value for key, value in (w.split("=", 1) for w in where))
+            str(values.get(key)) in value.split("|")
+            for key, value in (w.split("=", 1) for w in where))
 
     def __str__(self) -> str:
+        repeats = f", repeats <= {self.repeats}" if self.repeats is not None else ""
         left = f", without {', '.join(self.leaves_out)}" if self.leaves_out else ""
-        return f"browser cap N <= {self.N}, S <= {self.S}{left}"
+        return f"browser cap N <= {self.N}, S <= {self.S}{repeats}{left}"
 
 
-#: Profiles with a browser cap (``quick`` and ``full`` have none).  The default profile's
-#: runs incremental_sort on the dam-break alone: each of its scenes first runs 0.05 s
-#: natively (about 35 s at 64K), and each of its points takes the page about 10 s at 64K, so
-#: both scenes would add three and a half minutes; the dam-break's five time steps are the
-#: figure's comparison of the two sorts on both devices.  It leaves field_reuse out: its one
-#: WebGL2 variant is the full field, the same at every eps (scalar_field measures it), and
-#: its six points took the page 2.4 minutes.
+#: Profiles with a browser cap (``quick`` and ``full`` have none).  The default one keeps
+#: the browser's part of ``make reproduce-figures`` near six minutes here, where the page
+#: replays on SwiftShader, a CPU renderer, while each record is first taken natively: three
+#: repetitions a job (after the warm-up) rather than five; incremental_sort on the dam-break
+#: alone (each of its scenes first runs 0.05 s natively, and each point takes the page about
+#: 10 s at 64K; the dam-break's five time steps are the figure's comparison of both sorts);
+#: update_vs_cells at four of its seven C, each a whole 64K step; field reuse in
+#: field_reuse alone (scalar_field's reuse is the same stage at one eps), at four of its six
+#: eps, and its full field once (it is the same at every eps).
 BROWSER_CAPS: dict[str, BrowserCap] = {
-    "default": BrowserCap(N=65536, S=64, leaves_out=("incremental_sort scene=drop",
-                                                     "field_reuse")),
+    "default": BrowserCap(N=65536, S=64, repeats=3, leaves_out=(
+        "incremental_sort scene=drop", "update_vs_cells C=12|24|48",
+        "scalar_field variant=reuse", "field_reuse variant=full eps_h=0.001|0.003|0.01|0.03|0.1",
+        "field_reuse eps_h=0.001|0.03")),
 }
 
 
@@ -145,6 +162,8 @@ class NativeJobs:
             if profile not in exp.profiles:
                 continue
             settings = exp.profiles[profile]
+            if (cap := BROWSER_CAPS.get(profile)) is not None:
+                settings = cap.settings(settings)
             overrides = {k: v for k, v in self.overrides.items() if k in exp.family.params}
             points = exp.points(profile, overrides)
             tuning = self._tune_jobs(exp, points, settings, profile) if name == "frame" else []
@@ -217,7 +236,7 @@ def _job(job_id: str, exp: Experiment, point: Point, settings: experiments.Profi
     reason = ""
     if point.variant not in WEBGL2_VARIANTS[exp.workload]:
         reason = f"{UNAVAILABLE}: needs {NEEDS.get(point.variant, 'compute shaders')}"
-    elif cap is not None and (why := cap.why_not(exp.name, point.values)):
+    elif cap is not None and (why := cap.why_not(exp.name, point.values, point.variant)):
         reason = why
     else:
         try:

@@ -27,7 +27,8 @@ Format (JSON; ``"format": "fluidbench-record/1"``)::
       "textures": [                      # constant textures (the marching-cubes case table)
         {"width": 16, "height": 256, "components": 1, "dtype": "i4", "data": "<base64>"}
       ],
-      "frames": [{"width": 640, "height": 480}],     # offscreen colour + depth framebuffers
+      "frames": [{"width": 640, "height": 480,       # offscreen framebuffers: rgba8 colour
+                  "format": "rgba8" | "r32ui"}],     #   + depth, or one uint a texel (a scatter)
       "setup": [op, ...],                # once, untimed (the initial particles)
       "repetitions": [[op, ...], ...],   # the job's warm-ups, then its timed repetitions
       "routines": [[op, ...], ...],      # the cases of choose ops, each distinct list once
@@ -55,10 +56,18 @@ Ops (each an object with ``"op"``):
               ``drawArrays(POINTS, 0, count)``.
 ``sync``      ``{"array": i}``: the array's buffer copied into its texture (a pixel-unpack
               copy; into both, where it has an exact one), as after every pass that wrote it.
-``clear``     ``{"frame": f, "colour": [r, g, b, a]}``: colour and depth (1.0) cleared.
+``clear``     ``{"frame": f, "colour": [r, g, b, a]}``: colour and depth (1.0) cleared; an
+              r32ui frame's texels to r as a uint (``clearBufferuiv``).
 ``draw``      ``{"program": p, "frame": f, "mode": "TRIANGLES" | "POINTS", "count": n,
               "inputs": {...}, "uniforms": {...}}``: like ``pass`` with the rasteriser on,
-              into the frame, depth test on (points take their size from the shader).
+              into the frame, depth test on (points take their size from the shader); into
+              an r32ui frame (:class:`fluidbench.gl.Scatter`) without a depth test, each point
+              writing the uint its fragment shader outputs at the texel it lands on.
+``read``      ``{"frame": f, "array": i}``: an r32ui frame into the buffer of an array of its
+              width and height, n x 4 u4 (``readPixels`` as RGBA_INTEGER into a pixel-pack
+              buffer, on the GPU), the texel's value in x; the ``sync`` op after it copies
+              the buffer into the array's texture.  Field reuse's vertex form scatters this
+              way (each particle id's slot; the cells a changed particle is or was in).
 ``check``     ``{"clock": i}``: the step control's check: element 0 of the array is (dt, t,
               first bad step, its speed); a first bad step >= 0 stops the job with
               "diverged at step K" (a NaN speed is recorded as -1).
@@ -83,8 +92,8 @@ force programs compiled for those walls), while the passes that gave the numbers
 reduction) are replayed as any pass is.
 
 Uniform values are ``[type, value]`` with type one of ``int``, ``uint``, ``float``, ``bool``,
-``vec3``, ``ivec3``, ``mat4`` (16 floats, column-major).  Texture formats follow the array:
-f4 -> R32F / RG32F / RGBA32F (R16F / RG16F / RGBA16F in f16 storage, filled from the float32
+``vec3``, ``ivec2``, ``ivec3``, ``mat4`` (16 floats, column-major).  Texture formats follow the
+array: f4 -> R32F / RG32F / RGBA32F (R16F / RG16F / RGBA16F in f16 storage, filled from the float32
 buffer: the driver rounds, each its own way, which the page measures and reports as
 ``halfRounding``), i4 -> R32I ..., u4 -> R32UI ...; filtering NEAREST.
 """

@@ -134,7 +134,7 @@ const HALF_PROBE = [1 + 0.75 * HALF_STEP, -(1 + 0.75 * HALF_STEP), 1 + 0.25 * HA
 const HALF_ROUNDINGS = { "nearest": [1, 1, 0, 0], "toward zero": [0, 0, 0, 0],
                          "down": [0, 1, 0, 1], "up": [1, 0, 1, 0] };
 
-const UNIFORM_TYPES = ["int", "uint", "float", "bool", "vec3", "ivec3", "mat4"];
+const UNIFORM_TYPES = ["int", "uint", "float", "bool", "vec3", "ivec2", "ivec3", "mat4"];
 const MODES = ["TRIANGLES", "LINES", "POINTS"];
 
 export class Executor {
@@ -142,6 +142,7 @@ export class Executor {
     this.gl = gl;
     this.fenceBytes = new Uint8Array(4);
     this.pixel = new Uint8Array(4);
+    this.word4 = new Uint32Array(4);  // an integer frame's fence reads one texel
     this.clock = new Float32Array(4);
     this.fenceBuffer = gl.createBuffer();
     gl.bindBuffer(gl.COPY_WRITE_BUFFER, this.fenceBuffer);
@@ -160,7 +161,7 @@ export class Executor {
       this.fencePrograms[dtype] = { program: built.program,
                                     location: gl.getUniformLocation(built.program, "u_source") };
     }
-    this.canvasFence = { wait: () => this.readPixel(null) };
+    this.canvasFence = { wait: () => this.readPixel({ framebuffer: null, integer: false }) };
     this.maxInputs = gl.getParameter(gl.MAX_VERTEX_TEXTURE_IMAGE_UNITS);
     // the GPU's own clock, where the browser has it: one TIME_ELAPSED query a stage
     this.timer = gl.getExtension("EXT_disjoint_timer_query_webgl2");
@@ -346,29 +347,37 @@ export class Executor {
     return { texture, width, height };
   }
 
+  /** An offscreen framebuffer: rgba8 colour and depth (drawn and shown), or r32ui colour
+   *  alone (gl.py's Scatter: points write one uint each where they land). */
   makeFrame(spec, index) {
     const gl = this.gl;
     const { width, height } = spec ?? {};
-    if (!isCount(width) || !isCount(height) || width < 1 || height < 1) {
-      throw new RecordError(`frames[${index}]: ${width} x ${height}`);
+    const format = spec?.format ?? "rgba8";
+    if (!isCount(width) || !isCount(height) || width < 1 || height < 1
+        || !["rgba8", "r32ui"].includes(format)) {
+      throw new RecordError(`frames[${index}]: ${width} x ${height} ${JSON.stringify(format)}`);
     }
+    const integer = format === "r32ui";
     const colour = gl.createRenderbuffer();
     gl.bindRenderbuffer(gl.RENDERBUFFER, colour);
-    gl.renderbufferStorage(gl.RENDERBUFFER, gl.RGBA8, width, height);
-    const depth = gl.createRenderbuffer();
-    gl.bindRenderbuffer(gl.RENDERBUFFER, depth);
-    gl.renderbufferStorage(gl.RENDERBUFFER, gl.DEPTH_COMPONENT24, width, height);
+    gl.renderbufferStorage(gl.RENDERBUFFER, integer ? gl.R32UI : gl.RGBA8, width, height);
+    let depth = null;
+    if (!integer) {
+      depth = gl.createRenderbuffer();
+      gl.bindRenderbuffer(gl.RENDERBUFFER, depth);
+      gl.renderbufferStorage(gl.RENDERBUFFER, gl.DEPTH_COMPONENT24, width, height);
+    }
     const framebuffer = gl.createFramebuffer();
     gl.bindFramebuffer(gl.FRAMEBUFFER, framebuffer);
     gl.framebufferRenderbuffer(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.RENDERBUFFER, colour);
-    gl.framebufferRenderbuffer(gl.FRAMEBUFFER, gl.DEPTH_ATTACHMENT, gl.RENDERBUFFER, depth);
+    if (depth) gl.framebufferRenderbuffer(gl.FRAMEBUFFER, gl.DEPTH_ATTACHMENT, gl.RENDERBUFFER, depth);
     const status = gl.checkFramebufferStatus(gl.FRAMEBUFFER);
     gl.bindFramebuffer(gl.FRAMEBUFFER, null);
     if (status !== gl.FRAMEBUFFER_COMPLETE && !gl.isContextLost()) {
-      throw new JobError(`frames[${index}] (${width} x ${height}) is incomplete here`);
+      throw new JobError(`frames[${index}] (${width} x ${height} ${format}) is incomplete here`);
     }
-    const frame = { framebuffer, colour, depth, width, height };
-    frame.fence = { wait: () => this.readPixel(framebuffer) };
+    const frame = { framebuffer, colour, depth, width, height, integer };
+    frame.fence = { wait: () => this.readPixel(frame) };
     return frame;
   }
 
@@ -406,9 +415,11 @@ export class Executor {
       check: () => this.compileCheck(op, where),
       present: () => {
         const frame = this.frameOf(op.frame, where);
+        if (frame.integer) throw new RecordError(`${where}: present an r32ui frame`);
         return { run: () => this.present(frame) };
       },
       choose: () => this.compileChoose(op, where),
+      read: () => this.compileRead(op, where),
     };
     if (!Object.hasOwn(compilers, kind)) {
       throw new RecordError(`${where}: unknown op ${JSON.stringify(kind)}`);
@@ -510,15 +521,39 @@ export class Executor {
     if (!MODES.includes(op.mode)) throw new RecordError(`${where}: mode ${JSON.stringify(op.mode)}`);
     const mode = gl[op.mode];
     const bind = this.binder(program, op, where);
+    const depth = !frame.integer;  // a scatter has no depth to test
     return { run: () => {
       gl.bindFramebuffer(gl.FRAMEBUFFER, frame.framebuffer);
       gl.viewport(0, 0, frame.width, frame.height);
-      gl.enable(gl.DEPTH_TEST);
+      if (depth) gl.enable(gl.DEPTH_TEST);
       bind();
       gl.drawArrays(mode, 0, count);
-      gl.disable(gl.DEPTH_TEST);
+      if (depth) gl.disable(gl.DEPTH_TEST);
       gl.bindFramebuffer(gl.FRAMEBUFFER, null);
       this.last = frame.fence;
+    } };
+  }
+
+  /** The read op: an r32ui frame into an (n, 4) uint array of its size, on the GPU (a
+   *  pixel-pack read into the array's buffer, RGBA_INTEGER as every WebGL2 device reads an
+   *  integer framebuffer); the sync op after it fills the array's texture. */
+  compileRead(op, where) {
+    const gl = this.gl;
+    const frame = this.frameOf(op.frame, where);
+    const array = this.array(op.array, where);
+    if (!frame.integer || array.dtype !== "u4" || array.components !== 4
+        || array.width !== frame.width || array.height !== frame.height) {
+      throw new RecordError(`${where}: read ${frame.integer ? "an r32ui" : "an rgba8"} frame `
+                            + `${frame.width} x ${frame.height} into ${array.label} `
+                            + `(${array.width} x ${array.height}, ${array.components} x ${array.dtype})`);
+    }
+    return { run: () => {
+      gl.bindFramebuffer(gl.READ_FRAMEBUFFER, frame.framebuffer);
+      gl.bindBuffer(gl.PIXEL_PACK_BUFFER, array.buffer);
+      gl.readPixels(0, 0, frame.width, frame.height, gl.RGBA_INTEGER, gl.UNSIGNED_INT, 0);
+      gl.bindBuffer(gl.PIXEL_PACK_BUFFER, null);
+      gl.bindFramebuffer(gl.READ_FRAMEBUFFER, null);
+      this.last = array.bufferFence;
     } };
   }
 
@@ -530,6 +565,15 @@ export class Executor {
       throw new RecordError(`${where}: colour ${JSON.stringify(colour)}`);
     }
     const [r, g, b, a] = colour;
+    if (frame.integer) {  // glClear leaves an integer buffer undefined: clearBufferuiv
+      const value = new Uint32Array(colour);
+      return { run: () => {
+        gl.bindFramebuffer(gl.FRAMEBUFFER, frame.framebuffer);
+        gl.clearBufferuiv(gl.COLOR, 0, value);
+        gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+        this.last = frame.fence;
+      } };
+    }
     return { run: () => {
       gl.bindFramebuffer(gl.FRAMEBUFFER, frame.framebuffer);
       gl.viewport(0, 0, frame.width, frame.height);
@@ -661,6 +705,7 @@ export class Executor {
         return () => gl.uniform1i(location, x);
       }
       case "vec3": { const x = numbers(3, Float32Array); return () => gl.uniform3fv(location, x); }
+      case "ivec2": { const x = numbers(2, Int32Array); return () => gl.uniform2iv(location, x); }
       case "ivec3": { const x = numbers(3, Int32Array); return () => gl.uniform3iv(location, x); }
       default: { // mat4, column-major as GL takes it
         const x = numbers(16, Float32Array);
@@ -745,10 +790,11 @@ export class Executor {
     gl.bindBuffer(gl.COPY_READ_BUFFER, null);
   }
 
-  readPixel(framebuffer) {
+  readPixel(frame) {
     const gl = this.gl;
-    gl.bindFramebuffer(gl.READ_FRAMEBUFFER, framebuffer);
-    gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, this.pixel);
+    gl.bindFramebuffer(gl.READ_FRAMEBUFFER, frame.framebuffer);
+    if (frame.integer) gl.readPixels(0, 0, 1, 1, gl.RGBA_INTEGER, gl.UNSIGNED_INT, this.word4);
+    else gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, this.pixel);
     gl.bindFramebuffer(gl.READ_FRAMEBUFFER, null);
   }
 
@@ -962,7 +1008,7 @@ export class Executor {
     for (const f of this.frames) {
       gl.deleteFramebuffer(f.framebuffer);
       gl.deleteRenderbuffer(f.colour);
-      gl.deleteRenderbuffer(f.depth);
+      if (f.depth) gl.deleteRenderbuffer(f.depth);
     }
     this.pending = 0;  // the queries stay, for the next record
     this.record = null;

@@ -357,6 +357,9 @@ class Simulation:
         g.clock.front.upload(np.asarray(snapshot["clock"], dtype=np.float32)[None])
         g.step = int(snapshot["step"])
         self._use_walls(int(snapshot["walls"]))
+        # what other stages carried per slot belongs to the slots before: field reuse starts
+        # over (its next field is computed in full)
+        g.carried.clear()
 
     def damp(self) -> None:
         """Every velocity to zero, between steps (dynamic relaxation: the way to a static

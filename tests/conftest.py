@@ -262,18 +262,58 @@ PHONE = {"width": 390, "height": 844}
 FINISHED = "() => ['done', 'failed'].includes(window.fluidbench?.state?.phase)"
 
 
+#: The session's quick reproduce while it runs: its process, folder and log files.
+_REPRODUCE: dict = {}
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """The tests that read the session's quick reproduce run last, and the reproduce starts
+    as soon as the tests are collected: its own process runs beside every other test (about
+    four minutes of the suite's on a 2-core machine) instead of before the first that needs
+    it."""
+    needs = [item for item in items if "reproduced" in getattr(item, "fixturenames", ())]
+    if not needs:
+        return
+    items[:] = [item for item in items if item not in needs] + needs
+    factory = config._tmp_path_factory  # the session's tmp_path_factory, before any fixture
+    out, cache = factory.mktemp("reproduced"), factory.mktemp("cache")
+    env = {**os.environ, "XDG_CACHE_HOME": str(cache)}
+    logs = [open(out.parent / f"reproduce.{name}", "w+") for name in ("out", "err")]  # noqa: SIM115
+    process = subprocess.Popen([sys.executable, "-m", "fluidbench.cli", "reproduce",
+                                "--profile", "quick", "--out", str(out), "--device-label",
+                                "test-device"], stdout=logs[0], stderr=logs[1], text=True,
+                               env=env, cwd=out)
+    _REPRODUCE.update(process=process, out=out, logs=logs)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """The reproduce is stopped if the session ends before it does (-x, an interrupt)."""
+    process = _REPRODUCE.get("process")
+    if process is not None and process.poll() is None:
+        process.kill()
+        process.wait()
+    for log in _REPRODUCE.get("logs", ()):
+        log.close()
+
+
 @pytest.fixture(scope="session")
-def reproduced(tmp_path_factory):
+def reproduced():
     """``fluidbench reproduce --profile quick`` once a session, as a user runs it (its own
-    process): every experiment natively (device ``test-device``), then the browser's in
-    headless Chromium where this machine has one (``serve --headless``'s run: device
-    SwiftShader).  test_bench reads the whole folder, test_web_jobs the browser's rows."""
-    out = tmp_path_factory.mktemp("reproduced")
-    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path_factory.mktemp("cache"))}
-    done = subprocess.run([sys.executable, "-m", "fluidbench.cli", "reproduce", "--profile",
-                           "quick", "--out", str(out), "--device-label", "test-device"],
-                          capture_output=True, text=True, timeout=600, env=env, cwd=out)
-    return done, out
+    process, started at collection): every experiment natively (device ``test-device``),
+    then the browser's in headless Chromium where this machine has one (``serve
+    --headless``'s run: device SwiftShader).  test_bench reads the whole folder,
+    test_web_jobs the browser's rows."""
+    process, out, logs = _REPRODUCE["process"], _REPRODUCE["out"], _REPRODUCE["logs"]
+    try:
+        process.wait(timeout=900)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
+    texts = []
+    for log in logs:
+        log.seek(0)
+        texts.append(log.read())
+    return subprocess.CompletedProcess(process.args, process.returncode, *texts), out
 
 
 @pytest.fixture(scope="module")

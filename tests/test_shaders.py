@@ -107,18 +107,17 @@ def test_program_validates_for_es(tmp_path, name):
                 validate(tmp_path, name, stage, defines, "webgl2")
 
 
-#: Parts of a program its defines comment does not name: the incremental sort's gathers,
-#: field reuse's slot scatter (the comment names its cell marks) and the field's vertex-pass
-#: reuse (in both field layouts).
+#: Parts of a program its defines comment does not name: the incremental sort's gathers
+#: and the field's vertex-pass reuse (in both field layouts).
 PARTS = [("incremental_gather", {"MOVED": 1}), ("incremental_gather", {"KEPT": 1}),
-         ("reuse_scatter", {}), ("field", {"REUSE": 1, "SAMPLE_LIST": 0, "FLUID_BOUNDS": 0}),
+         ("field", {"REUSE": 1, "SAMPLE_LIST": 0, "FLUID_BOUNDS": 0}),
          ("field", {"REUSE": 1, "SAMPLE_LIST": 0, "FLUID_BOUNDS": 0, "PHI_ONLY": 1})]
 
 
 @pytest.mark.skipif(shutil.which("glslangValidator") is None, reason="glslangValidator missing")
 @pytest.mark.parametrize(("name", "part"), PARTS)
 def test_program_parts_validate_for_es(tmp_path, name, part):
-    named = {"incremental_gather": "MOVED", "reuse_scatter": "MARK_CELLS"}.get(name)
+    named = {"incremental_gather": "MOVED"}.get(name)
     defines = {k: v for k, v in defines_for(name).items() if k != named} | part
     for stage in (s for s in glsl.load(name).stages if s != "compute"):
         for target in ("native", "webgl2"):

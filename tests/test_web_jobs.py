@@ -525,13 +525,13 @@ def test_the_rows_of_both_sides_describe_the_same_points(ctx, served, tmp_path):
 @needs_browser
 def test_the_page_reuses_the_field_as_the_native_pipeline_does(ctx, rng, page, tmp_path):
     """Field reuse in vertex passes (the report's second proposal: the rasteriser's scatter of
-    each particle id's slot and of the cells a changed particle is or was in, then the field
-    pass that keeps every sample no change reaches), four steps of a scene whose one half
-    rests and whose other half is thrown, the field each step: the page scatters the same
-    slots and marks the same cells as the native run (integer work on decisions far from
-    eps: the thrown half moves 5e-4 a step against eps = 1e-4, the resting half by less
-    than 1e-6), so it keeps the same samples; the samples it recomputes agree as the field of
-    two float32 implementations does (1e-5 of the field's largest value)."""
+    the cells a changed particle is or was in, the references carried by the reorder, then
+    the field pass that keeps every sample no change reaches), four steps of a scene whose
+    one half rests and whose other half is thrown, the field each step: the page marks the
+    same cells as the native run (decisions far from eps: the thrown half moves 5e-4 a step
+    against eps = 1e-4, the resting half by less than 1e-6), so it keeps the same samples;
+    the samples it recomputes agree as the field of two float32 implementations does (1e-5
+    of the field's largest value)."""
     from test_variants import surface_sim
 
     from fluidbench.stages.field import FieldReuseVertex
@@ -544,8 +544,8 @@ def test_the_page_reuses_the_field_as_the_native_pipeline_does(ctx, rng, page, t
             recorder.repetition()
             sim.step(1)
         sim.check()
-        arrays = {"field": sim.gpu.field, "slots": stage.arrays["slots"],
-                  "marks": stage.arrays["marks"], "near": stage.arrays["near"]}
+        arrays = {"field": sim.gpu.field, "marks": stage.arrays["marks"],
+                  "near": stage.arrays["near"], "reference": stage.reference.front}
         native = {}
         for name, array in arrays.items():
             recorder.result(name, array)
@@ -553,9 +553,12 @@ def test_the_page_reuses_the_field_as_the_native_pipeline_does(ctx, rng, page, t
         assert 0 < stage.updated < sim.gpu.grid.n  # the resting half's samples were kept
     record = jobs.envelope(recorder)
     assert {f["format"] for f in record["frames"]} >= {"r32ui"}
-    assert sum(op["op"] == "read" for ops in record["repetitions"] for op in ops) == 2 * 3 + 1
+    assert sum(op["op"] == "read" for ops in record["repetitions"] for op in ops) == 3
     got = replayed(page, tmp_path, {"reuse": record})["reuse"]
-    for name in ("slots", "marks", "near"):
+    for name in ("marks", "near"):
         np.testing.assert_array_equal(got[name], native[name])
+    extent = float(np.max(sim.scene.domain.extent))
+    np.testing.assert_allclose(got["reference"][:, :3], native["reference"][:, :3], rtol=0,
+                               atol=1e-5 * extent)
     scale = np.abs(native["field"]).max()
     np.testing.assert_allclose(got["field"], native["field"], rtol=0, atol=1e-5 * scale)

@@ -10,6 +10,7 @@ reference side by side.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
@@ -43,6 +44,10 @@ class State:
     frame: Frame | None = None  # what the surface and the particles are drawn into
     view: View | None = None  # the camera over domain-local coordinates
     step: int = 0  # steps taken
+    #: (N, 4) arrays other stages keep per particle in slot order (field reuse's references):
+    #: the reorder gathers each with the particles; their stages own them (a copy of the state
+    #: shares the list, so a stage that registers on a copy registers on the frame's state)
+    carried: list[PingPong] = dataclasses.field(default_factory=list)
 
     def arrays(self) -> dict[str, GpuArray | PingPong | NeighbourList]:
         """Every array the state holds, by name."""

@@ -301,15 +301,17 @@ class FieldReuseVertex:
     storage buffers or indirect dispatch): the change measure and the reach of
     :class:`FieldReuse`, so the same samples are recomputed and the rest keep their value.
 
-    Per evaluation: a scatter of every slot to the texel of its particle id gives each id's
-    slot (the reference is kept by id, as slots change with every sort); a scatter of two
-    points per changed particle marks the cells it is in and was in; a pass over the cells
-    ORs each one's 27 neighbours' marks; a pass over the ids updates the references; the
-    field pass (``REUSE``) visits every sample, and one no changed particle can reach copies
-    its previous value after reading at most eight cells, where the full field queries the
-    particles.  So its cost falls with the change but never below a pass over S^3 samples.
-    The first evaluation computes every sample.  ``updated`` (a read-back, for after the
-    step) counts the samples the last run recomputed, from its marks on the host.
+    The references (each particle's position and density when it last counted as changed)
+    are kept in slot order: the stage registers them in ``state.carried``, and the reorder
+    gathers them with the particles every sort (one more array gathered a step).  Per
+    evaluation: a scatter of two points per changed particle marks the cells it is in and
+    was in (:class:`~fluidbench.gl.Scatter`); a pass over the cells ORs each one's 27
+    neighbours' marks; a pass updates the references; the field pass (``REUSE``) visits
+    every sample, and one no changed particle can reach copies its previous value after
+    reading at most eight cells, where the full field queries the particles.  So its cost
+    falls with the change but never below a pass over the S^3 samples.  The first evaluation
+    computes every sample.  ``updated`` (a read-back, for after the step) counts the samples
+    the last run recomputed, from its marks on the host.
     """
 
     def __init__(self, scene: Scene, defines: dict[str, object],
@@ -322,38 +324,37 @@ class FieldReuseVertex:
         self.spec = GridSpec.of(scene)
         self.components = field_components(scene)
         defines = {**defines, **layout_defines(self.components)}
-        self.slots = Draw("reuse_scatter", defines)
-        self.mark = Draw("reuse_scatter", {**defines, "MARK_CELLS": 1})
+        self.mark = Draw("reuse_scatter", defines)
         self.near = Pass("reuse_near", defines)
         self.update = Pass("reuse_reference", defines)
         self.evaluate = Pass("field", {**defines, "REUSE": 1, "FLUID_BOUNDS": 0})
         self.shape: tuple[int, int] | None = None
         self.first = True
+        self.recomputed_all = False
         self.grid: SampleGrid | None = None
 
-    def _allocate(self, n: int, grid: SampleGrid) -> None:
+    def _allocate(self, state: State) -> None:
         self.release()
         cells = int(np.prod(self.spec.cells))
-        self.targets = {"slots": Scatter(n), "cells": Scatter(cells)}
-        self.arrays = {"slots": GpuArray(n, 4, "u4"), "marks": GpuArray(cells, 4, "u4"),
-                       "near": GpuArray(cells, 1, "u4")}
-        self.reference = PingPong.like(n, 4)
-        self.shape, self.grid, self.first = (n, grid.n), grid, True
+        self.cells = Scatter(cells)
+        self.arrays = {"marks": GpuArray(cells, 4, "u4"), "near": GpuArray(cells, 1, "u4")}
+        self.reference = PingPong.like(state.n, 4)
+        self.carried = state.carried
+        self.carried.append(self.reference)
+        self.shape, self.grid, self.first = (state.n, state.grid.n), state.grid, True
 
     def run(self, state: State) -> None:
         grid, out, n = state.grid, state.field, state.n
         _check_out(out, grid, self.components)
-        if self.shape != (n, grid.n):
-            self._allocate(n, grid)
-        arrays, targets = self.arrays, self.targets
-        targets["slots"].draw(self.slots, n, {"u_ids": state.ids.front})
-        targets["slots"].read(arrays["slots"])
-        reads = {"u_slots": arrays["slots"], "u_position": state.position.front,
-                 "u_density": state.density, "u_reference": self.reference.front}
+        if self.shape != (n, grid.n) or not any(a is self.reference for a in state.carried):
+            self._allocate(state)
+        arrays = self.arrays
+        reads = {"u_position": state.position.front, "u_density": state.density,
+                 "u_reference": self.reference.front}
         if not self.first:
-            targets["cells"].clear()
-            targets["cells"].draw(self.mark, 2 * n, reads, u_eps=self.eps)
-            targets["cells"].read(arrays["marks"])
+            self.cells.clear()
+            self.cells.draw(self.mark, 2 * n, reads, u_eps=self.eps)
+            self.cells.read(arrays["marks"])
             self.near.run(arrays["near"].n, {"u_marks": arrays["marks"],
                                              "near": arrays["near"]})
         self.update.run(n, {**reads, "reference": self.reference.back}, u_eps=self.eps,
@@ -380,13 +381,12 @@ class FieldReuseVertex:
 
     def release(self) -> None:
         if self.shape is not None:
-            for target in self.targets.values():
-                target.release()
+            self.carried[:] = [a for a in self.carried if a is not self.reference]
+            self.cells.release()
             for array in self.arrays.values():
                 array.release()
             self.reference.release()
         self.shape = None
-
 
 
 def gpu_field(scene: Scene, positions: np.ndarray, density: np.ndarray,

@@ -460,7 +460,8 @@ class CellKeysCompute(CellKeys):
 
 
 class Reorder:
-    """Gather position, velocity and id into the order of the sorted pairs.  The compute twin
+    """Gather position, velocity and id into the order of the sorted pairs, and every array
+    another stage carries per particle (``state.carried``) with them.  The compute twin
     keeps the textures in step for the vertex-shader passes that may read the particles next
     (step control, surface)."""
 
@@ -468,6 +469,7 @@ class Reorder:
 
     def __init__(self, scene: Scene | None = None, defines: object = None) -> None:
         self.program = Kernel("reorder") if self.kernel else Pass("reorder")
+        self.gather = Kernel("gather") if self.kernel else Pass("gather")
 
     def run(self, state: State) -> None:
         position, velocity, ids = state.position, state.velocity, state.ids
@@ -475,7 +477,10 @@ class Reorder:
                                    "u_velocity": velocity.front, "u_ids": ids.front,
                                    "position": position.back, "velocity": velocity.back,
                                    "id": ids.back})
-        for array in (position, velocity, ids):
+        for carried in state.carried:
+            self.gather.run(state.n, {"u_pairs": state.pairs.front, "u_array": carried.front,
+                                      "array": carried.back})
+        for array in (position, velocity, ids, *state.carried):
             array.swap()
             if self.kernel:
                 array.front.sync()

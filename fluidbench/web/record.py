@@ -66,8 +66,8 @@ Ops (each an object with ``"op"``):
 ``read``      ``{"frame": f, "array": i}``: an r32ui frame into the buffer of an array of its
               width and height, n x 4 u4 (``readPixels`` as RGBA_INTEGER into a pixel-pack
               buffer, on the GPU), the texel's value in x; the ``sync`` op after it copies
-              the buffer into the array's texture.  Field reuse's vertex form scatters this
-              way (each particle id's slot; the cells a changed particle is or was in).
+              the buffer into the array's texture.  Field reuse's vertex form marks the
+              cells a changed particle is or was in this way.
 ``check``     ``{"clock": i}``: the step control's check: element 0 of the array is (dt, t,
               first bad step, its speed); a first bad step >= 0 stops the job with
               "diverged at step K" (a NaN speed is recorded as -1).

@@ -461,15 +461,18 @@ class Scatter:
     def __init__(self, n: int) -> None:
         ctx = context()
         self.n, self.size = n, texture_size(n)
-        self.colour = ctx.renderbuffer(self.size, 1, dtype="u4")
+        self.colour = ctx.texture(self.size, 1, dtype="u4")
         self.fbo = ctx.framebuffer([self.colour])
+        # glClear leaves an integer buffer undefined (the page clears with clearBufferuiv,
+        # which moderngl does not offer): a copy from a buffer of zeros clears it here
+        self.zeros = ctx.buffer(bytes(4 * self.size[0] * self.size[1]))
         if _recorder is not None:
             _recorder.frame(self, self.size)
 
     def clear(self) -> None:
         """Every element 0."""
         if _running:
-            self.fbo.clear(0.0, 0.0, 0.0, 0.0)
+            self.colour.write(self.zeros)
         if _recorder is not None:
             _recorder.clear(self, self.size, (0.0, 0.0, 0.0, 0.0))
 
@@ -506,6 +509,7 @@ class Scatter:
     def release(self) -> None:
         self.fbo.release()
         self.colour.release()
+        self.zeros.release()
 
 
 # --------------------------------------------------------------------------- plans

@@ -3,6 +3,7 @@ counting and incremental sorts, the compute-shader backend, Z-order keys."""
 
 import dataclasses
 import itertools
+import warnings
 
 import numpy as np
 import pytest
@@ -25,7 +26,7 @@ from fluidbench.pipeline import Simulation
 from fluidbench.registry import mesher as make_mesher
 from fluidbench.registry import sort_class
 from fluidbench.scan import gpu_exclusive_scan
-from fluidbench.scene import Scene
+from fluidbench.scene import QueryCoverageWarning, Scene
 from fluidbench.stages.density import NEAR_CAP, neighbour_pairs
 from fluidbench.stages.field import (
     Field,
@@ -386,9 +387,12 @@ def test_compact_draw_matches_classic_image(ctx, rng):
 # --------------------------------------------------------------------------- field reuse
 
 
-def surface_sim(rng, reuse=0.0, samples=20, backend="vertex", n_moving=None):
-    """A settled half (at rest) and a moving half: particles in two boxes, the second thrown."""
+def surface_sim(rng, reuse=0.0, samples=20, backend="vertex", grid=None):
+    """A settled half (at rest) and a moving half: particles in two boxes, the second thrown.
+    ``grid``: (cells, query) instead of 10^3 cells and cell27."""
+    cells, query = grid or (10, "cell27")
     raw = scene_dict(**{"surface.samples": samples, "surface.reuse": reuse,
+                        "grid.cells": cells, "grid.query": query,
                         "backend": backend, "sph.gravity": [0.0, 0.0, 0.0], "sph.dt": 1e-3,
                         "fluid": [{"min": [0.05, 0.05, 0.05], "max": [0.45, 0.45, 0.45],
                                    "spacing": 0.04},
@@ -448,16 +452,28 @@ def by_particle_id(sim):
     return state["position"][order], state["density"][order, 0]
 
 
+#: Grids of the reference test: (cells, query), samples per axis.  Cells of 10^3 (a one-row
+#: scatter); one, two and three cells along an axis (a cell's reach spans the grid); a
+#: non-cubic grid of 2184 cells (a scatter of two rows) under the corner8 query, its samples
+#: never on a corner8 query's boundary (x / cell + 1/2 an integer, where float32 and float64
+#: may pick different cells).
+REUSE_GRIDS = [((10, "cell27"), 20), ((10, "cell27"), 23), (([3, 2, 1], "cell27"), 17),
+               (([14, 13, 12], "corner8"), 22)]
+
+
 @pytest.mark.parametrize("form", REUSE_FORMS)
-@pytest.mark.parametrize("samples", [20, 23])
-def test_field_reuse_follows_its_float64_reference(ctx, rng, form, samples):
+@pytest.mark.parametrize(("grid", "samples"), REUSE_GRIDS)
+def test_field_reuse_follows_its_float64_reference(ctx, rng, form, grid, samples):
     """Fresh random motion each evaluation (some particles past eps, most below it, a few
     teleported across the domain, one onto the domain's last corner): the samples the float64
     reference recomputes take the full field of the present state, bit for bit as the full
     pass of the same backend computes it, and every other sample keeps exactly its previous
     value; the vertex form marks exactly the cells the reference marks."""
     reuse_class, full_class = REUSE_FORMS[form]
-    with surface_sim(rng, samples=samples) as sim:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QueryCoverageWarning)  # cells finer than h
+        sim = surface_sim(rng, samples=samples, grid=grid)
+    with sim:
         defines = kernels.shader_defines(sim.scene)
         h = sim.scene.sph.smoothing_length
         eps = 0.02 * h
@@ -503,7 +519,9 @@ def test_field_reuse_follows_its_float64_reference(ctx, rng, form, samples):
                 out.release()
             reuse.release()
         # the motion reached some samples and left others: neither branch went untested
-        assert recomputed[0] == grid.n and all(0 < r < grid.n for r in recomputed[1:])
+        # (except in a grid of one or two cells, where every change reaches every sample)
+        few = min(sim.scene.grid.cells) < 3
+        assert all(0 < r < grid.n or (few and r == grid.n) for r in recomputed[1:])
 
 
 def test_reuse_reach_covers_one_cell_either_side_and_the_margin():

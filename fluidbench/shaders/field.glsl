@@ -66,21 +66,26 @@ const float REACH_MARGIN = 1.01;  // cells: one, and a little for rounding (fiel
 
 // Whether a cell whose reach holds x was marked: per axis the cells c with
 // c - REACH_MARGIN <= x / CELL_SIZE <= c + 1 + REACH_MARGIN (field_reuse.glsl's MARK lists
-// the same samples) are p .. q, three or four of them, or two at the grid's edge.  u_near at
-// c covers c - 1 .. c + 1, so the centres p + 1 .. q - 1 cover p .. q exactly, from cell 0
-// where p is the first cell and to the last where q is (their windows overhang the grid).
+// the same samples) are p .. q, three or four of them, or fewer at the grid's edge.  u_near
+// at c covers c - 1 .. c + 1 (within the grid), so the centres p + 1 .. q - 1 cover p .. q
+// exactly; where the edge leaves fewer than three, one centre does: the first cell where p is
+// it, else the last.  At most two centres an axis: eight reads.
+int cover_lo(int p, int q, int cells) {
+    return q - p >= 2 ? p + 1 : (p == 0 ? 0 : cells - 1);
+}
+
+int cover_hi(int p, int q, int cells) {
+    return q - p >= 2 ? q - 1 : (p == 0 ? 0 : cells - 1);
+}
+
 bool reached(highp vec3 x) {
     highp vec3 u = x / CELL_SIZE;
     ivec3 p = max(ivec3(ceil(u - (1.0 + REACH_MARGIN))), ivec3(0));
     ivec3 q = min(ivec3(floor(u + REACH_MARGIN)), CELLS - 1);
-    ivec3 lo = p + 1;
-    ivec3 hi = q - 1;
-    lo.x = p.x == 0 ? 0 : lo.x;
-    lo.y = p.y == 0 ? 0 : lo.y;
-    lo.z = p.z == 0 ? 0 : lo.z;
-    hi.x = q.x == CELLS.x - 1 ? q.x : hi.x;
-    hi.y = q.y == CELLS.y - 1 ? q.y : hi.y;
-    hi.z = q.z == CELLS.z - 1 ? q.z : hi.z;
+    ivec3 lo = ivec3(cover_lo(p.x, q.x, CELLS.x), cover_lo(p.y, q.y, CELLS.y),
+                     cover_lo(p.z, q.z, CELLS.z));
+    ivec3 hi = ivec3(cover_hi(p.x, q.x, CELLS.x), cover_hi(p.y, q.y, CELLS.y),
+                     cover_hi(p.z, q.z, CELLS.z));
     for (int z = lo.z; z <= hi.z; ++z) {
         for (int y = lo.y; y <= hi.y; ++y) {
             for (int cx = lo.x; cx <= hi.x; ++cx) {

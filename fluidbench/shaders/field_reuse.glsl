@@ -80,7 +80,9 @@ void main() {
     vec3 reach_lo = (vec3(c) - REACH_MARGIN) * CELL_SIZE;
     vec3 reach_hi = (vec3(c) + 1.0 + REACH_MARGIN) * CELL_SIZE;
     int o = i - k * per_cell;
-    ivec3 lo = ivec3(floor(reach_lo / u_spacing));
+    // from the first sample (a cell's reach starts below 0 near the lower walls), so that the
+    // u_box rows and columns (at most S) reach its last sample even in a grid of few cells
+    ivec3 lo = max(ivec3(floor(reach_lo / u_spacing)), ivec3(0));
     ivec3 node = ivec3(lo.x, lo.y + o % u_box.y, lo.z + o / u_box.y);
     for (int step = 0; step < u_box.x; ++step, ++node.x) {
         vec3 x = vec3(node) * u_spacing;

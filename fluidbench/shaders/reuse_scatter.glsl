@@ -1,21 +1,18 @@
 // Field reuse in vertex passes (stages/field.py FieldReuseVertex; WebGL2 has no atomics or
 // storage buffers): the rasteriser scatters the cells a changed particle is or was in.  Two
-// points per particle slot k, drawn only when it changed by more than u_eps since its
-// reference (reuse_inc.glsl; the reorder keeps the references in slot order): each writes 1
-// at the texel of its cell (a cell's linear index) in an integer framebuffer laid out as an
-// array is (element i at texel(i)), which a read-back on the GPU (gl.py Scatter.read) makes
-// the array of marks.  A particle that did not change draws nothing: its points lie beyond
-// the far plane, where the clipper drops them.
+// points per particle slot k, drawn only when the reference pass (reuse_reference.glsl, run
+// first: the one place a particle is judged changed) gave it a new reference: each writes 1
+// at the texel of its cell, the new reference's or the old one's (a cell's linear index), in
+// an integer framebuffer laid out as an array is (element i at texel(i)), which a read-back
+// on the GPU (gl.py Scatter.read) makes the array of marks.  A particle whose reference is
+// kept draws nothing: its points lie beyond the far plane, where the clipper drops them.
 #if defined VERTEX_SHADER
 precision highp float;
 precision highp int;
 #include "common_inc.glsl"
 #include "grid_inc.glsl"
-#include "reuse_inc.glsl"
-#pragma input vec4 u_position
-#pragma input vec2 u_density
-#pragma input vec4 u_reference     // by slot: x and rho when the particle last changed
-uniform float u_eps;
+#pragma input vec4 u_reference     // by slot: x and rho when the particle last changed, before
+#pragma input vec4 u_updated       //   and after this evaluation's reference pass
 uniform ivec2 u_size;              // the framebuffer's texels: as wide as the array's texture
 flat out highp uint v_value;
 
@@ -31,14 +28,13 @@ void main() {
     gl_PointSize = 1.0;
     v_value = 1u;
     int k = gl_VertexID >> 1;
-    vec3 x = texelFetch(u_position, texel(k), 0).xyz;
-    float rho = texelFetch(u_density, texel(k), 0).x;
     vec4 was = texelFetch(u_reference, texel(k), 0);
-    if (!reuse_changed(x, rho, was, u_eps)) {
+    vec4 now = texelFetch(u_updated, texel(k), 0);
+    if (all(equal(now, was))) {  // kept: bit for bit the same (a changed one differs)
         gl_Position = NOWHERE;
         return;
     }
-    ivec3 c = cell_of((gl_VertexID & 1) == 0 ? x : was.xyz);
+    ivec3 c = cell_of((gl_VertexID & 1) == 0 ? now.xyz : was.xyz);
     gl_Position = at_element(c.x + CELLS.x * (c.y + CELLS.y * c.z));
 }
 #elif defined FRAGMENT_SHADER

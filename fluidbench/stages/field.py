@@ -238,6 +238,7 @@ class FieldReuse:
         self.evaluate = Kernel("field", {**defines, "SAMPLE_LIST": 1})
         self.fill = Kernel("fill")
         self.shape: tuple[int, int] | None = None
+        self.out: GpuArray | None = None
         self.buffers: dict[str, moderngl.Buffer] = {}
 
     def _allocate(self, n: int, grid: SampleGrid, out: GpuArray) -> None:
@@ -266,8 +267,9 @@ class FieldReuse:
     def run(self, state: State) -> None:
         grid, out, n = state.grid, state.field, state.n
         _check_out(out, grid, self.components)
-        if self.shape != (n, grid.n):
-            self._allocate(n, grid, out)
+        if self.shape != (n, grid.n) or out is not self.out:
+            self._allocate(n, grid, out)  # (a new field array has no previous field to keep)
+            self.out = out
         reads = {"u_position": state.position.front, "u_density": state.density}
         arrays = {**reads, "u_ids": state.ids.front, "plan": self.plan.buffer, **self.buffers}
         uniforms = {"u_samples": grid.samples, "u_spacing": grid.spacing, "u_eps": self.eps,
@@ -304,9 +306,10 @@ class FieldReuseVertex:
     The references (each particle's position and density when it last counted as changed)
     are kept in slot order: the stage registers them in ``state.carried``, and the reorder
     gathers them with the particles every sort (one more array gathered a step).  Per
-    evaluation: a scatter of two points per changed particle marks the cells it is in and
-    was in (:class:`~fluidbench.gl.Scatter`); a pass over the cells ORs each one's 27
-    neighbours' marks; a pass updates the references; the field pass (``REUSE``) visits
+    evaluation: a pass renews the reference of every particle that changed (the one place a
+    change is judged); a scatter of two points per renewed reference marks the cells the
+    particle is in and was in (:class:`~fluidbench.gl.Scatter`); a pass over the cells ORs
+    each one's 27 neighbours' marks; the field pass (``REUSE``) visits
     every sample, and one no changed particle can reach copies its previous value after
     reading at most eight cells, where the full field queries the particles.  So its cost
     falls with the change but never below a pass over the S^3 samples.  The first evaluation
@@ -332,6 +335,7 @@ class FieldReuseVertex:
         self.first = True
         self.recomputed_all = False
         self.grid: SampleGrid | None = None
+        self.out: GpuArray | None = None
 
     def _allocate(self, state: State) -> None:
         self.release()
@@ -342,24 +346,26 @@ class FieldReuseVertex:
         self.carried = state.carried
         self.carried.append(self.reference)
         self.shape, self.grid, self.first = (state.n, state.grid.n), state.grid, True
+        self.out = state.field
 
     def run(self, state: State) -> None:
         grid, out, n = state.grid, state.field, state.n
         _check_out(out, grid, self.components)
-        if self.shape != (n, grid.n) or not any(a is self.reference for a in state.carried):
-            self._allocate(state)
-        arrays = self.arrays
-        reads = {"u_position": state.position.front, "u_density": state.density,
-                 "u_reference": self.reference.front}
-        if not self.first:
+        if (self.shape != (n, grid.n) or out is not self.out
+                or not any(a is self.reference for a in state.carried)):
+            self._allocate(state)  # (a new field array has no previous field to keep)
+        arrays, reference = self.arrays, self.reference
+        self.update.run(n, {"u_position": state.position.front, "u_density": state.density,
+                            "u_reference": reference.front, "reference": reference.back},
+                        u_eps=self.eps, u_all=self.first)
+        if not self.first:  # the particles whose reference the pass renewed mark their cells
             self.cells.clear()
-            self.cells.draw(self.mark, 2 * n, reads, u_eps=self.eps)
+            self.cells.draw(self.mark, 2 * n, {"u_reference": reference.front,
+                                               "u_updated": reference.back})
             self.cells.read(arrays["marks"])
             self.near.run(arrays["near"].n, {"u_marks": arrays["marks"],
                                              "near": arrays["near"]})
-        self.update.run(n, {**reads, "reference": self.reference.back}, u_eps=self.eps,
-                        u_all=self.first)
-        self.reference.swap()
+        reference.swap()
         self.evaluate.run(grid.n, {"u_position": state.position.front,
                                    "u_density": state.density,
                                    "u_cell_start": state.cell_start, "u_near": arrays["near"],
@@ -368,7 +374,10 @@ class FieldReuseVertex:
         self.recomputed_all, self.first = self.first, False
 
     def marked(self) -> np.ndarray:
-        """(C^3,) bool by linear cell index: the cells the last run marked (a read-back)."""
+        """(C^3,) bool by linear cell index: the cells the last run marked (a read-back;
+        every cell after a first evaluation, which computes every sample)."""
+        if self.recomputed_all:
+            return np.ones(self.arrays["marks"].n, dtype=bool)
         return self.arrays["marks"].read()[:, 0] != 0
 
     @property

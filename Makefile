@@ -1,7 +1,7 @@
 # Two commands on a fresh clone: `make test` and `make reproduce-figures`.
-# Both bootstrap: a virtual environment, `pip install -e .[dev]`, and glslang-tools from apt
-# when glslangValidator is missing and apt is usable; `make test` also Debian's chromium (the
-# browser tests drive it through Playwright from pip, which downloads no browser of its own).
+# Both bootstrap: a virtual environment, `pip install -e .[dev]`, glslang-tools and Debian's
+# chromium from apt when missing and apt is usable (the browser tests, and the reference
+# run's browser part, drive it through Playwright from pip, which downloads no browser).
 
 PYTHON ?= python3
 VENV   := .venv
@@ -48,7 +48,7 @@ soak: setup
 bench: setup
 	$(BIN)/python -m pytest tests/benchmarks --benchmark-only --benchmark-json=reports/data/benchmarks.json
 
-reproduce-figures: setup
+reproduce-figures: setup chromium
 	$(BIN)/fluidbench reproduce --profile $(PROFILE)
 
 quick-figures: setup

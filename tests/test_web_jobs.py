@@ -523,6 +523,27 @@ def test_the_rows_of_both_sides_describe_the_same_points(ctx, served, tmp_path):
 
 
 @needs_browser
+def test_the_pages_field_reuse_rows_carry_the_work_its_record_did(served):
+    """field_reuse's page rows have the columns that describe the work (the tolerance, the
+    samples recomputed, the error against the full field), from the native run of the
+    record the page replayed: the same work, deterministic here, so they equal the native
+    rows' of the same point, and the figure has the page's line on its eps axis."""
+    result, out = served
+    assert result.returncode == 0, result.stderr
+    rows = results.read_one(results.csv_path(out, "field_reuse"))
+    timed = rows[rows["ms"].notna()]
+    columns = ["eps", "updated", "dphi"]
+    reuse = timed[timed["variant"] == "reuse"]
+    by_device = {device: mine.groupby("point")[columns].first()
+                 for device, mine in reuse.groupby("device")}
+    assert set(by_device) == {"SwiftShader", "test-device"}
+    page, native = by_device["SwiftShader"], by_device["test-device"]
+    assert len(page) == 2 and page["eps"].nunique() == 2 and page["updated"].notna().all()
+    np.testing.assert_allclose(page.to_numpy(float), native.loc[page.index].to_numpy(float),
+                               rtol=1e-6)
+
+
+@needs_browser
 def test_the_page_reuses_the_field_as_the_native_pipeline_does(ctx, rng, page, tmp_path):
     """Field reuse in vertex passes (the report's second proposal: the rasteriser's scatter of
     the cells a changed particle is or was in, the references carried by the reorder, then

@@ -20,6 +20,7 @@ frames of the frame experiment's first point under every combination of what Web
 from __future__ import annotations
 
 import dataclasses
+import math
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -279,28 +280,39 @@ def envelope(recorder: gl.Recorder) -> dict[str, Any]:
     return {"format": FORMAT, "host": HOST, **recorder.parts()}
 
 
+#: The columns of a point's native row that describe the work it did, not its time, by
+#: workload family: a record carries them (``columns``) and the page's rows of that record
+#: have them, as the work the page replays is that work (field reuse's tolerance, the samples
+#: it recomputed, its error against the full field).
+WORK_COLUMNS = {"field_reuse": ("eps", "updated", "dphi", "mesh_distance")}
+
+
 def point_record(exp: Experiment, point: Point, warmup: int, repeats: int) -> dict[str, Any]:
     """One sweep point's record: its workload built, warmed up and repeated as the harness
     measures it, every repetition's ops (its fresh inputs, then its timed stages) recorded.
     A point the native run cannot finish (past the CFL bound, beyond the device) raises, as
     the harness gives it no time."""
     return workload_record(lambda: catalog.make(exp.workload, point.variant, point.values),
-                           warmup, repeats)
+                           warmup, repeats, WORK_COLUMNS.get(exp.workload, ()))
 
 
 def workload_record(make: Callable[[], workloads.Workload], warmup: int,
-                    repeats: int) -> dict[str, Any]:
-    """The record of the workload ``make()`` builds, measured as :func:`point_record` says."""
+                    repeats: int, columns: Sequence[str] = ()) -> dict[str, Any]:
+    """The record of the workload ``make()`` builds, measured as :func:`point_record` says;
+    ``columns``: those of the native run's info the record carries."""
     recorder = gl.Recorder()
     with gl.recording(recorder):
         workload = make()
     try:
         with gl.recording(recorder):
             harness.measure(workload, warmup, repeats, before=recorder.repetition)
-        workload.info()  # the harness's check that no repetition broke the CFL bound
+        info = workload.info()  # also the harness's check that no repetition broke the CFL
     finally:
         workload.close()
-    return envelope(recorder)
+    record = envelope(recorder)
+    record["columns"] = {name: info[name] for name in columns if name in info and (
+        isinstance(info[name], str) or math.isfinite(info[name]))}
+    return record
 
 
 def preview_scene() -> Scene:

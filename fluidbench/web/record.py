@@ -32,8 +32,9 @@ Format (JSON; ``"format": "fluidbench-record/1"``)::
       "setup": [op, ...],                # once, untimed (the initial particles)
       "repetitions": [[op, ...], ...],   # the job's warm-ups, then its timed repetitions
       "routines": [[op, ...], ...],      # the cases of choose ops, each distinct list once
-      "results": {"pairs": 3, ...}       # arrays holding the final state, by name
-    }
+      "results": {"pairs": 3, ...},      # arrays holding the final state, by name
+      "columns": {"dphi": 0.0029, ...}   # what the native run measured about the work
+    }                                    #   (jobs.WORK_COLUMNS): the page's rows have them
 
 Ops (each an object with ``"op"``):
 

@@ -269,7 +269,8 @@ async function measure(executor, job, run, choice = null) {
       return slot;
     });
     executor.setup();
-    const base = baseRow(job, run);
+    // what the native run of this record measured about its work (not its time)
+    const base = { ...recordColumns(record), ...baseRow(job, run) };
     base.note = `executor overhead ${fmt(state.overhead_ms)} ms a pass`;
     if (record.arrays.some((array) => array.storage === "f16")) {
       base.note += `; half floats round here: ${halfRoundingText()}`;
@@ -320,6 +321,19 @@ async function measure(executor, job, run, choice = null) {
   } finally {
     executor.release();
   }
+}
+
+/** A record's work columns (jobs.py WORK_COLUMNS): numbers, or short strings. */
+function recordColumns(record) {
+  const out = {};
+  for (const [name, value] of Object.entries(record.columns ?? {})) {
+    if (!/^[a-z_]{1,40}$/.test(name)
+        || !(Number.isFinite(value) || (typeof value === "string" && value.length <= 100))) {
+      throw new RecordError(`record.columns.${name.slice(0, 40)}: ${JSON.stringify(value)}`);
+    }
+    out[name] = value;
+  }
+  return out;
 }
 
 /** The columns every row of a job has. */

@@ -111,6 +111,9 @@ def test_a_capped_profile_lists_the_points_past_its_cap_with_the_cap():
     assert cap.why_not("field_reuse", {"N": 4096, "S": 16, "eps_h": 0.03}, "reuse")
     assert cap.why_not("update_vs_cells", {"N": 4096, "C": 24}, "vertex")
     assert not cap.why_not("update_vs_cells", {"N": 4096, "C": 32}, "vertex")
+    assert cap.why_not("frame", {"N": 65536, "S": 64}, "report-f16")
+    assert not cap.why_not("frame", {"N": 65536, "S": 64}, "report")
+    assert not cap.why_not("frame", {"N": 16000, "S": 64}, "report-f16")
     # three repetitions a job, after the profile's warm-ups
     default = experiments.load("update_vs_cells").profiles["default"]
     assert cap.settings(default).repeats == 3 and cap.settings(default).warmup == default.warmup

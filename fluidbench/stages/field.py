@@ -197,6 +197,14 @@ def _check_out(out: GpuArray, grid: SampleGrid, components: int) -> None:
                          f"({out.n}, {out.components})")
 
 
+def reuse_tolerance(scene: Scene, eps: float | None) -> float:
+    """Field reuse's tolerance: ``eps``, or the scene's ``[surface] reuse``; at least 0."""
+    eps = scene.surface.reuse if eps is None else eps
+    if not eps >= 0.0:
+        raise InputError(f"surface.reuse = {eps!r} is out of range: must be >= 0")
+    return float(eps)
+
+
 class FieldCompute(Field):
     """The same field as a compute kernel over the S^3 samples (the compute backend)."""
 
@@ -226,10 +234,7 @@ class FieldReuse:
     def __init__(self, scene: Scene, defines: dict[str, object],
                  eps: float | None = None) -> None:
         """``eps``: the scene's ``[surface] reuse``, unless given."""
-        eps = scene.surface.reuse if eps is None else eps
-        if not eps >= 0.0:
-            raise InputError(f"surface.reuse = {eps!r} is out of range: must be >= 0")
-        self.eps = float(eps)
+        self.eps = reuse_tolerance(scene, eps)
         self.spec = GridSpec.of(scene)
         self.components = field_components(scene)
         defines = {**defines, **layout_defines(self.components), **REUSE_PLAN.defines()}
@@ -320,10 +325,7 @@ class FieldReuseVertex:
     def __init__(self, scene: Scene, defines: dict[str, object],
                  eps: float | None = None) -> None:
         """``eps``: the scene's ``[surface] reuse``, unless given."""
-        eps = scene.surface.reuse if eps is None else eps
-        if not eps >= 0.0:
-            raise InputError(f"surface.reuse = {eps!r} is out of range: must be >= 0")
-        self.eps = float(eps)
+        self.eps = reuse_tolerance(scene, eps)
         self.spec = GridSpec.of(scene)
         self.components = field_components(scene)
         defines = {**defines, **layout_defines(self.components)}

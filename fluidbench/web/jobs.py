@@ -110,18 +110,23 @@ class BrowserCap:
 
 
 #: Profiles with a browser cap (``quick`` and ``full`` have none).  The default one keeps
-#: the browser's part of ``make reproduce-figures`` near six minutes here, where the page
-#: replays on SwiftShader, a CPU renderer, while each record is first taken natively: three
+#: the browser's part of ``make reproduce-figures`` within six minutes here, where the page
+#: replays on SwiftShader, a CPU renderer, while each record is first taken natively (the
+#: part took 5.4 minutes alone and 7.5 within a whole run before the last four trims): three
 #: repetitions a job (after the warm-up) rather than five; incremental_sort on the dam-break
-#: alone (each of its scenes first runs 0.05 s natively, and each point takes the page about
-#: 10 s at 64K; the dam-break's five time steps are the figure's comparison of both sorts);
-#: update_vs_cells at four of its seven C, each a whole 64K step; field reuse in
+#: alone at three of its five time steps (each of its scenes first runs 0.05 s natively, and
+#: each point takes the page about 10 s at 64K); update_vs_cells at C = 16, 32, 64, each a
+#: whole 64K step (C = 8 took 26 s); scalar_field up to N = 16K (its 64K points took 45 s,
+#: and frame, incremental_sort and field_reuse run the page at 64K); the frame at 64K in the
+#: report's precision and the best pipeline (half storage and mediump at 16K); field reuse in
 #: field_reuse alone (scalar_field's reuse is the same stage at one eps), at four of its six
 #: eps, and its full field once (it is the same at every eps).
 BROWSER_CAPS: dict[str, BrowserCap] = {
     "default": BrowserCap(N=65536, S=64, repeats=3, leaves_out=(
-        "incremental_sort scene=drop", "update_vs_cells C=12|24|48",
-        "scalar_field variant=reuse", "field_reuse variant=full eps_h=0.001|0.003|0.01|0.03|0.1",
+        "incremental_sort scene=drop", "incremental_sort dt_scale=0.5|2.0",
+        "update_vs_cells C=8|12|24|48", "scalar_field N=65536", "scalar_field variant=reuse",
+        "frame N=65536 variant=report-f16|report-mediump",
+        "field_reuse variant=full eps_h=0.001|0.003|0.01|0.03|0.1",
         "field_reuse eps_h=0.001|0.03")),
 }
 

@@ -190,7 +190,8 @@ STORAGES = _table(
 PROFILES = _table(
     Choice("quick", "tiny sizes: every experiment in about four minutes on a 2-core CPU, "
                     "the browser's included (the tests' profile)"),
-    Choice("default", "every experiment within about 20 minutes on a 2-core CPU (llvmpipe)"),
+    Choice("default", "every experiment in about 35 minutes on a 2-core CPU (llvmpipe), "
+                      "the browser's part about five more"),
     Choice("full", "the report's sizes and beyond, for GPUs"),
 )
 

@@ -181,7 +181,7 @@ class FieldReuseWorkload(SurfaceWorkload):
         finally:
             mesher.release()
         stage = surface.field_stage
-        reused = isinstance(stage, FieldReuse | FieldReuseVertex)
+        reused = isinstance(stage, tuple(REUSE_FORMS.values()))
         return {**super().info(), "eps": self.eps if reused else "", "dphi": self.dphi,
                 "updated": stage.updated if reused else gpu.grid.n,
                 "mesh_distance": mesh_distance(got.vertices, want.vertices)}

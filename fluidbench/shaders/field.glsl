@@ -89,7 +89,7 @@ bool reached(highp vec3 x) {
     for (int z = lo.z; z <= hi.z; ++z) {
         for (int y = lo.y; y <= hi.y; ++y) {
             for (int cx = lo.x; cx <= hi.x; ++cx) {
-                if (texelFetch(u_near, texel(cx + CELLS.x * (y + CELLS.y * z)), 0).x != 0u) {
+                if (texelFetch(u_near, texel(cell_index(ivec3(cx, y, z))), 0).x != 0u) {
                     return true;
                 }
             }

@@ -4,6 +4,11 @@ ivec3 cell_of(vec3 p) {
     return clamp(ivec3(floor(p / CELL_SIZE)), ivec3(0), CELLS - 1);
 }
 
+// A cell's linear index, whatever the keys: what field reuse's arrays of cells are indexed by.
+int cell_index(ivec3 c) {
+    return c.x + CELLS.x * (c.y + CELLS.y * c.z);
+}
+
 #if KEY_MORTON
 // Z-order: spread the low 10 bits of v so two zero bits separate each of them.
 uint spread_bits(uint v) {
@@ -20,6 +25,6 @@ int cell_key(ivec3 c) {
 }
 #else
 int cell_key(ivec3 c) {
-    return c.x + CELLS.x * (c.y + CELLS.y * c.z);
+    return cell_index(c);
 }
 #endif

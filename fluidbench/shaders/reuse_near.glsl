@@ -6,6 +6,7 @@
 precision highp float;
 precision highp int;
 #include "common_inc.glsl"
+#include "grid_inc.glsl"
 #pragma input uvec4 u_marks        // x: nonzero where a changed particle is or was, by cell
 #pragma output uint near           // 1 where a cell within one cell of this one is marked
 void main() {
@@ -17,7 +18,7 @@ void main() {
     for (int z = lo.z; z <= hi.z; ++z) {
         for (int y = lo.y; y <= hi.y; ++y) {
             for (int x = lo.x; x <= hi.x; ++x) {
-                marked |= texelFetch(u_marks, texel(x + CELLS.x * (y + CELLS.y * z)), 0).x;
+                marked |= texelFetch(u_marks, texel(cell_index(ivec3(x, y, z))), 0).x;
             }
         }
     }

@@ -1,8 +1,9 @@
 // Field reuse in vertex passes: every particle's reference, the position and density it had
 // when it last counted as changed (reuse_inc.glsl), by slot (the reorder gathers the
 // references with the particles, gather.glsl).  The one place a particle is judged changed:
-// the cells' marks (reuse_scatter.glsl) follow the references this pass renewed.  u_all (the first evaluation, when every
-// sample is computed) makes every particle's present state its reference.
+// the cells' marks (reuse_scatter.glsl) follow the references this pass renewed.  u_all
+// (the first evaluation, when every sample is computed) makes every particle's present state
+// its reference.
 #if defined VERTEX_SHADER
 precision highp float;
 precision highp int;

@@ -35,7 +35,7 @@ void main() {
         return;
     }
     ivec3 c = cell_of((gl_VertexID & 1) == 0 ? now.xyz : was.xyz);
-    gl_Position = at_element(c.x + CELLS.x * (c.y + CELLS.y * c.z));
+    gl_Position = at_element(cell_index(c));
 }
 #elif defined FRAGMENT_SHADER
 precision highp float;

@@ -14,12 +14,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fluidbench.bench import results
+from fluidbench import kernels
+from fluidbench.bench import results, validation
 from fluidbench.bench.peers import TOOLS, PeerCrashed, PeerFailed, PeerMissing, PeerProcess, start
 from fluidbench.bench.peers import experiment as peers_experiment
 from fluidbench.bench.peers import families as peers_families
 from fluidbench.bench.peers import report as peers_report
-from fluidbench.bench.peers.splishsplash import scene_json
+from fluidbench.bench.peers.splishsplash import scene_json, wall_gap
 from fluidbench.bench.peers.work import (
     grid_keys,
     grid_work,
@@ -84,6 +85,52 @@ def test_splishsplash_scene_is_the_same_particles_and_h(rng):
     with_art = scene_json(scene, "wcsph", "box.obj", artificial=True)
     assert with_art["Materials"][0]["Standard viscosity"]["viscosity"] == pytest.approx(
         nu + sph.artificial_viscosity * sph.speed_of_sound * sph.smoothing_length / 10)
+
+
+def _akinci_layer_total(scene, gap: float) -> float:
+    """The outermost lattice layer's density over the interior's with a flat wall of Akinci
+    boundary particles (sampled at 0.74 spacings, as SPlisHSPlasH samples these walls, each of
+    volume 1 / sum_k W over its wall) ``gap`` below it: a discrete sum, averaged over where the
+    particle sits against the wall's sampling."""
+    h, dx, kernel = scene.sph.smoothing_length, scene.spacing, scene.sph.kernel
+    ticks = np.arange(-3, 4) * dx
+    x, y, z = np.meshgrid(ticks, ticks, ticks, indexing="ij")
+    w = kernels.density_kernel(np.sqrt(x**2 + y**2 + z**2), h, kernel)
+    fluid = w[:, :, 3:].sum() / w.sum()  # the layer itself and those above it
+    b = 0.74 * dx
+    grid = np.arange(-8, 9) * b
+    bx, by = np.meshgrid(grid, grid, indexing="ij")
+    volume = 1.0 / kernels.density_kernel(np.hypot(bx, by), h, kernel).sum()
+    shares = [volume * kernels.density_kernel(
+        np.sqrt((bx - ox) ** 2 + (by - oy) ** 2 + gap**2), h, kernel).sum()
+        for ox in np.linspace(0, b, 5, endpoint=False)
+        for oy in np.linspace(0, b, 5, endpoint=False)]
+    return float(fluid + np.mean(shares))
+
+
+@pytest.mark.parametrize("kernel", ["mueller", "wendland"])
+def test_splishsplash_walls_complete_the_outermost_layer(kernel):
+    """The whole validation runs put SPlisHSPlasH's boundary particles where a flat wall of
+    them brings the outermost layer to rest density (a continuum integral in the product,
+    a discrete sum here); at SPlisHSPlasH's own one spacing that layer starts compressed,
+    which its Tait law turns into a blast of the start."""
+    scene = step_scene(4000, {"sph.kernel": kernel, "sph.wall_model": "mirror"})
+    gap = wall_gap(scene)
+    assert scene.spacing < gap < 1.25 * scene.spacing
+    assert _akinci_layer_total(scene, gap) == pytest.approx(1.0, abs=0.01)
+    assert _akinci_layer_total(scene, scene.spacing) > 1.03
+    raw = scene_json(scene, "wcsph", "box.obj", gap=gap)["RigidBodies"][0]
+    lo, hi = scene.domain.lo, scene.domain.lo + scene.domain.extent
+    wall_lo = np.asarray(raw["translation"])
+    wall_hi = wall_lo + np.asarray(raw["scale"])
+    positions = scene.positions.astype(np.float64)
+    # the outermost particles against the floor and the x = 0 wall: gap from the walls
+    assert positions[:, 1].min() - wall_lo[1] == pytest.approx(gap, rel=1e-6)
+    assert positions[:, 0].min() - wall_lo[0] == pytest.approx(gap, rel=1e-6)
+    np.testing.assert_allclose(wall_hi - hi, lo - wall_lo, rtol=1e-9)
+    # the default is SPlisHSPlasH's own: one spacing
+    own = scene_json(scene, "wcsph", "box.obj")["RigidBodies"][0]
+    assert positions[:, 1].min() - own["translation"][1] == pytest.approx(scene.spacing)
 
 
 def test_neighbours_seen_counts_the_true_neighbours(rng):
@@ -355,3 +402,23 @@ def test_splishsplash_runs_headless_on_fluidbench_particles():
     assert info["h"] == pytest.approx(scene.sph.smoothing_length, rel=1e-6)
     assert float(info["lattice_error"]) < 1e-6  # the very particles fluidbench starts from
     assert info["neighbours"] > 10
+
+
+@pytest.mark.skipif(not installed("pysplishsplash"),
+                    reason="pysplishsplash not installed (pip install -e .[peers])")
+def test_splishsplash_dam_break_starts_from_the_scene_and_stays_within_physics():
+    """SPlisHSPlasH's validation dam-break starts from fluidbench's particles (lattice_error)
+    with the scene's Wendland kernels, and its front stays within the shallow-water bound and
+    near the data (from its own lattice and walls one spacing away its start blew up: the
+    front ran at x1.3 the bound and +170 % ahead of the data at T = 1.2)."""
+    workload = validation.splishsplash("front")({"N": 512, "query": "cell27"})
+    try:
+        workload.setup()
+        workload.run()
+        info = workload.info()
+    finally:
+        workload.close()
+    assert "kernel=1/1" in info["config"]
+    assert float(info["config"].split("lattice_error=")[1].split()[0]) < 1e-6
+    assert 0.3 < info["bound_ratio"] < 1.0
+    assert info["front_error"] < 0.15

@@ -95,7 +95,8 @@ FAMILIES: dict[str, Family] = {f.name: f for f in [
         "surge-front-no-slip-viscous": validation.surge_front(1.0, validation.VISCOUS_WALLS),
         "surge-front-small-no-slip-viscous": validation.surge_front(0.5, validation.VISCOUS_WALLS),
         "splishsplash-column": validation.splishsplash("column"),
-        "splishsplash-surge-front": validation.splishsplash("front")}),
+        "splishsplash-surge-front": validation.splishsplash("front"),
+        "splishsplash-surge-front-small": validation.splishsplash("front", 0.5)}),
     # the report's two proposals
     _with(variants.COHERENT_SORT, {_name(s, b): variants.coherent_sort(s, b) for s, b in _SORTS}),
     _with(variants.FIELD_REUSE, {"full": variants.field_reuse(None),

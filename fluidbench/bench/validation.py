@@ -227,7 +227,10 @@ class SPlisHSPlasHWorkload(PeerWorkload):
 
     def __init__(self, scene: Scene, kind: str, duration: float) -> None:
         self.scene, self.kind = scene, kind
-        params = {"scene": dict(scene.raw), "kind": kind, "time": duration, "sample": 0.01,
+        # a front is read 60 times a run, as this simulator's are (every 0.01 s would miss
+        # the small column's last Martin & Moyce time); a column every 0.01 s
+        sample = duration / 60 if kind == "front" else 0.01
+        params = {"scene": dict(scene.raw), "kind": kind, "time": duration, "sample": sample,
                   "hold": HOLD, "N": scene.n}
         super().__init__("splishsplash-wcsph", params, timeout=900.0,
                          entry="splishsplash-run")
@@ -260,14 +263,15 @@ def surge_front(size: float = 1.0, values: Mapping[str, Any] | None = None
     return lambda params: SurgeFrontWorkload(params, size, values)
 
 
-def splishsplash(kind: str) -> workloads.Factory:
-    """SPlisHSPlasH on the resting column (``column``) or the surge front (``front``)."""
+def splishsplash(kind: str, size: float = 1.0) -> workloads.Factory:
+    """SPlisHSPlasH on the resting column (``column``) or the surge front (``front``) of the
+    column ``size`` times the shipped one's."""
     if kind == "column":
         return lambda params: SPlisHSPlasHWorkload(_scene("column", params), "column",
                                                    REST_TIME)
 
     def front(params: Mapping[str, Any]) -> SPlisHSPlasHWorkload:
-        run = SurgeFrontWorkload(params)
+        run = SurgeFrontWorkload(params, size)
         return SPlisHSPlasHWorkload(run.scene, "front", run.t_end)
 
     return front
@@ -277,7 +281,8 @@ COLUMNS = ("column", "column-cfl", "pool", "column-relaxed", "splishsplash-colum
 #: the dam-break variants: (name, column in inches) of this simulator's own
 OWN_FRONTS = (("surge-front", 2.25), ("surge-front-small", 1.125),
               ("surge-front-no-slip-viscous", 2.25), ("surge-front-small-no-slip-viscous", 1.125))
-FRONTS = (*(name for name, _ in OWN_FRONTS), "splishsplash-surge-front")
+FRONTS = (*(name for name, _ in OWN_FRONTS), "splishsplash-surge-front",
+          "splishsplash-surge-front-small")
 
 
 # --------------------------------------------------------------------------- report

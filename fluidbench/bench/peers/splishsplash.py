@@ -5,14 +5,20 @@ r = spacing / 2, so its support radius 4r equals h when h = 2 spacing (the shipp
 row records the support radius either way); the fluid block yields exactly fluidbench's
 cell-centred lattice; the box walls sit r outside the domain, which puts the outermost particles
 one diameter from the boundary particles (Akinci et al. 2012), SPlisHSPlasH's own spacing; a
-fixed time step dt (no CFL); poly6 density and spiky gradient, fluidbench's kernels; WCSPH with
-the Tait stiffness B = rho0 c^2 / gamma and exponent gamma; standard viscosity, whose
-coefficient is a kinematic viscosity (m^2/s), so it gets fluidbench's mu / rho0 (fluidbench's
-viscosity is a dynamic one, Pa s: the same number would be a thousand times as viscous).
+fixed time step dt (no CFL); the scene's kernels (poly6 density and spiky gradient, or Wendland
+C2 for both: SPlisHSPlasH has the same two); WCSPH with the Tait stiffness B = rho0 c^2 / gamma
+and exponent gamma; standard viscosity, whose coefficient is a kinematic viscosity (m^2/s), so
+it gets fluidbench's mu / rho0 (fluidbench's viscosity is a dynamic one, Pa s: the same number
+would be a thousand times as viscous).
 
 :class:`SPlisHSPlasHRun` runs one whole validation scene (a resting column, a dam-break) in
 the same way and measures it with fluidbench's own metrics (:mod:`fluidbench.accuracy`), for
-the validation experiment's SPlisHSPlasH rows.
+the validation experiment's SPlisHSPlasH rows.  It starts from fluidbench's own initial state
+(the hydrostatic lattice, fluidbench's particle mass) and puts the boundary particles where a
+flat wall of them completes the outermost layer's density to rest (:func:`wall_gap`): at
+SPlisHSPlasH's own one diameter, its Akinci walls add 4.7 % to the outermost layer's density
+(9 % at an edge), which its Tait law turns into a blast of the start (measured: particles at
+1 to 3 m/s after the first step).
 
 SPlisHSPlasH owns the main loop (``runSimulation``) and calls back into Python after every step;
 the callback answers the parent's commands, and a step is timed from the callback's return to
@@ -38,7 +44,9 @@ from fluidbench.bench.peers.work import step_scene
 
 METHODS = {"wcsph": 0, "dfsph": 4}  # SPlisHSPlasH's simulationMethod enum
 AKINCI2012 = 0
-POLY6, SPIKY = 2, 3  # kernel / gradKernel enums
+WENDLAND, POLY6, SPIKY = 1, 2, 3  # kernel / gradKernel enums
+#: SPlisHSPlasH's (kernel, gradient kernel) for each of fluidbench's ``[sph] kernel``
+KERNELS = {"mueller": (POLY6, SPIKY), "wendland": (WENDLAND, WENDLAND)}
 STANDARD_VISCOSITY = 1
 NEIGHBOUR_SAMPLE = 4096
 
@@ -98,11 +106,38 @@ def kinematic_viscosity(sph: Any, artificial: bool = False) -> float:
     return float(nu)
 
 
-def scene_json(scene: Any, method: str, box: str, artificial: bool = False) -> dict[str, Any]:
+def wall_gap(scene: Any) -> float:
+    """The distance (m) from a flat wall of Akinci boundary particles to the fluid's outermost
+    lattice layer at which the wall completes that layer's density to the interior's.
+
+    The layer's own share is its half of the lattice's kernel sum (the layer itself and every
+    layer on the fluid's side); Akinci's boundary particles, each of volume
+    1 / sum_k W(x_b - x_k) over its wall, add rho0 P(g) / P(0) at a distance g, where
+    P(g) = 2 pi int_g^h W(r) r dr is the kernel's integral over a plane at g (the limit of
+    a dense sampling: SPlisHSPlasH's, 0.74 spacings here, is within 0.5 % of it)."""
+    h, dx, kernel = scene.sph.smoothing_length, scene.spacing, scene.sph.kernel
+    offsets = kernels._lattice_offsets(h, dx)
+    w = kernels.density_kernel(np.linalg.norm(offsets, axis=1), h, kernel)
+    missing = float(w[offsets[:, 2] < -0.5 * dx].sum() / w.sum())
+    r = np.linspace(0.0, h, 4097)
+    integrand = kernels.density_kernel(r, h, kernel) * r
+    # P(r_k) / P(0) on the grid: the trapezoid rule's integral from r_k to h
+    plane = np.concatenate([np.cumsum(((integrand[1:] + integrand[:-1]) / 2)[::-1])[::-1],
+                            [0.0]])
+    share = plane / plane[0]
+    # share falls from 1 at g = 0 to 0 at g = h: the g where it is the missing part
+    return float(np.interp(-missing, -share, r))
+
+
+def scene_json(scene: Any, method: str, box: str, artificial: bool = False,
+               gap: float | None = None) -> dict[str, Any]:
     """SPlisHSPlasH's scene for a fluidbench scene (see the module docstring); ``artificial``:
-    its viscosity carries the artificial viscosity's too (:func:`kinematic_viscosity`)."""
+    its viscosity carries the artificial viscosity's too (:func:`kinematic_viscosity`);
+    ``gap``: the distance (m) from the boundary particles to the outermost fluid particles
+    (default one spacing, SPlisHSPlasH's own)."""
     sph = scene.sph
     r = scene.spacing / 2.0
+    beyond = (scene.spacing if gap is None else gap) - r  # the walls beyond the domain
     lo, extent = scene.domain.lo, scene.domain.extent
     blocks = []
     for fluid in scene.fluid:
@@ -124,8 +159,8 @@ def scene_json(scene: Any, method: str, box: str, artificial: bool = False) -> d
         "Materials": [{"id": "Fluid", "density0": sph.rest_density,
                        "viscosityMethod": STANDARD_VISCOSITY,
                        "Standard viscosity": {"viscosity": kinematic_viscosity(sph, artificial)}}],
-        "RigidBodies": [{"geometryFile": box, "translation": [float(v) - r for v in lo],
-                         "scale": [float(v) + 2 * r for v in extent], "isDynamic": False,
+        "RigidBodies": [{"geometryFile": box, "translation": [float(v) - beyond for v in lo],
+                         "scale": [float(v) + 2 * beyond for v in extent], "isDynamic": False,
                          "isWall": True}],
         "FluidBlocks": blocks,
     }
@@ -135,6 +170,9 @@ class SPlisHSPlasHStep:
     #: whether SPlisHSPlasH's viscosity carries the scene's artificial viscosity too (the
     #: step timings measure the same operator either way; the whole runs need its dissipation)
     artificial = False
+    #: whether the run starts from fluidbench's initial state, with the walls at
+    #: :func:`wall_gap` (the step timings start from SPlisHSPlasH's own lattice and walls)
+    same_start = False
 
     def __init__(self, params: Mapping[str, Any], method: str, scene: Any = None) -> None:
         import json
@@ -146,8 +184,9 @@ class SPlisHSPlasHStep:
         self.folder = Path(tempfile.mkdtemp(prefix="fluidbench-splishsplash-"))
         (self.folder / "box.obj").write_text(_BOX_OBJ)
         scene_file = self.folder / "scene.json"
+        gap = wall_gap(self.scene) if self.same_start else None
         scene_file.write_text(json.dumps(scene_json(self.scene, method, "box.obj",
-                                                      self.artificial), indent=1))
+                                                      self.artificial, gap), indent=1))
         self.base = sph.Exec.SimulatorBase()
         # Without a GUI SPlisHSPlasH insists on a stop time; the parent's close ends it instead.
         self.base.init([sys.argv[0], "--no-gui", "--no-cache", "--no-initial-pause",
@@ -159,11 +198,31 @@ class SPlisHSPlasHStep:
         # The scene file's kernel keys are overwritten by Simulation::init; set them after.
         # setKernel recomputes the boundary volumes, which are built later in runSimulation.
         self.sim = sph.Simulation.getCurrent()
-        self.sim.setKernel(POLY6)
-        self.sim.setGradKernel(SPIKY)
+        kernel, gradient = KERNELS[self.scene.sph.kernel]
+        self.sim.setKernel(kernel)
+        self.sim.setGradKernel(gradient)
+        if self.same_start:
+            self._start_from_scene()
         self.lattice_error = self._lattice_error()
         self.channel: Channel | None = None
         self.resumed: float | None = None
+
+    def _start_from_scene(self) -> None:
+        """Start from the scene's own initial state: its positions (the hydrostatic lattice
+        where the scene asks for it) and its particle mass, times the scene's density
+        normalisation, so SPlisHSPlasH's kernel sums give fluidbench's densities (it has no
+        normalisation of its own; the pressure gradient's is not carried)."""
+        fluid = self.sim.getFluidModel(0)
+        positions = self.scene.positions
+        if fluid.numActiveParticles() != len(positions):
+            raise RuntimeError(f"SPlisHSPlasH laid out {fluid.numActiveParticles()} particles, "
+                               f"the scene has {len(positions)}")
+        density_norm, _ = kernels.normalization(self.scene.sph, self.scene.spacing)
+        mass = float(self.scene.particle_mass * density_norm)
+        for i, p in enumerate(positions.astype(np.float64)):
+            fluid.setPosition(i, p)
+            fluid.setPosition0(i, p)
+            fluid.setMass(i, mass)
 
     def _lattice_error(self) -> float:
         """Largest distance between SPlisHSPlasH's initial particles and fluidbench's (both
@@ -239,12 +298,14 @@ class SPlisHSPlasHRun(SPlisHSPlasHStep):
     the state read every ``sample`` s.  ``kind`` "column": how still (speeds at the end, the
     rise above the initial surface) and how hydrostatic (the pressure, from its density by the
     same Tait law, averaged over the last ``hold`` s, per region); "front": the surge front
-    (the farthest particle plus its radius) against Martin & Moyce.  SPlisHSPlasH lays out its
-    own lattice (never compressed to hydrostatic) with 0.8 of the lattice's mass, its
-    particles' volume ("mass is slightly reduced to prevent pressure at the beginning").  Its
-    standard viscosity carries the scene's artificial viscosity as well (alpha c h / 10)."""
+    (the farthest particle plus its radius) against Martin & Moyce.  It starts from the
+    scene's own particles and mass (SPlisHSPlasH's own lattice is never compressed to
+    hydrostatic and carries 0.8 of the mass: "mass is slightly reduced to prevent pressure at
+    the beginning"), with its walls at :func:`wall_gap`.  Its standard viscosity carries the
+    scene's artificial viscosity as well (alpha c h / 10)."""
 
     artificial = True
+    same_start = True
 
     def __init__(self, params: Mapping[str, Any]) -> None:
         from fluidbench.scene import Scene
@@ -304,7 +365,9 @@ class SPlisHSPlasHRun(SPlisHSPlasHStep):
         return {"N": base["N"], "dt": self.scene.sph.dt, "renderer": base["renderer"],
                 "config": f"boundary_particles={base['boundary_particles']} "
                           f"kernel={base['kernel']} viscosity="
-                          f"{kinematic_viscosity(self.scene.sph, self.artificial):.3g}m2/s",
+                          f"{kinematic_viscosity(self.scene.sph, self.artificial):.3g}m2/s "
+                          f"wall_gap={wall_gap(self.scene) / self.scene.spacing:.3f}spacing "
+                          f"lattice_error={base['lattice_error']}",
                 **self.metrics}
 
     def _measure(self) -> dict[str, Any]:

@@ -27,6 +27,9 @@ Variants (each a whole run; its repetition's ``step`` time is the mean per step)
                     free-slip image (the scene's no-slip walls give the artificial viscosity
                     the wall at rest too: up to alpha c h / 10, hundreds to thousands of
                     times water's viscosity at these resolutions)
+    splishsplash-column, splishsplash-surge-front, splishsplash-surge-front-small
+                    SPlisHSPlasH WCSPH (the ``peers`` extra) on the column and both
+                    dam-breaks, from this simulator's initial state, measured the same way
 
 The measured curve, Z against T or pressure head against depth, is kept in the ``curve``
 column as "x y" pairs separated by ";", so the figure is drawn from the CSV alone.
@@ -281,8 +284,9 @@ COLUMNS = ("column", "column-cfl", "pool", "column-relaxed", "splishsplash-colum
 #: the dam-break variants: (name, column in inches) of this simulator's own
 OWN_FRONTS = (("surge-front", 2.25), ("surge-front-small", 1.125),
               ("surge-front-no-slip-viscous", 2.25), ("surge-front-small-no-slip-viscous", 1.125))
-FRONTS = (*(name for name, _ in OWN_FRONTS), "splishsplash-surge-front",
-          "splishsplash-surge-front-small")
+#: SPlisHSPlasH's on the same two columns
+PEER_FRONTS = (("splishsplash-surge-front", 2.25), ("splishsplash-surge-front-small", 1.125))
+FRONTS = tuple(name for name, _ in OWN_FRONTS + PEER_FRONTS)
 
 
 # --------------------------------------------------------------------------- report
@@ -349,7 +353,7 @@ def plot(runs: pd.DataFrame, out: Any) -> list[Any]:
     for variant, metric, label in (
             ("column", "hydro_error", "column: mean |p - rho0 g d| / rho0 g H"),
             *((name, "front_error", f"{name} (a = {a:g} in): largest |Z / Z_mm - 1|")
-              for name, a in OWN_FRONTS)):
+              for name, a in OWN_FRONTS + PEER_FRONTS)):
         mine = runs[runs["variant"] == variant].dropna(subset=[metric]).sort_values("N")
         mine = mine[pd.to_numeric(mine[metric], errors="coerce") > 0]
         if mine.empty:
@@ -360,12 +364,15 @@ def plot(runs: pd.DataFrame, out: Any) -> list[Any]:
                      label=label + slope)
     conv_ax.set_xscale("log")
     conv_ax.set_yscale("log")
+    # room above the errors (at most about 0.3) for the legend
+    conv_ax.set_ylim(2e-3, 20.0)
     conv_ax.set_xlabel("particles N")
     conv_ax.set_ylabel("error")
     conv_ax.set_title("convergence with resolution", fontsize=9)
     for ax in (front_ax, column_ax, conv_ax):
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=6, loc="upper left" if ax is front_ax else "best")
+        ax.legend(fontsize=6, loc="upper left" if ax is front_ax else
+                  "upper right" if ax is conv_ax else "best")
     return plots.save(fig, out, f"{NAME}_physics")
 
 
@@ -417,7 +424,7 @@ def section(ctx: Any) -> str | None:
     for variant, metric, what in (
             ("column", "hydro_error", "the column's pressure error"),
             *((name, "front_error", f"the dam-break front's error ({name}, a = {a:g} in)")
-              for name, a in OWN_FRONTS)):
+              for name, a in OWN_FRONTS + PEER_FRONTS)):
         fit = convergence(runs, variant, metric)
         if fit is not None:
             trend = "falls" if fit[0] < 0 else "does **not** fall"
@@ -441,8 +448,10 @@ def section(ctx: Any) -> str | None:
         '"no-slip-viscous": the wall at rest in the physical viscosity alone, the artificial '
         "viscosity seeing the free-slip image, so the walls' friction is water's and not the "
         "artificial viscosity's (up to alpha c h / 10). The splishsplash rows are "
-        "SPlisHSPlasH 2.19 WCSPH on the same scenes "
-        "(its own boundary particles and lattice), its standard viscosity mu / rho0 + "
+        "SPlisHSPlasH 2.19 WCSPH on the same scenes from the same state (this simulator's "
+        "lattice and particle mass, the scene's kernels; its Akinci boundary particles where "
+        "a flat wall of them completes the outermost layer to rest density, its walls "
+        "without friction), its standard viscosity mu / rho0 + "
         "alpha c h / 10, since it has no artificial viscosity (the CSV row's config names "
         "the value).",
         "\n".join(rates) if rates else "(fewer than two resolutions: no convergence rate)",

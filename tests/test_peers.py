@@ -111,9 +111,10 @@ def _akinci_layer_total(scene, gap: float) -> float:
 @pytest.mark.parametrize("kernel", ["mueller", "wendland"])
 def test_splishsplash_walls_complete_the_outermost_layer(kernel):
     """The whole validation runs put SPlisHSPlasH's boundary particles where a flat wall of
-    them brings the outermost layer to rest density (a continuum integral in the product,
-    a discrete sum here); at SPlisHSPlasH's own one spacing that layer starts compressed,
-    which its Tait law turns into a blast of the start."""
+    them brings the outermost layer to rest density.  The wall's part is checked
+    independently (the product integrates the kernel over a plane; here a discrete wall of
+    Akinci particles sums it); the layer's own share is the same lattice sum in both.  At
+    SPlisHSPlasH's own one spacing, with the scene's mass, that layer starts compressed."""
     scene = step_scene(4000, {"sph.kernel": kernel, "sph.wall_model": "mirror"})
     gap = wall_gap(scene)
     assert scene.spacing < gap < 1.25 * scene.spacing
@@ -408,9 +409,9 @@ def test_splishsplash_runs_headless_on_fluidbench_particles():
                     reason="pysplishsplash not installed (pip install -e .[peers])")
 def test_splishsplash_dam_break_starts_from_the_scene_and_stays_within_physics():
     """SPlisHSPlasH's validation dam-break starts from fluidbench's particles (lattice_error)
-    with the scene's Wendland kernels, and its front stays within the shallow-water bound and
-    near the data (from its own lattice and walls one spacing away its start blew up: the
-    front ran at x1.3 the bound and +170 % ahead of the data at T = 1.2)."""
+    and mass with the scene's Wendland kernels, and its front stays within the shallow-water
+    bound and near the data (from its own lattice and walls one spacing away its start blew
+    up: at 8000 particles the front ran at x1.3 the bound and +170 % ahead at T = 1.2)."""
     workload = validation.splishsplash("front")({"N": 512, "query": "cell27"})
     try:
         workload.setup()
@@ -418,7 +419,12 @@ def test_splishsplash_dam_break_starts_from_the_scene_and_stays_within_physics()
         info = workload.info()
     finally:
         workload.close()
-    assert "kernel=1/1" in info["config"]
-    assert float(info["config"].split("lattice_error=")[1].split()[0]) < 1e-6
+    config = dict(part.split("=", 1) for part in info["config"].split())
+    assert config["kernel"] == "1/1"
+    assert float(config["lattice_error"]) < 1e-6
+    scene = validation.SurgeFrontWorkload({"N": 512, "query": "cell27"}).scene
+    density_norm, _ = kernels.normalization(scene.sph, scene.spacing)
+    assert float(config["mass"].removesuffix("kg")) == pytest.approx(
+        scene.particle_mass * density_norm, rel=1e-5)
     assert 0.3 < info["bound_ratio"] < 1.0
     assert info["front_error"] < 0.15

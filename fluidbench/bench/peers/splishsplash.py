@@ -15,10 +15,12 @@ would be a thousand times as viscous).
 the same way and measures it with fluidbench's own metrics (:mod:`fluidbench.accuracy`), for
 the validation experiment's SPlisHSPlasH rows.  It starts from fluidbench's own initial state
 (the hydrostatic lattice, fluidbench's particle mass) and puts the boundary particles where a
-flat wall of them completes the outermost layer's density to rest (:func:`wall_gap`): at
-SPlisHSPlasH's own one diameter, its Akinci walls add 4.7 % to the outermost layer's density
-(9 % at an edge), which its Tait law turns into a blast of the start (measured: particles at
-1 to 3 m/s after the first step).
+flat wall of them completes the outermost layer's density to rest (:func:`wall_gap`).  At
+SPlisHSPlasH's own one diameter its Akinci walls over-fill the outermost layers: with the
+scene's mass a flat wall adds 4.7 % to that layer's density, and from its own lattice the
+box's edges and corners reached 1191 kg/m^3 in the first step, which its Tait law turns
+into a blast of the start (measured at 8000 particles: a quarter of them faster than 1 m/s
+after the first step).
 
 SPlisHSPlasH owns the main loop (``runSimulation``) and calls back into Python after every step;
 the callback answers the parent's commands, and a step is timed from the callback's return to
@@ -114,7 +116,8 @@ def wall_gap(scene: Any) -> float:
     layer on the fluid's side); Akinci's boundary particles, each of volume
     1 / sum_k W(x_b - x_k) over its wall, add rho0 P(g) / P(0) at a distance g, where
     P(g) = 2 pi int_g^h W(r) r dr is the kernel's integral over a plane at g (the limit of
-    a dense sampling: SPlisHSPlasH's, 0.74 spacings here, is within 0.5 % of it)."""
+    a dense sampling: SPlisHSPlasH's, 0.74 spacings here, gives the layer's density within
+    0.1 % of rho0 of it)."""
     h, dx, kernel = scene.sph.smoothing_length, scene.spacing, scene.sph.kernel
     offsets = kernels._lattice_offsets(h, dx)
     w = kernels.density_kernel(np.linalg.norm(offsets, axis=1), h, kernel)
@@ -133,8 +136,9 @@ def scene_json(scene: Any, method: str, box: str, artificial: bool = False,
                gap: float | None = None) -> dict[str, Any]:
     """SPlisHSPlasH's scene for a fluidbench scene (see the module docstring); ``artificial``:
     its viscosity carries the artificial viscosity's too (:func:`kinematic_viscosity`);
-    ``gap``: the distance (m) from the boundary particles to the outermost fluid particles
-    (default one spacing, SPlisHSPlasH's own)."""
+    ``gap``: the distance (m) from the boundary particles to the outermost lattice layer
+    (default one spacing, SPlisHSPlasH's own; a hydrostatic lattice's floor layer sits a few
+    thousandths of a spacing nearer, compressed by the water above)."""
     sph = scene.sph
     r = scene.spacing / 2.0
     beyond = (scene.spacing if gap is None else gap) - r  # the walls beyond the domain
@@ -367,7 +371,8 @@ class SPlisHSPlasHRun(SPlisHSPlasHStep):
                           f"kernel={base['kernel']} viscosity="
                           f"{kinematic_viscosity(self.scene.sph, self.artificial):.3g}m2/s "
                           f"wall_gap={wall_gap(self.scene) / self.scene.spacing:.3f}spacing "
-                          f"lattice_error={base['lattice_error']}",
+                          f"lattice_error={base['lattice_error']} "
+                          f"mass={self.sim.getFluidModel(0).getMass(0):.7g}kg",
                 **self.metrics}
 
     def _measure(self) -> dict[str, Any]:

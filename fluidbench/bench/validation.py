@@ -55,6 +55,7 @@ NAME = "validation"
 REST_TIME, HOLD = 1.0, 0.2  # s: how long a column runs, and over how much its pressure is held
 REST_SPEED = 0.05  # m/s: the fastest a particle of a resting column may move
 T_MM = (1.0, 3.0)  # the Martin & Moyce times compared (T = t sqrt(2 g / a))
+FRONT_SAMPLES = 60  # how many times a dam-break run reads its front, in either code
 RELAX, RELAX_HOLD, DAMP_EVERY = 0.4, 0.2, 0.01  # s of simulated time for settle_column
 #: the dam-break's walls with the fluid's own friction (the artificial viscosity free-slip)
 VISCOUS_WALLS = {"sph.wall_condition": "no-slip-viscous"}
@@ -151,7 +152,7 @@ class SurgeFrontWorkload(_WholeRun):
 
     def run(self) -> dict[str, float]:
         start = time.perf_counter()
-        self.front = accuracy.run_surge_front(self.scene, self.t_end, samples=60)
+        self.front = accuracy.run_surge_front(self.scene, self.t_end, samples=FRONT_SAMPLES)
         return _per_step(start, round(self.t_end / self.scene.sph.dt))
 
     def info(self) -> dict[str, Any]:
@@ -230,9 +231,9 @@ class SPlisHSPlasHWorkload(PeerWorkload):
 
     def __init__(self, scene: Scene, kind: str, duration: float) -> None:
         self.scene, self.kind = scene, kind
-        # a front is read 60 times a run, as this simulator's are (every 0.01 s would miss
-        # the small column's last Martin & Moyce time); a column every 0.01 s
-        sample = duration / 60 if kind == "front" else 0.01
+        # a front is read as often as this simulator's (every 0.01 s would miss the small
+        # column's last Martin & Moyce time); a column every 0.01 s
+        sample = duration / FRONT_SAMPLES if kind == "front" else 0.01
         params = {"scene": dict(scene.raw), "kind": kind, "time": duration, "sample": sample,
                   "hold": HOLD, "N": scene.n}
         super().__init__("splishsplash-wcsph", params, timeout=900.0,

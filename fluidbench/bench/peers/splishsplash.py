@@ -188,9 +188,9 @@ class SPlisHSPlasHStep:
         self.folder = Path(tempfile.mkdtemp(prefix="fluidbench-splishsplash-"))
         (self.folder / "box.obj").write_text(_BOX_OBJ)
         scene_file = self.folder / "scene.json"
-        gap = wall_gap(self.scene) if self.same_start else None
+        self.gap = wall_gap(self.scene) if self.same_start else None
         scene_file.write_text(json.dumps(scene_json(self.scene, method, "box.obj",
-                                                      self.artificial, gap), indent=1))
+                                                      self.artificial, self.gap), indent=1))
         self.base = sph.Exec.SimulatorBase()
         # Without a GUI SPlisHSPlasH insists on a stop time; the parent's close ends it instead.
         self.base.init([sys.argv[0], "--no-gui", "--no-cache", "--no-initial-pause",
@@ -370,7 +370,7 @@ class SPlisHSPlasHRun(SPlisHSPlasHStep):
                 "config": f"boundary_particles={base['boundary_particles']} "
                           f"kernel={base['kernel']} viscosity="
                           f"{kinematic_viscosity(self.scene.sph, self.artificial):.3g}m2/s "
-                          f"wall_gap={wall_gap(self.scene) / self.scene.spacing:.3f}spacing "
+                          f"wall_gap={self.gap / self.scene.spacing:.3f}spacing "
                           f"lattice_error={base['lattice_error']} "
                           f"mass={self.sim.getFluidModel(0).getMass(0):.7g}kg",
                 **self.metrics}

@@ -22,7 +22,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from fluidbench import outputs
+from fluidbench import errors, outputs
 from fluidbench.errors import DivergedError, FluidbenchError, InputError, Interrupted, one_line
 from fluidbench.limits import FLOAT32_SAFE, MAX_FRAME
 from fluidbench.outputs import output_file, output_folder
@@ -981,7 +981,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     warnings.simplefilter("ignore", ResourceWarning)
     shown = warnings.showwarning
     warnings.showwarning = _one_line_warning
-    previous = signal.signal(signal.SIGTERM, _terminate)
+    previous = signal.signal(signal.SIGTERM, errors.terminate)
+    errors.forget_interrupts()
     outputs.written.clear()
     _pending.clear()
     _said.clear()
@@ -1008,10 +1009,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         signal.signal(signal.SIGTERM, previous)
         warnings.showwarning = shown
-
-
-def _terminate(signum: int, frame: object) -> None:
-    raise Interrupted(signum)
 
 
 def _kept() -> str:

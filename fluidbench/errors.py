@@ -44,3 +44,26 @@ class Interrupted(BaseException):
     def __init__(self, signum: int) -> None:
         super().__init__(signum)
         self.signum = signum
+
+
+#: The SIGTERM that raised :class:`Interrupted`, kept: a raise that lands inside a finaliser
+#: (a GL object's ``__del__`` run by the collector) is printed and dropped by Python, and
+#: the command would go on; :func:`check_interrupted` raises it again between a sweep's points.
+_terminated: list[int] = []
+
+
+def terminate(signum: int, frame: object = None) -> None:
+    """The SIGTERM handler: remember the signal, then raise :class:`Interrupted`."""
+    _terminated.append(signum)
+    raise Interrupted(signum)
+
+
+def forget_interrupts() -> None:
+    """A new command: no SIGTERM has come for it yet."""
+    _terminated.clear()
+
+
+def check_interrupted() -> None:
+    """Raise :class:`Interrupted` again if a SIGTERM came and its raise was swallowed."""
+    if _terminated:
+        raise Interrupted(_terminated[-1])

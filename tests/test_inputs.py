@@ -538,3 +538,23 @@ def test_a_mesh_beyond_float32_is_not_written(tmp_path):
         with pytest.raises(ValueError, match="not all finite in float32; not written"):
             write_ply(tmp_path / "m.ply", vertices, normals, faces)
     assert not (tmp_path / "m.ply").exists()
+
+
+def test_a_sigterm_swallowed_by_a_finaliser_is_raised_again_between_points():
+    """Python drops an exception raised inside ``__del__`` (a GL object freed by the
+    collector when the signal lands); the sweep asks again after each point."""
+    from fluidbench import errors
+
+    class Finalised:
+        def __del__(self) -> None:
+            errors.terminate(15)
+
+    errors.forget_interrupts()
+    errors.check_interrupted()  # nothing came yet
+    try:
+        obj = Finalised()
+        del obj  # Interrupted raised in __del__ and printed, not propagated
+        with pytest.raises(errors.Interrupted):
+            errors.check_interrupted()
+    finally:
+        errors.forget_interrupts()

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fluidbench import gl
+from fluidbench import errors, gl
 from fluidbench.bench import catalog, results, workloads
 from fluidbench.bench.experiment import Experiment, Point
 from fluidbench.errors import DeviceError, DivergedError, InputError, PointError
@@ -108,6 +108,7 @@ def run(experiment: Experiment, profile: str = "default", out: Path = Path("repo
             results.append(path, rows, _earlier_rows(experiment.name, device, point.key)
                            if replace else None)
             advance(family.cost(point.values), point.key)
+            errors.check_interrupted()  # a SIGTERM whose raise a finaliser swallowed
     result.seconds = time.perf_counter() - start
     return result
 

@@ -3,6 +3,7 @@
 Timing is never asserted; what is checked is that the numbers are bookkept correctly."""
 
 import csv
+import importlib.util
 import itertools
 import re
 
@@ -290,6 +291,14 @@ def test_faster_and_scaling_rules(synthetic):
 
 
 
+def _not_installed_here(note: str) -> bool:
+    """Whether ``note`` says a peer's package is not installed, and it truly is not here (a
+    machine without the ``peers`` extra, as CI's); a note naming a package that is
+    installed is a failure like any other."""
+    named = re.search(r": ([A-Za-z_][\w.]*) is not installed", note)
+    return bool(named) and importlib.util.find_spec(named.group(1)) is None
+
+
 @pytest.mark.parametrize("name", experiment.names())
 def test_experiment_end_to_end_at_tiny_size(name, reproduced, tmp_path):
     done, out = reproduced
@@ -299,11 +308,14 @@ def test_experiment_end_to_end_at_tiny_size(name, reproduced, tmp_path):
     frame = results.read([path])
     assert tuple(frame.columns) == results.COLUMNS
     frame = frame[frame["device"] == "test-device"]  # the browser's rows are other tests'
-    assert frame["note"].fillna("").eq("").all()  # no point failed
+    notes = frame["note"].fillna("")
+    skipped = notes.map(_not_installed_here)  # a peer's row where its extra is missing
+    assert notes[~skipped].eq("").all()  # no point failed
+    assert frame.loc[skipped, "ms"].isna().all()  # a skipped peer times nothing
     assert set(frame["stage"]) == set(exp.stages)
     points = exp.points("quick")
     assert len(frame) == len(points) * exp.profiles["quick"].repeats * len(exp.stages)
-    assert (frame["ms"] > 0).all() and frame["N"].notna().all()
+    assert (frame.loc[~skipped, "ms"] > 0).all() and frame["N"].notna().all()
     written = report.plot([path], tmp_path)
     assert (tmp_path / "figures" / f"{exp.name}.png").stat().st_size > 1000
     assert (tmp_path / "figures" / f"{exp.name}.svg").exists()

@@ -981,7 +981,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     warnings.simplefilter("ignore", ResourceWarning)
     shown = warnings.showwarning
     warnings.showwarning = _one_line_warning
-    previous = signal.signal(signal.SIGTERM, errors.terminate)
+    previous = signal.signal(signal.SIGTERM, errors.interrupt)
+    # SIGINT likewise, unless whoever called main installed a handler of their own
+    keyboard = signal.getsignal(signal.SIGINT)
+    if keyboard is signal.default_int_handler:
+        signal.signal(signal.SIGINT, errors.interrupt)
     errors.forget_interrupts()
     outputs.written.clear()
     _pending.clear()
@@ -1008,6 +1012,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return code
     finally:
         signal.signal(signal.SIGTERM, previous)
+        if keyboard is signal.default_int_handler:
+            signal.signal(signal.SIGINT, keyboard)
         warnings.showwarning = shown
 
 

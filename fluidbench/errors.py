@@ -1,5 +1,7 @@
 """Typed errors a user can cause.  The CLI is the only place that turns them into exit code 2."""
 
+import signal
+
 
 def one_line(text: str) -> str:
     """A message as one line: whatever a user typed into it (a path, a label) cannot break it,
@@ -46,24 +48,32 @@ class Interrupted(BaseException):
         self.signum = signum
 
 
-#: The SIGTERM that raised :class:`Interrupted`, kept: a raise that lands inside a finaliser
-#: (a GL object's ``__del__`` run by the collector) is printed and dropped by Python, and
-#: the command would go on; :func:`check_interrupted` raises it again between a sweep's points.
-_terminated: list[int] = []
+#: The signals whose handler raised (:func:`interrupt`), kept: a raise that lands inside a
+#: finaliser (a GL object's ``__del__`` run by the collector) is printed and dropped by
+#: Python, and the command would go on; :func:`check_interrupted` raises it again between a
+#: sweep's points.
+_interrupts: list[int] = []
 
 
-def terminate(signum: int, frame: object = None) -> None:
-    """The SIGTERM handler: remember the signal, then raise :class:`Interrupted`."""
-    _terminated.append(signum)
+def interrupt(signum: int, frame: object = None) -> None:
+    """The SIGINT and SIGTERM handler: remember the signal, then raise what Python raises for
+    it (``KeyboardInterrupt`` for SIGINT) or :class:`Interrupted` (SIGTERM)."""
+    _interrupts.append(signum)
+    _raise(signum)
+
+
+def _raise(signum: int) -> None:
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
     raise Interrupted(signum)
 
 
 def forget_interrupts() -> None:
-    """A new command: no SIGTERM has come for it yet."""
-    _terminated.clear()
+    """A new command: no SIGINT or SIGTERM has come for it yet."""
+    _interrupts.clear()
 
 
 def check_interrupted() -> None:
-    """Raise :class:`Interrupted` again if a SIGTERM came and its raise was swallowed."""
-    if _terminated:
-        raise Interrupted(_terminated[-1])
+    """Raise the last SIGINT or SIGTERM again if one came and its raise was swallowed."""
+    if _interrupts:
+        _raise(_interrupts[-1])

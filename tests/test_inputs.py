@@ -513,6 +513,27 @@ def test_a_command_stopped_while_it_starts_says_one_line(monkeypatch, capsys, si
     assert signal.getsignal(signal.SIGTERM) is previous
 
 
+def test_a_command_gives_back_the_signal_handlers_it_found(capsys):
+    """main handles SIGINT and SIGTERM while it runs, and leaves a caller's own SIGINT
+    handler alone."""
+    from fluidbench.cli import main
+
+    term = signal.getsignal(signal.SIGTERM)
+    assert main(["list"]) == 0
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGTERM) is term
+
+    def own(signum, frame):
+        pass
+
+    previous = signal.signal(signal.SIGINT, own)
+    try:
+        assert main(["list"]) == 0
+        assert signal.getsignal(signal.SIGINT) is own
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def test_negative_numbers_in_scientific_notation_are_values():
     from fluidbench.cli import build_parser
 
@@ -540,21 +561,29 @@ def test_a_mesh_beyond_float32_is_not_written(tmp_path):
     assert not (tmp_path / "m.ply").exists()
 
 
-def test_a_sigterm_swallowed_by_a_finaliser_is_raised_again_between_points():
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+@pytest.mark.parametrize("signum, raised", [(signal.SIGTERM, "Interrupted"),
+                                            (signal.SIGINT, "KeyboardInterrupt")])
+def test_a_signal_swallowed_by_a_finaliser_is_raised_again_between_points(signum, raised):
     """Python drops an exception raised inside ``__del__`` (a GL object freed by the
     collector when the signal lands); the sweep asks again after each point."""
     from fluidbench import errors
 
+    expected = errors.Interrupted if raised == "Interrupted" else KeyboardInterrupt
+
     class Finalised:
         def __del__(self) -> None:
-            errors.terminate(15)
+            errors.interrupt(signum)
 
     errors.forget_interrupts()
     errors.check_interrupted()  # nothing came yet
     try:
         obj = Finalised()
-        del obj  # Interrupted raised in __del__ and printed, not propagated
-        with pytest.raises(errors.Interrupted):
+        del obj  # raised in __del__ and printed, not propagated
+        with pytest.raises(expected):
             errors.check_interrupted()
+        with pytest.raises(expected):
+            errors.check_interrupted()  # until the next command forgets it
     finally:
         errors.forget_interrupts()
+    errors.check_interrupted()

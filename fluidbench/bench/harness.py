@@ -108,7 +108,7 @@ def run(experiment: Experiment, profile: str = "default", out: Path = Path("repo
             results.append(path, rows, _earlier_rows(experiment.name, device, point.key)
                            if replace else None)
             advance(family.cost(point.values), point.key)
-            errors.check_interrupted()  # a SIGTERM whose raise a finaliser swallowed
+            errors.check_interrupted()  # a signal whose raise a finaliser swallowed
     result.seconds = time.perf_counter() - start
     return result
 

@@ -11,6 +11,7 @@ it).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import math
 import os
@@ -25,7 +26,7 @@ from typing import Any
 from fluidbench import errors, outputs
 from fluidbench.errors import DivergedError, FluidbenchError, InputError, Interrupted, one_line
 from fluidbench.limits import FLOAT32_SAFE, MAX_FRAME
-from fluidbench.outputs import output_file, output_folder
+from fluidbench.outputs import new_folder, output_file, output_folder
 from fluidbench.registry import MESH_METHODS, PROFILES
 
 
@@ -141,8 +142,6 @@ def _args_simulate(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from fluidbench import gl
-    from fluidbench.pipeline import Simulation
     from fluidbench.saved import load_state, save_points, save_state
 
     if (args.scene is None) == (args.start is None):
@@ -162,10 +161,23 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     ply = args.ply or Path(args.out).suffix == ".ply"
     suffix = ".ply" if ply else ".npz"
     write = save_points if ply else save_state
-    if args.every is None:
-        out = output_file(args.out, suffix=suffix, inputs=inputs)
-    else:
-        folder = output_folder(args.out)
+    with contextlib.ExitStack() as stack:
+        if args.every is None:
+            out = output_file(args.out, suffix=suffix, inputs=inputs,
+                              refuse=(".npz", ".npy") if ply else (".npy",))
+        else:
+            folder = stack.enter_context(new_folder(args.out))
+        return _simulate(args, scene, snapshot, write, suffix,
+                         out if args.every is None else folder)
+
+
+def _simulate(args: argparse.Namespace, scene: Any, snapshot: Any, write: Any, suffix: str,
+              out: Path) -> int:
+    """simulate's run into ``out``: a file, or with --every the folder of its states."""
+    from fluidbench import gl
+    from fluidbench.pipeline import Simulation
+
+    folder = out
     with Simulation(scene, "render" if args.surface else "force") as sim:
         if snapshot is not None:
             sim.restore(snapshot)
@@ -180,19 +192,29 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             wrote = str(out)
         else:
             sim.prepare()  # the densities of the first state (its order is kept: see restore)
-            paths = []
+            paths: list[Path] = []
             with progress(args.steps, scene.name) as bar:
-                while True:
-                    paths.append(folder / f"state_{sim.steps:06d}{suffix}")
-                    write(paths[-1], sim)
-                    left = first + args.steps - sim.steps
-                    if left == 0:
-                        break
-                    _advance(sim, min(args.every, left), bar)
-            wrote = f"{len(paths)} states to {folder} ({paths[0].name} .. {paths[-1].name})"
+                try:
+                    while True:
+                        path = folder / f"state_{sim.steps:06d}{suffix}"
+                        write(path, sim)
+                        paths.append(path)
+                        left = first + args.steps - sim.steps
+                        if left == 0:
+                            break
+                        _advance(sim, min(args.every, left), bar)
+                except DivergedError as exc:
+                    raise DivergedError(f"{exc}; {_kept_before(paths, 'state')}") from exc
+            wrote = (f"{_count(len(paths), 'state')} to {folder} ({paths[0].name} .. "
+                     f"{paths[-1].name})")
         _print_timings(sim.timings, gl.renderer(), sim.timer.clock)
-        print(f"wrote {wrote} ({scene.n} particles, {sim.steps} steps, t = {sim.time:.4g} s)")
+        print(f"wrote {wrote} ({_count(scene.n, 'particle')}, {_count(sim.steps, 'step')}"
+              f", t = {sim.time:.4g} s)")
     return 0
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" + ("" if n == 1 else "s")
 
 
 # --------------------------------------------------------------------------- device
@@ -301,7 +323,11 @@ def _run_one(name: str, args: argparse.Namespace, run_id: str | None = None) -> 
     from fluidbench.bench import experiment, harness
 
     overrides = experiment.parse_set(getattr(args, "set", []))
-    variants = args.variants.split(",") if getattr(args, "variants", None) else None
+    given = getattr(args, "variants", None)
+    if given is not None and not given.strip():
+        raise InputError("--variants: empty; name one variant or more, comma-separated "
+                         "(fluidbench list shows them), or leave it out")
+    variants = given.split(",") if given else None
     shard = harness.parse_shard(getattr(args, "shard", "0/1"))
     resume = getattr(args, "resume", False)
     replace = getattr(args, "replace", False)
@@ -487,14 +513,19 @@ def _particles_arg(p: argparse.ArgumentParser) -> None:
 
 def _load_scene(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     """The command's scene, scaled to ``--particles`` N when given."""
-    from fluidbench.scene import Scene
+    from fluidbench.scene import ScaleError, Scene
 
     scene = Scene.load(args.scene)
     if args.particles is not None:
         if scene.raw.get("particles"):
             raise InputError(f"--particles {args.particles}: {scene.source} places particles "
                              "one by one ([[particles]]); only [[fluid]] boxes can be scaled")
-        scene = scene.scaled(args.particles)
+        try:
+            scene = scene.scaled(args.particles)
+        except ScaleError as exc:
+            raise InputError(f"--particles {args.particles}: must be at least {exc.least} "
+                             f"for {scene.source}, which then holds {exc.fewest} particles (at "
+                             f"{args.particles}: {exc.reason})") from exc
     return scene
 
 
@@ -558,7 +589,7 @@ def _cmd_field(args: argparse.Namespace) -> int:
         save_field(out, values, sim.gpu.grid, sim.surface.iso, sim)
         _print_timings(sim.timings, gl.renderer(), sim.timer.clock)
         print(f"wrote {out} (S = {values.shape[0]}, phi in [{values.min():.4g}, "
-              f"{values.max():.4g}], {sim.steps} steps)")
+              f"{values.max():.4g}], {_count(sim.steps, 'step')})")
     return 0
 
 
@@ -592,7 +623,7 @@ def _cmd_mesh(args: argparse.Namespace) -> int:
     if args.field is not None:
         if args.steps or args.samples:
             raise InputError("--steps and --samples need a SCENE, not --field")
-        out = output_file(args.out, suffix=".ply", inputs=[args.field])
+        out = output_file(args.out, suffix=".ply", inputs=[args.field], refuse=(".npz", ".npy"))
         field = load_field(args.field)
         if args.iso is None and field.iso is None:
             raise InputError(f"--iso is required with --field {args.field} (a .npy holds no "
@@ -607,7 +638,8 @@ def _cmd_mesh(args: argparse.Namespace) -> int:
     else:
         if args.bounds is not None:
             raise InputError("--bounds goes with --field (a scene's surface spans its domain)")
-        out = output_file(args.out, suffix=".ply", inputs=[_scene_source(args.scene)])
+        out = output_file(args.out, suffix=".ply", inputs=[_scene_source(args.scene)],
+                          refuse=(".npz", ".npy"))
         with _surface_simulation(args, "mesh", args.method) as sim:
             if args.iso is not None:
                 sim.surface.iso = check_iso(args.iso)
@@ -618,7 +650,8 @@ def _cmd_mesh(args: argparse.Namespace) -> int:
             mesh = sim.mesh()
             values, iso = sim.field(), sim.surface.iso
             method = sim.scene.surface.method
-            source = (f"{sim.scene.name} after {sim.steps} steps, S {sim.gpu.grid.samples}, "
+            source = (f"{sim.scene.name} after {_count(sim.steps, 'step')}, "
+                      f"S {sim.gpu.grid.samples}, "
                       f"iso {iso:g}")
     warn_if_empty(mesh, values, iso)
     write_mesh(mesh, out, f"fluidbench marching cubes ({method}"
@@ -666,9 +699,7 @@ def _args_render(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
-    from fluidbench.pipeline import Simulation
-    from fluidbench.stages.render import COLOUR_BY, Renderer, annotate, save_png, video_writer
-    from fluidbench.surface import surface_scene, write_mesh
+    from fluidbench.surface import surface_scene
 
     if args.mesh_every is not None and args.mesh_every % args.every:
         raise InputError(f"--mesh-every {args.mesh_every}: must be a multiple of --every "
@@ -688,9 +719,19 @@ def _cmd_render(args: argparse.Namespace) -> int:
     if args.video and (width % 2 or height % 2):
         raise InputError(f"--video: the frame size {width}x{height} must be even in both "
                          "(H.264's 4:2:0 colour); give --size with even numbers")
-    folder = output_folder(args.out)
     if args.video:
         out_video = output_file(args.video, "--video", suffix=".mp4")
+    with new_folder(args.out) as folder:
+        return _render(args, scene, particles_only, folder, out_video if args.video else None)
+
+
+def _render(args: argparse.Namespace, scene: Any, particles_only: bool, folder: Path,
+            out_video: Path | None) -> int:
+    """render's frames into ``folder`` (and ``out_video``)."""
+    from fluidbench.pipeline import Simulation
+    from fluidbench.stages.render import COLOUR_BY, Renderer, annotate, save_png, video_writer
+    from fluidbench.surface import write_mesh
+
     video = None
     with Simulation(scene, "render") as sim:
         if sim.surface is not None:
@@ -727,26 +768,26 @@ def _cmd_render(args: argparse.Namespace) -> int:
                             break
                         _advance(sim, args.every, bar)
                 except DivergedError as exc:
-                    raise DivergedError(f"{exc}; {_frames_kept(frames)}") from exc
+                    raise DivergedError(f"{exc}; {_kept_before(frames, 'frame', 'drawn')}") from exc
             if video is not None:
                 video.finish()
         finally:
             if video is not None:
                 video.abort()
-    print(f"wrote {len(frames)} frames to {folder}" + (f" and {out_video}" if video else ""))
+    print(f"wrote {_count(len(frames), 'frame')} to {folder}"
+          + (f" and {out_video}" if video else ""))
     return 0
 
 
-def _frames_kept(frames: list[Path]) -> str:
-    """What a render that diverged leaves: the frames of the steps before the bound broke
-    (each drawn from a state checked against it), and no video."""
-    if not frames:
-        return "no frame was written"
-    if len(frames) == 1:
-        return (f"kept the one frame drawn before it (of a state within the bound): "
-                f"{frames[0]}")
-    return (f"kept the {len(frames)} frames drawn before it (each of a state within the "
-            f"bound): {frames[0].name} .. {frames[-1].name} in {frames[0].parent}")
+def _kept_before(paths: list[Path], noun: str, verb: str = "written") -> str:
+    """What a render or a simulate --every that diverged leaves: the frames or states of the
+    steps before the bound broke (each of a state checked against it), and no video."""
+    if not paths:
+        return f"no {noun} was written"
+    if len(paths) == 1:
+        return f"kept the one {noun} {verb} before it (of a state within the bound): {paths[0]}"
+    return (f"kept the {len(paths)} {noun}s {verb} before it (each of a state within the "
+            f"bound): {paths[0].name} .. {paths[-1].name} in {paths[0].parent}")
 
 
 # --------------------------------------------------------------------------- serve
@@ -781,6 +822,9 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     from fluidbench.web import headless, server
 
     chromium = args.chromium or headless.CHROMIUM
+    if args.chromium is not None and not args.headless:
+        raise InputError("--chromium goes with --headless (without it the page waits for "
+                         "a browser you open)")
     if args.headless and (why := headless.unavailable(chromium)):
         raise InputError(f"--headless: {why}")
     if args.headless:
@@ -903,8 +947,9 @@ def _cmd_tune(args: argparse.Namespace) -> int:
 COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
                           Callable[[argparse.Namespace], int]]] = {
     "simulate": ("run a scene and write its final state", _args_simulate, _cmd_simulate),
-    "field": ("the scalar field of a scene after K steps, as FIELD.npy", _args_field, _cmd_field),
-    "mesh": ("the marching-cubes surface of a scene or a FIELD.npy, as PLY", _args_mesh,
+    "field": ("the scalar field of a scene after K steps, as FIELD.npz (or .npy)", _args_field,
+              _cmd_field),
+    "mesh": ("the marching-cubes surface of a scene or a FIELD.npz, as PLY", _args_mesh,
              _cmd_mesh),
     "render": ("frames of a simulation's surface as PNG (and a video)", _args_render,
                _cmd_render),

@@ -32,12 +32,23 @@ def _same(a: Path, b: Path) -> bool:
         return False
 
 
+#: The names of the files fluidbench reads back (a state, a field): a file of another
+#: format under one of them would be refused, or misread, by the command that reads it.
+READ_BACK = {".npz": "an .npz (a state or a field)", ".npy": "a .npy array"}
+
+
 def output_file(path: str | Path, option: str = "--out", suffix: str | None = None,
-                inputs: Sequence[str | Path] = ()) -> Path:
+                inputs: Sequence[str | Path] = (), refuse: Sequence[str] = ()) -> Path:
     """An output file, checked before the work: its folder exists or can be made and is
     writable, it is not a folder, and it is none of the command's ``inputs``.  ``suffix`` is
-    appended to a name that has none (``state`` -> ``state.npz``, as NumPy would)."""
+    appended to a name that has none (``state`` -> ``state.npz``, as NumPy would); a name
+    ending in one of ``refuse`` (a format of :data:`READ_BACK` that this file is not) is
+    refused."""
     out = _path(path, option)
+    named = out.suffix.lower()
+    if named in refuse:
+        raise InputError(f"{option} {path}: names {READ_BACK.get(named, named)}, but this "
+                         f"writes {suffix}; give a name ending in {suffix}")
     text = str(path)
     if out.name in ("", ".", "..") or text.endswith(("/", "/.", "/..")) or text in (".", ".."):
         raise InputError(f"{option} {path}: expected a file name, not a folder")
@@ -73,6 +84,25 @@ def output_folder(path: str | Path, option: str = "--out") -> Path:
         raise InputError(f"{option} {path}: the folder is not writable")
     _probe(out, option, path)
     return out
+
+
+@contextlib.contextmanager
+def new_folder(path: str | Path, option: str = "--out") -> Iterator[Path]:
+    """:func:`output_folder` for the length of a command: the folders it made (the parents
+    too) are removed again if the command fails before writing anything into them (a bad
+    camera found once the scene is built), so a failed command leaves what it found."""
+    target = _path(path, option)
+    made = [p for p in (target, *target.parents) if not p.exists()]  # the leaf first
+    folder = output_folder(path, option)
+    try:
+        yield folder
+    except BaseException:
+        for made_here in made:
+            try:
+                made_here.rmdir()  # only an empty folder goes
+            except OSError:
+                break
+        raise
 
 
 def _probe(folder: Path, option: str, path: str | Path) -> None:

@@ -52,15 +52,18 @@ def variant_name(name: str, backend: str) -> str:
     return name if backend == "vertex" else f"{name}-{backend}"
 
 
-def check_capacity(n: int, n_keys: int = 1) -> None:
-    """Refuse, before allocating anything, a scene whose arrays the device cannot hold."""
+def check_capacity(n: int, n_keys: int = 1, source: str = "") -> None:
+    """Refuse, before allocating anything, a scene (from ``source``) whose arrays the device
+    cannot hold."""
     limit = max_elements()
+    where = f"{source}: " if source else ""
     if next_pow2(n) > limit:
-        raise DeviceError(f"N = {n} particles (padded to {next_pow2(n)} for the sort) exceed this "
-                          f"device's limit of {limit} elements per array")
+        raise DeviceError(f"{where}N = {n} particles (padded to {next_pow2(n)} for the sort) "
+                          f"exceed this device's limit of {limit} elements per array")
     if n_keys + 1 > limit:
-        raise DeviceError(f"grid.cells gives {n_keys} cell keys, more than this device's limit "
-                          f"of {limit - 1} (cell_start holds one entry per key plus one)")
+        raise DeviceError(f"{where}grid.cells gives {n_keys} cell keys, more than this "
+                          f"device's limit of {limit - 1} (cell_start holds one entry per key "
+                          "plus one)")
 
 
 def allocate_state(scene: Scene, n_keys: int, neighbour_list: bool, bounds: bool) -> State:
@@ -95,7 +98,7 @@ class Simulation:
         self.upto = upto
         self.n = scene.n
         self.spec = GridSpec.of(scene)
-        check_capacity(self.n, self.spec.n_keys)
+        check_capacity(self.n, self.spec.n_keys, scene.source)
         defines = kernels.shader_defines(scene)
         backend = registry.BACKENDS[scene.backend]
         # the spatial index (keys, sort, reorder, index) on [grid] backend, the particle

@@ -82,13 +82,34 @@ def load_state(path: str | Path) -> tuple[Scene, dict[str, np.ndarray]]:
     scene = Scene.from_dict(raw, source=f"{path} [scene]")
     snapshot = {key: data[f"gpu_{key}"] for key in SNAPSHOT}
     snapshot["step"] = data["step"]
+    step = np.asarray(data["step"])
+    if step.shape != () or step.dtype.kind not in "iu" or int(step) < 0:
+        raise InputError(f"--from {path}: step = {step.tolist()} must be a whole number >= 0 (a "
+                         "state written by simulate holds its step count)")
     if np.shape(snapshot["position"]) != (scene.n, 3):
         raise InputError(f"--from {path}: gpu_position has shape "
                          f"{np.shape(snapshot['position'])}, its scene {scene.n} particles")
     return scene, snapshot
 
 
+def _magic(path: str | Path, option: str, what: str) -> bytes:
+    """The first bytes of ``path``: NumPy tries a file of neither magic as a pickle and
+    suggests allow_pickle, which is never the answer here."""
+    try:
+        with open(path, "rb") as handle:
+            return handle.read(6)
+    except OSError as exc:
+        raise InputError(f"{option} {path}: cannot read {what} ({exc.strerror or exc})") from exc
+
+
+ZIP, NPY = b"PK\x03\x04", b"\x93NUMPY"
+
+
 def _load_npz(path: str | Path, option: str) -> dict[str, np.ndarray]:
+    head = _magic(path, option, "an .npz file")
+    if head and not head.startswith(ZIP):
+        raise InputError(f"{option} {path}: not an .npz file (the zip of arrays that "
+                         "simulate and field write)")
     try:
         with np.load(path, allow_pickle=False) as data:
             return {key: data[key] for key in data.files}
@@ -125,6 +146,10 @@ def save_field(path: str | Path, values: np.ndarray, grid: SampleGrid, iso: floa
 def load_field(path: str | Path) -> FieldFile:
     """A field file: ``FIELD.npz`` as :func:`save_field` writes it, or a float (S, S, S)
     ``.npy``; S >= 2, finite values."""
+    head = _magic(path, "--field", "a .npy or .npz array")
+    if head and not head.startswith((ZIP, NPY)):
+        raise InputError(f"--field {path}: not a .npy or .npz array (the files that field "
+                         "writes)")
     try:
         loaded = np.load(path, allow_pickle=False)
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:

@@ -242,11 +242,49 @@ class Scene:
         shrinks below the scaled h / cell ratio and the query sees what it saw."""
         if self.raw.get("particles"):
             raise SceneError(f"{self.source}: a scene with [[particles]] tables cannot be scaled")
-        s = (self.n / n) ** (1.0 / 3.0)
+        shortest = self._shortest()
+        across = self._across(n)
+        try:
+            return self._scaled_by(shortest / across)
+        except SceneError as exc:
+            if across >= shortest:  # finer than the scene: its own limits, as they are
+                raise
+            reason = str(exc).removeprefix(f"{self.source}: ")
+            with warnings.catch_warnings():  # the coarser scenes tried on the way say nothing
+                warnings.simplefilter("ignore")
+                found = next(((k, scene.n) for k in range(across + 1, math.ceil(shortest) + 1)
+                              if (scene := self._scaled_or_none(shortest / k)) is not None),
+                             None)
+            if found is None:
+                raise
+            k, fewest = found
+            # the smallest n whose rounding reaches k spacings across (round(shortest / s)
+            # >= k from s <= shortest / (k - 1/2)), stepped up past rounding's ties
+            least = max(2, math.floor(self.n * ((k - 0.5) / shortest) ** 3) - 1)
+            while self._across(least) < k:
+                least += 1
+            raise ScaleError(f"{self.source}: about {n} particles is fewer than this scene "
+                             f"scales to (scaled to {n}: {reason}); the fewest is {fewest}, "
+                             f"from about {least}", least, fewest, reason) from exc
+
+    def _shortest(self) -> float:
+        """The first fluid box's shortest side, in spacings."""
         box = self.fluid[0]
-        counts = (np.asarray(box.max) - np.asarray(box.min)) / box.spacing
-        shortest = float(counts.min())
-        s = shortest / max(1, round(shortest / s))
+        return float(((np.asarray(box.max) - np.asarray(box.min)) / box.spacing).min())
+
+    def _across(self, n: int) -> int:
+        """Spacings across the first box's shortest side in the scene scaled to about n."""
+        shortest = self._shortest()
+        return max(1, round(shortest / (self.n / n) ** (1.0 / 3.0)))
+
+    def _scaled_or_none(self, s: float) -> Scene | None:
+        try:
+            return self._scaled_by(s)
+        except SceneError:
+            return None
+
+    def _scaled_by(self, s: float) -> Scene:
+        """The scene with its spacing, h, cell size and dt times ``s``."""
         raw = copy.deepcopy(dict(self.raw))
         for box in raw["fluid"]:
             box["spacing"] = box["spacing"] * s
@@ -258,6 +296,19 @@ class Scene:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", QueryCoverageWarning)
             return _parse(raw, self.source)
+
+
+class ScaleError(SceneError):
+    """A scene scaled to fewer particles than it can hold (its h past the domain, say):
+    ``least`` is the smallest count asked for that it scales to, ``fewest`` the count of
+    particles it then holds."""
+
+    def __init__(self, message: str, least: int = 0, fewest: int = 0, reason: str = "") -> None:
+        super().__init__(message, least, fewest, reason)
+        self.least, self.fewest, self.reason = least, fewest, reason
+
+    def __str__(self) -> str:
+        return str(self.args[0])
 
 
 class ShippedSceneWarning(UserWarning):
@@ -274,6 +325,9 @@ def resolve(path: str | Path) -> Path:
     text = str(path)
     candidate = Path(path)
     shipped = shipped_scenes()
+    if not text.strip():
+        raise SceneError(f"scene {text!r}: empty; give a scene file or the name of a shipped "
+                         f"scene ({', '.join(shipped)})")
     if text in shipped:
         where = SCENE_DIR / f"{text}.toml"
         if candidate.is_file():
@@ -284,6 +338,9 @@ def resolve(path: str | Path) -> Path:
             warnings.warn(f"scene {text}: took the shipped scene {where}, not the folder "
                           f"./{text}", ShippedSceneWarning, stacklevel=3)
         return where
+    if not candidate.exists() and candidate.is_symlink():
+        raise SceneError(f"scene file {text}: cannot read it: a link that leads to no file "
+                         "(broken, or a loop)")
     if not candidate.exists():
         bare = candidate.parent == Path(".") and candidate.suffix in ("", ".toml")
         close = difflib.get_close_matches(candidate.stem, shipped, n=1) if bare else []
@@ -384,8 +441,8 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
         f.finish()
         lo, hi = np.asarray(box.min), np.asarray(box.max)
         if np.any(lo < domain.lo) or np.any(hi > domain.lo + domain.extent):
-            raise f.fail("min", f"/max = {list(box.min)}..{list(box.max)} lies outside the domain "
-                         f"{list(domain.min)}..{list(domain.max)}")
+            raise f.fail("min", f"and max = {list(box.min)}..{list(box.max)} lie outside the "
+                         f"domain {list(domain.min)}..{list(domain.max)}")
         # counted before the lattice is made: a fine spacing in a large box would otherwise
         # allocate its points before any limit is checked
         total += box.count()
@@ -394,7 +451,7 @@ def _parse(raw: dict[str, Any], source: str) -> Scene:
                          f"this box: a scene holds at most {MAX_PARTICLES} in all")
         for other_index, other in enumerate(boxes):
             if other.overlaps(box):
-                raise f.fail("min", f"/max = {list(box.min)}..{list(box.max)} overlaps "
+                raise f.fail("min", f"and max = {list(box.min)}..{list(box.max)} overlap "
                              f"fluid[{other_index}] ({list(other.min)}..{list(other.max)}): "
                              "fluid boxes must not overlap (their lattices would put particles "
                              "on top of each other)")

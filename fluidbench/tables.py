@@ -110,6 +110,8 @@ class Table:
 
     def vec3(self, key: str, default: Any = None) -> tuple[float, float, float]:
         value = self.get(key, default)
+        if value is None:
+            raise self.fail(key, "is required (a list of 3 numbers)")
         if (not isinstance(value, list | tuple) or len(value) != 3
                 or any(isinstance(v, bool) or not isinstance(v, int | float) for v in value)):
             raise self.fail(key, f"must be a list of 3 numbers, got {_short(value)}")

@@ -171,6 +171,43 @@ def test_a_render_that_diverges_says_which_frames_it_kept(ctx, tmp_path, capsys)
             f"{out / kept[0]}" if len(kept) == 1 else f"kept the {len(kept)} frames") in err[0]
 
 
+def test_a_simulate_every_that_diverges_says_which_states_it_kept(ctx, tmp_path, capsys):
+    """As render: the states written before the bound broke are of checked states and stay,
+    named in the one line; none after the break is written."""
+    from fluidbench.saved import load_state
+
+    scene = tmp_path / "heavy.toml"
+    write_toml(scene, scene_dict(**{"sph.gravity": [0.0, -2e5, 0.0]}))
+    out = tmp_path / "states"
+    assert main(["simulate", str(scene), "--steps", "40", "--every", "20", "--out",
+                 str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "diverged at step" in err[0], err
+    kept = sorted(out.iterdir())
+    assert kept and kept[0].name == "state_000000.npz"
+    assert "state_000040.npz" not in {p.name for p in kept}
+    assert (f"kept the one state written before it (of a state within the bound): "
+            f"{kept[0]}" if len(kept) == 1 else f"kept the {len(kept)} states") in err[0]
+    _, snapshot = load_state(kept[0])
+    assert int(snapshot["step"]) == 0  # the scene's first state, whole
+
+
+def test_a_render_refused_after_its_folder_was_made_leaves_no_folder(ctx, tmp_path, capsys):
+    """A camera found bad once the scene is built: the folder the command made goes again,
+    and one that was there stays."""
+    scene = tmp_path / "s.toml"
+    write_toml(scene, scene_dict(**{"surface.samples": 16, "camera.size": [32, 24]}))
+    for out, existed in ((tmp_path / "new" / "frames", False), (tmp_path / "old", True)):
+        if existed:
+            out.mkdir()
+        assert main(["render", str(scene), "--steps", "2", "--out", str(out), "--eye", "0.1",
+                     "0.1", "0.1", "--target", "0.1", "0.1", "0.1"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "camera eye and target coincide" in err[0], err
+        assert out.exists() == existed
+    assert not (tmp_path / "new").exists()  # the parent it made went too
+
+
 def test_a_field_file_carries_its_bounds_and_iso(ctx, tmp_path, capsys):
     """FIELD.npz holds where its samples lie and its iso, so mesh --field needs neither; its
     mesh is closed at the border as the scene's own is (the pool rests on the floor and the

@@ -90,7 +90,7 @@ def test_a_soft_fluid_takes_a_step_gravity_can_resolve():
 def test_overlapping_boxes_are_refused_and_coincident_points_warned():
     boxes = [{"min": [0.1, 0.0, 0.1], "max": [0.5, 0.4, 0.5], "spacing": 0.05},
              {"min": [0.3, 0.2, 0.3], "max": [0.7, 0.6, 0.7], "spacing": 0.05}]
-    with pytest.raises(SceneError, match=r"fluid\[1\].* overlaps fluid\[0\]"):
+    with pytest.raises(SceneError, match=r"fluid\[1\]\.min and max = .* overlap fluid\[0\]"):
         Scene.from_dict(scene_dict(fluid=boxes))
     touching = [boxes[0], {**boxes[1], "min": [0.5, 0.0, 0.1]}]
     Scene.from_dict(scene_dict(fluid=touching))  # sharing a face is not overlapping
@@ -151,6 +151,45 @@ def test_unreadable_scene_files(tmp_path, capsys, text, words):
     path.write_bytes(text)
     one_line(capsys, main(["simulate", str(path), "--out", str(tmp_path / "s.npz")]), *words)
     assert not (tmp_path / "s.npz").exists()
+
+
+@pytest.mark.parametrize("command", ["simulate", "field", "render"])
+def test_too_few_particles_name_the_option_and_the_fewest(tmp_path, capsys, command):
+    """--particles below what a scene scales to (its h would pass the domain): the option
+    is named with the count the scene does scale to, not the scaled key of a file that
+    says something else."""
+    import re
+
+    from fluidbench.scene import ScaleError, Scene
+
+    line = one_line(capsys, main([command, "dam-break", "--particles", "3", "--steps", "1",
+                                  "--out", str(tmp_path / "x")]),
+                    "--particles 3: must be at least", "dam-break.toml")
+    least, fewest = map(int, re.search(r"at least (\d+) .* holds (\d+) particles",
+                                       line).groups())
+    scene = Scene.load("dam-break")
+    with pytest.raises(ScaleError) as raised:
+        scene.scaled(3)
+    assert (raised.value.least, raised.value.fewest) == (least, fewest)
+    assert scene.scaled(least).n == fewest  # what it names, it runs
+    with pytest.raises(ScaleError):
+        scene.scaled(least - 1)  # and nothing below it does
+    assert not (tmp_path / "x").exists()
+
+
+def test_an_empty_scene_argument_and_a_link_to_nowhere_say_what_they_are(tmp_path, capsys):
+    one_line(capsys, main(["simulate", "", "--steps", "1", "--out", str(tmp_path / "s.npz")]),
+             "scene '': empty")
+    loop = tmp_path / "loop.toml"
+    loop.symlink_to(loop)
+    one_line(capsys, main(["simulate", str(loop), "--steps", "1", "--out",
+                           str(tmp_path / "s.npz")]), "a link that leads to no file")
+
+
+def test_a_grid_past_the_device_names_the_scene(tmp_path, capsys):
+    scene = write_toml(tmp_path / "cells.toml", scene_dict(**{"grid.cells": [1024] * 3}))
+    one_line(capsys, main(["simulate", str(scene), "--steps", "1", "--out",
+                           str(tmp_path / "s.npz")]), f"{scene}: grid.cells gives")
 
 
 # --------------------------------------------------------------------------- experiment files
@@ -235,11 +274,23 @@ def test_out_under_proc(capsys):
     one_line(capsys, main(["run", "sorting", "--quick", "--out", "/proc/x"]), "--out /proc/x")
 
 
+def _results_with(out, line):
+    """A results CSV of this version's header and one row no reader takes."""
+    from fluidbench.bench import results
+
+    (out / "data").mkdir()
+    (out / "data" / "sorting.csv").write_text(",".join(results.COLUMNS) + "\n" + line)
+
+
 @pytest.mark.parametrize("setup, words", [
     (lambda out: (out / "data").write_text("x"), ["data", "is a file, expected a folder"]),
     (lambda out: (out / "data" / "sorting.csv").mkdir(parents=True), ["sorting.csv", "folder"]),
     (lambda out: (out / "data").mkdir() or (out / "data" / "sorting.csv").write_text(
         "a,b,c\n1,2,3\n"), ["sorting.csv", "columns differ from this version's schema"]),
+    (lambda out: _results_with(out, "not,a,valid,row\n"),
+     ["sorting.csv: line 2, column", "is not"]),
+    (lambda out: _results_with(out, 'garbage,row,"unterminated\n'),
+     ["sorting.csv: line 2"]),
 ])
 def test_a_results_target_is_checked_before_any_point_is_measured(tmp_path, capsys,
                                                                   monkeypatch, setup, words):
@@ -313,6 +364,52 @@ def test_empty_npy_for_mesh(tmp_path, capsys):
     (tmp_path / "e.npy").write_bytes(b"")
     one_line(capsys, main(["mesh", "--field", str(tmp_path / "e.npy"), "--iso", "0.5",
                            "--out", str(tmp_path / "m.ply")]), "cannot read a .npy")
+
+
+def test_a_file_that_is_no_npz_is_named_so(tmp_path, capsys):
+    """Not NumPy's advice to unpickle: what the option expects."""
+    text = tmp_path / "scene.toml"
+    text.write_text("name = 'x'\n")
+    line = one_line(capsys, main(["simulate", "--from", str(text), "--out",
+                                  str(tmp_path / "s.npz")]), "--from", "not an .npz file")
+    assert "pickle" not in line
+    line = one_line(capsys, main(["mesh", "--field", str(text), "--iso", "0.5", "--out",
+                                  str(tmp_path / "m.ply")]), "--field", "not a .npy or .npz")
+    assert "pickle" not in line
+    folder = tmp_path / "folder.npz"  # a file that cannot be read is not called a wrong one
+    folder.mkdir()
+    one_line(capsys, main(["simulate", "--from", str(folder), "--out", str(tmp_path / "s.npz")]),
+             "--from", "cannot read an .npz file")
+    one_line(capsys, main(["mesh", "--field", str(folder), "--iso", "0.5", "--out",
+                           str(tmp_path / "m.ply")]), "--field", "cannot read a .npy or .npz")
+
+
+def test_a_state_with_a_negative_step_is_refused(tmp_path, capsys):
+    state = tmp_path / "s.npz"
+    assert main(["simulate", "column", "--particles", "200", "--steps", "0", "--out",
+                 str(state)]) == 0
+    capsys.readouterr()
+    data = dict(np.load(state))
+    data["step"] = np.int64(-5)
+    forged = tmp_path / "forged.npz"
+    np.savez(forged, **data)
+    one_line(capsys, main(["simulate", "--from", str(forged), "--steps", "1", "--out",
+                           str(tmp_path / "next.npz")]), "--from", "step", ">= 0")
+    assert not (tmp_path / "next.npz").exists()
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["simulate", "column", "--ply", "--out", "{tmp}/y.npz"], ["--out", "names an .npz"]),
+    (["simulate", "column", "--out", "{tmp}/y.npy"], ["--out", "names a .npy"]),
+    (["mesh", "drop", "--samples", "8", "--out", "{tmp}/m.npz"], ["--out", "ending in .ply"]),
+    (["run", "sorting", "--quick", "--variants", "", "--out", "{tmp}"], ["--variants: empty"]),
+    (["serve", "--chromium", "/nonexistent", "--out", "{tmp}"], ["--chromium goes with"]),
+])
+def test_an_output_named_as_another_format_or_an_empty_option_is_refused(
+        tmp_path, capsys, argv, words):
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    one_line(capsys, main(argv), *words)
+    assert not [p for p in tmp_path.iterdir() if p.name not in ("data",)]
 
 
 # --------------------------------------------------------------------------- numbers into float32

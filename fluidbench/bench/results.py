@@ -242,11 +242,14 @@ def _rewrite(path: Path, body: Iterable[Sequence[object]]) -> None:
 
 def check_target(path: Path) -> None:
     """Before a sweep's first point: ``path`` can take rows (its folder is one, it is no
-    folder, and a file there is a results CSV of a schema this version reads)."""
+    folder, and a file there is a results CSV of a schema this version reads, every row of
+    it one that ``--resume``, ``plot`` and ``report`` read: new rows behind a bad one would
+    be measured into a file nothing reads)."""
     outputs.output_folder(path.parent, "--out")
     header, body = _existing(path)
     if header:
         _migrate(path, header, body[:0])
+        read_one(path)
 
 
 def append(path: Path, rows: Sequence[Mapping[str, object]],

@@ -6,9 +6,11 @@ the ways a user (or a script, or a full disk) makes them bad."""
 import errno
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -253,6 +255,63 @@ def test_non_utf8_experiment_file(tmp_path, capsys):
     path = tmp_path / "exp.toml"
     path.write_bytes(b'name = "\xff"\n')
     one_line(capsys, main(["run", str(path), "--out", str(tmp_path)]), "not UTF-8")
+
+
+@pytest.mark.parametrize("scene_text, words", [
+    ("garbage = [\n", ["not valid TOML"]),
+    ("[domain]\nmin = [0, 0, 0]\nmax = [1, 1, 1]\n[sph]\nsmoothing_length = 0.1\n"
+     "[[fluid]]\nmin = [0, 0, 0]\nmax = [0.5, 0.5, 0.5]\nspacing = 0.05\n", ["sph.dt"]),
+    ("[domain]\nmin = [0, 0, 0]\nmax = [1, 1, 1]\n[sph]\nsmoothing_length = 0.1\n"
+     "dt = 1e-4\n[[particles]]\nposition = [[0.5, 0.5, 0.5]]\nspacing = 0.05\n",
+     ["[[particles]]", "only [[fluid]] boxes"]),
+])
+def test_a_sweep_scene_that_cannot_run_is_refused_before_any_row(tmp_path, capsys,
+                                                                   scene_text, words):
+    """--set scene=FILE: the file is read and validated before the first point, so a bad
+    one is one line and exit 2, not rows without a time."""
+    scene = tmp_path / "mine.toml"
+    scene.write_text(scene_text)
+    one_line(capsys, main(["run", "update_vs_cells", "--quick", "--variants", "vertex", "--set",
+                           f"scene={scene}", "--set", "C=8", "--out", str(tmp_path / "o")]),
+             "parameter scene", *words)
+    assert not (tmp_path / "o" / "data").exists()
+
+
+@pytest.mark.parametrize("name", ["peers_grid", "peers_step", "tune"])
+def test_an_experiment_named_as_another_commands_rows_is_refused(tmp_path, capsys, name):
+    from fluidbench.shipped import EXPERIMENT_DIR
+
+    text = (EXPERIMENT_DIR / "sorting.toml").read_text()
+    mine = tmp_path / "mine.toml"
+    mine.write_text(re.sub(r'^name = "sorting"', f'name = "{name}"', text, flags=re.M))
+    assert f'name = "{name}"' in mine.read_text()
+    one_line(capsys, main(["run", str(mine), "--quick", "--out", str(tmp_path / "o")]),
+             f"name = {name!r}", f"{name}.csv")
+    assert not (tmp_path / "o" / "data").exists()
+
+
+def test_the_reserved_experiment_names_are_the_peers_csvs():
+    from fluidbench.bench import experiment
+    from fluidbench.bench.peers.work import WORKS
+
+    assert {f"peers_{work}" for work in WORKS} <= set(experiment.RESERVED)
+
+
+def test_sweeps_whose_union_passes_the_point_cap_are_refused(tmp_path, capsys):
+    from fluidbench.limits import MAX_POINTS
+    from fluidbench.shipped import EXPERIMENT_DIR
+
+    text = (EXPERIMENT_DIR / "sorting.toml").read_text()
+    per = MAX_POINTS // 4  # each also-sweep within the cap, five of them past it
+    values = [", ".join(str(2 + k * per + i) for i in range(per)) for k in range(5)]
+    also = ", ".join(f"{{ N = [{v}] }}" for v in values)
+    text = re.sub(r'^name = "sorting"', 'name = "many"', text, flags=re.M)
+    text = text.replace("[profiles.quick]\n", f"[profiles.quick]\nalso = [{also}]\n", 1)
+    mine = tmp_path / "many.toml"
+    mine.write_text(text)
+    one_line(capsys, main(["run", str(mine), "--quick", "--variants", "bitonic", "--out",
+                           str(tmp_path / "o")]), f"at most {MAX_POINTS}")
+    assert not (tmp_path / "o" / "data").exists()
 
 
 # --------------------------------------------------------------------------- output paths
@@ -523,6 +582,37 @@ def test_header_only_and_unknown_experiment_csvs_still_report(tmp_path, capsys):
     text = (out / "REPORT.md").read_text()
     assert "No rows of a known experiment" in text
     assert "unknown experiments left out: nobody" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("column, cell", [("curve", "garbage;1 2 3"), ("regions", "nonsense"),
+                                          ("fronts", "a b;c")])
+def test_a_table_cell_edited_out_of_shape_is_a_line_not_a_crash(tmp_path, capsys, column,
+                                                                 cell):
+    """The validation's curve, regions and fronts cells hold tables that the report parses
+    back: one out of shape is refused on reading, before report writes anything."""
+    import csv as csv_module
+
+    shipped = Path(__file__).resolve().parents[1] / "reports" / "data" / "validation.csv"
+    with shipped.open(newline="") as f:
+        rows = list(csv_module.reader(f))
+    at = rows[0].index(column)
+    line = next(k for k, row in enumerate(rows) if k and row[at])
+    rows[line][at] = cell
+    bad = tmp_path / "validation.csv"
+    with bad.open("w", newline="") as f:
+        csv_module.writer(f, lineterminator="\n").writerows(rows)
+    out = tmp_path / "out"
+    one_line(capsys, main(["report", str(bad), "--out", str(out)]),
+             f"line {line + 1}, column {column}", repr(cell))
+    assert not out.exists() or not any(out.rglob("*.*"))
+
+
+def test_a_report_whose_report_file_is_a_folder_draws_nothing(tmp_path, capsys):
+    shipped = Path(__file__).resolve().parents[1] / "reports" / "data" / "sorting.csv"
+    out = tmp_path / "out"
+    (out / "REPORT.md").mkdir(parents=True)
+    one_line(capsys, main(["report", str(shipped), "--out", str(out)]), "REPORT.md")
+    assert sorted(p.name for p in out.iterdir()) == ["REPORT.md"]  # no figures, no tables
 
 
 # --------------------------------------------------------------------------- interrupts

@@ -500,6 +500,12 @@ def test_serve_says_where_it_listens_and_stops_on_ctrl_c(tmp_path):
     assert len(err.strip().splitlines()) == 1 and "interrupted" in err
 
 
+def test_a_query_of_too_many_fields_is_a_bad_request(served):
+    fields = "&".join(f"k{i}={i}" for i in range(9))
+    status, _, body = request(served, "GET", f"/api/jobs?{fields}")
+    assert status == 400 and b"more than 8 fields" in body
+
+
 # --------------------------------------------------------------------------- whose rows
 
 

@@ -110,6 +110,10 @@ class Experiment:
         for sweep in (settings.sweep, *({**settings.sweep, **extra} for extra in settings.also)):
             for point in self._product(sweep, overrides or {}, chosen):
                 points.setdefault(point)
+            if len(points) > MAX_POINTS:  # each sweep within it, their union past it
+                raise InputError(f"experiment {self.name}: its sweeps (with also) have more "
+                                 f"than {MAX_POINTS} points: at most {MAX_POINTS}; sweep fewer "
+                                 "values or shard it over several --set runs")
         return list(points)
 
     def _product(self, sweep: Mapping[str, list[Any]], overrides: Mapping[str, Any],
@@ -167,7 +171,19 @@ def load(name: str) -> Experiment:
         # its rows would go to the shipped experiment's CSV and be read as that experiment's
         raise InputError(f"{path}: name = {exp.name!r} is a shipped experiment's "
                          f"({shipped}); give your experiment a name of its own")
+    if exp.name in RESERVED:
+        raise InputError(f"{path}: name = {exp.name!r} is where {RESERVED[exp.name]} writes "
+                         f"its rows (OUT/data/{exp.name}.csv); give your experiment a name of "
+                         "its own")
     return exp
+
+
+#: The CSVs that other commands than an experiment file's write (``fluidbench run peers``,
+#: ``fluidbench tune``, the browser's tuning): a user's experiment of one of these names
+#: would add its rows to theirs.
+RESERVED = {"peers": "fluidbench run peers", "peers_grid": "fluidbench run peers",
+            "peers_step": "fluidbench run peers", "peers_mesh": "fluidbench run peers",
+            "tune": "fluidbench tune"}
 
 
 def _rank(name: str) -> int:

@@ -436,6 +436,9 @@ def command(paths: Sequence[Path], out: Path, pool: bool = False) -> str:
 def build(paths: Sequence[Path], out: Path, pool: bool = False) -> Path:
     """Figures, tables and ``<out>/REPORT.md`` from the given CSVs."""
     Path(out).mkdir(parents=True, exist_ok=True)
+    # REPORT.md checked before any figure is drawn: a folder in its place, or a file that
+    # cannot be replaced, would otherwise leave new figures beside the old report
+    outputs.output_file(Path(out) / "REPORT.md")
     plot(paths, out, pool)
     rows, exps = load(paths, pool)
     ctx = Context(rows, exps, Path(out))

@@ -76,6 +76,25 @@ NUMBERS = ("ms", "coverage", "h", "neighbours", "area", "dt", "recall", "density
            "rise")
 #: Columns a row must fill.
 FILLED = ("experiment", "variant", "device", "stage", "repeat", "point")
+
+_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|[-+]?(?:nan|inf)"
+
+
+def _records_of(fields: str) -> str:
+    return f"(?:{fields})(?:;(?:{fields}))*"
+
+
+#: The validation's columns that hold a table in one cell (what the report parses back): each
+#: checked on reading, so a cell that was edited by hand is a line and column, not a crash
+#: half-way through a report.
+STRUCTURED = {
+    "curve": (_records_of(f"(?:{_NUMBER}) (?:{_NUMBER})"),
+              "pairs 'depth pressure' separated by ';', or empty"),
+    "fronts": (_records_of(f"(?:{_NUMBER}) (?:{_NUMBER}) (?:{_NUMBER})"),
+               "triples 'a T error' separated by ';', or empty"),
+    "regions": (_records_of(f"[\\w-]+ (?:{_NUMBER}) (?:{_NUMBER})"),
+                "triples 'region slope error' separated by ';', or empty"),
+}
 #: Longest text a cell may hold (a measured curve is the longest, a few KB).
 MAX_TEXT = 1 << 16
 #: Longest field the CSV reader takes at all, so that an over-long cell is an error naming
@@ -336,6 +355,13 @@ def _validate(path: Path, frame: pd.DataFrame, lines: Sequence[int] | None = Non
             # an empty optional text is missing; any other text, "NA" and "None" included, is
             # itself (a device may be called that)
             out[column] = text.where(text != "", None)
+    for column, (pattern, expected) in STRUCTURED.items():
+        if column in frame.columns:
+            text = frame[column]
+            bad = ((text != "") & ~text.str.fullmatch(pattern)).to_numpy(dtype=bool)
+            if bad.any():
+                k = int(np.argmax(bad))
+                raise _bad(k, column, str(text.iloc[k]), expected)
     stage = frame["stage"]
     unknown = ~stage.isin(STAGES).to_numpy()
     if unknown.any():

@@ -15,6 +15,7 @@ passes, with :class:`fluidbench.gl.StageTimer`.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 import warnings
@@ -66,6 +67,8 @@ class Param:
     choices: Callable[[], list[str]] | None = None
     #: what else a string may be besides ``choices`` (its description, and the test)
     otherwise: tuple[str, Callable[[str], bool]] | None = None
+    #: a check of the value beyond its kind and range (raising InputError), before any point
+    check: Callable[[Any, str], None] | None = None
 
     def parse(self, value: Any, experiment: str) -> Any:
         where = f"{experiment}: parameter {self.name}"
@@ -91,6 +94,8 @@ class Param:
                 also = f", or {self.otherwise[0]}" if self.otherwise else ""
                 raise InputError(f"{where} = {value!r} is not one of "
                                  f"{', '.join(self.choices())}{also}")
+        if self.check is not None:
+            self.check(value, where)
         return value
 
 
@@ -113,10 +118,36 @@ def _sort_cost(n: int) -> float:
 _N = Param("N", int, "number of particles (a scaled scene gets about N)", 2, 1 << 26)
 _C = Param("C", int, "space cells per axis (C^3 cells)", 1, MAX_CELLS)
 _S = Param("S", int, "scalar-field samples per axis (S^3 samples)", 2, MAX_SAMPLES)
+@functools.lru_cache(maxsize=64)
+def _scene_problem(path: str, stamp: float) -> str | None:
+    """What keeps the scene file at ``path`` (as of its mtime ``stamp``) from a sweep: its
+    validation's message, or that it cannot be scaled; None if it can run."""
+    try:
+        with warnings.catch_warnings():  # the run itself says them, once a point
+            warnings.simplefilter("ignore")
+            scene = Scene.load(path)
+    except SceneError as exc:
+        return str(exc)
+    if scene.raw.get("particles"):
+        return (f"{path} places particles one by one ([[particles]]); only [[fluid]] boxes "
+                "can be scaled to N")
+    return None
+
+
+def _check_scene(value: str, where: str) -> None:
+    """A scene file given to a sweep, read and validated before its first point: a scene
+    that cannot run is bad input (one line, exit 2), not a sweep of rows without a time."""
+    if value in shipped_scenes():
+        return
+    problem = _scene_problem(value, Path(value).stat().st_mtime)
+    if problem is not None:
+        raise InputError(f"{where} = {value!r}: {problem}")
+
+
 _SCENE = Param("scene", str, "shipped scene, or a scene .toml file of [[fluid]] boxes, scaled "
                "to N (spacing, h and dt shrink together)", choices=shipped_scenes,
                otherwise=("a scene .toml file", lambda v: v.endswith(".toml")
-                          and Path(v).is_file()))
+                          and Path(v).is_file()), check=_check_scene)
 _QUERY = Param("query", str, "neighbourhood query: the report's corner8 or cell27",
                choices=lambda: ["corner8", "cell27"])
 _C_SIM = Param("C", int, "space cells per axis (C^3 cells); 0 keeps the scene's own grid "

@@ -548,7 +548,10 @@ class _Handler(http.server.BaseHTTPRequestHandler):
         self._host_checked()
         app = self.server.app
         url = urllib.parse.urlsplit(self.path)
-        query = urllib.parse.parse_qs(url.query, max_num_fields=8)
+        try:
+            query = urllib.parse.parse_qs(url.query, max_num_fields=8)
+        except ValueError:  # more fields than any request of the page's has
+            raise BadRequest(400, "the query has more than 8 fields") from None
         path = urllib.parse.unquote(url.path)
         if path == "/api/jobs":
             return _json(200, app.job_list(_one(query, "device")))

@@ -11,7 +11,6 @@ it).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import functools
 import math
 import os
@@ -161,14 +160,12 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     ply = args.ply or Path(args.out).suffix == ".ply"
     suffix = ".ply" if ply else ".npz"
     write = save_points if ply else save_state
-    with contextlib.ExitStack() as stack:
-        if args.every is None:
-            out = output_file(args.out, suffix=suffix, inputs=inputs,
-                              refuse=(".npz", ".npy") if ply else (".npy",))
-        else:
-            folder = stack.enter_context(new_folder(args.out))
-        return _simulate(args, scene, snapshot, write, suffix,
-                         out if args.every is None else folder)
+    if args.every is None:
+        out = output_file(args.out, suffix=suffix, inputs=inputs,
+                          refuse=(".npz", ".npy") if ply else (".npy",))
+        return _simulate(args, scene, snapshot, write, suffix, out)
+    with new_folder(args.out) as folder:
+        return _simulate(args, scene, snapshot, write, suffix, folder)
 
 
 def _simulate(args: argparse.Namespace, scene: Any, snapshot: Any, write: Any, suffix: str,
@@ -177,7 +174,6 @@ def _simulate(args: argparse.Namespace, scene: Any, snapshot: Any, write: Any, s
     from fluidbench import gl
     from fluidbench.pipeline import Simulation
 
-    folder = out
     with Simulation(scene, "render" if args.surface else "force") as sim:
         if snapshot is not None:
             sim.restore(snapshot)
@@ -196,7 +192,7 @@ def _simulate(args: argparse.Namespace, scene: Any, snapshot: Any, write: Any, s
             with progress(args.steps, scene.name) as bar:
                 try:
                     while True:
-                        path = folder / f"state_{sim.steps:06d}{suffix}"
+                        path = out / f"state_{sim.steps:06d}{suffix}"
                         write(path, sim)
                         paths.append(path)
                         left = first + args.steps - sim.steps
@@ -205,7 +201,7 @@ def _simulate(args: argparse.Namespace, scene: Any, snapshot: Any, write: Any, s
                         _advance(sim, min(args.every, left), bar)
                 except DivergedError as exc:
                     raise DivergedError(f"{exc}; {_kept_before(paths, 'state')}") from exc
-            wrote = (f"{_count(len(paths), 'state')} to {folder} ({paths[0].name} .. "
+            wrote = (f"{_count(len(paths), 'state')} to {out} ({paths[0].name} .. "
                      f"{paths[-1].name})")
         _print_timings(sim.timings, gl.renderer(), sim.timer.clock)
         print(f"wrote {wrote} ({_count(scene.n, 'particle')}, {_count(sim.steps, 'step')}"

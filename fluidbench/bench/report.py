@@ -438,7 +438,7 @@ def build(paths: Sequence[Path], out: Path, pool: bool = False) -> Path:
     Path(out).mkdir(parents=True, exist_ok=True)
     # REPORT.md checked before any figure is drawn: a folder in its place, or a file that
     # cannot be replaced, would otherwise leave new figures beside the old report
-    outputs.output_file(Path(out) / "REPORT.md")
+    path = outputs.output_file(Path(out) / "REPORT.md")
     plot(paths, out, pool)
     rows, exps = load(paths, pool)
     ctx = Context(rows, exps, Path(out))
@@ -457,6 +457,5 @@ def build(paths: Sequence[Path], out: Path, pool: bool = False) -> Path:
     if not exps:
         head += "\n\nNo rows of a known experiment: nothing to report yet."
     parts = [head] + [text for fn in SECTIONS if (text := fn(ctx))]
-    path = Path(out) / "REPORT.md"
     outputs.write_text(path, "\n\n".join(parts) + "\n")
     return path

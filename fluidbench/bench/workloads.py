@@ -118,6 +118,8 @@ def _sort_cost(n: int) -> float:
 _N = Param("N", int, "number of particles (a scaled scene gets about N)", 2, 1 << 26)
 _C = Param("C", int, "space cells per axis (C^3 cells)", 1, MAX_CELLS)
 _S = Param("S", int, "scalar-field samples per axis (S^3 samples)", 2, MAX_SAMPLES)
+
+
 @functools.lru_cache(maxsize=64)
 def _scene_problem(path: str, stamp: float) -> str | None:
     """What keeps the scene file at ``path`` (as of its mtime ``stamp``) from a sweep: its
